@@ -1,0 +1,131 @@
+"""`bag record | play | info`: the parts of `ros2 bag` weedbot needs (ros2cli is not on PyPI)."""
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.utilities import remove_ros_args
+
+from weed_bringup.bag.errors import BagError
+from weed_bringup.bag.player import BagPlayer, PlayOptions
+from weed_bringup.bag.reader import BagReader
+from weed_bringup.bag.recorder import BagRecorder, RecordOptions
+from weed_bringup.bag.writer import COMPRESSIONS
+
+
+def _remap(pairs: list[str]) -> dict[str, str]:
+    result = {}
+    for pair in pairs:
+        source, sep, target = pair.partition(':=')
+        if not sep or not source or not target:
+            raise BagError(f"--remap takes FROM:=TO, got '{pair}'")
+        result[source] = target
+    return result
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='bag', description=__doc__)
+    commands = parser.add_subparsers(dest='command', required=True)
+
+    record = commands.add_parser('record', help='record topics into a new bag directory',
+                                 description='Subscribe to topics as serialized messages and write a '
+                                             'rosbag2 MCAP bag. Ctrl-C finishes the bag.')
+    record.add_argument('topics', nargs='*', help='topic names to record')
+    record.add_argument('-o', '--output', required=True, help='bag directory to create')
+    record.add_argument('-e', '--regex', default='', help='also record topics matching this regular expression')
+    record.add_argument('-a', '--all', action='store_true', help='record every topic (but /rosout, /parameter_events)')
+    record.add_argument('-x', '--exclude', default='', help='skip topics matching this regular expression')
+    record.add_argument('--compression', choices=sorted(COMPRESSIONS), default='zstd',
+                        help='MCAP chunk compression (default zstd)')
+    record.add_argument('-b', '--max-bag-size', type=int, default=0, help='split files at this many bytes (0: never)')
+    record.add_argument('-d', '--max-bag-duration', type=float, default=0.0,
+                        help='split files after this many seconds (0: never)')
+    record.add_argument('--no-progress', action='store_true', help='no progress display')
+
+    play = commands.add_parser('play', help='publish a bag with its recorded timing',
+                               description='Publish the stored serialized messages of a bag.')
+    play.add_argument('bag', help='bag directory (or a single .mcap file)')
+    play.add_argument('-r', '--rate', type=float, default=1.0, help='playback speed factor (default 1)')
+    play.add_argument('-l', '--loop', action='store_true', help='play again from the start when done')
+    play.add_argument('--start-offset', type=float, default=0.0, help='skip this many seconds of the bag')
+    play.add_argument('--duration', type=float, default=0.0, help='play only this many seconds (0: all)')
+    play.add_argument('--topics', nargs='+', default=[], help='play only these topics')
+    play.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='publish a topic under another name')
+    play.add_argument('--start-paused', action='store_true', help='wait for ~/resume (std_srvs/Trigger) first')
+    play.add_argument('--clock', type=float, default=0.0, metavar='HZ', help='publish /clock at this rate')
+    play.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SECONDS',
+                      help='wait up to this long until every topic has a subscriber')
+    play.add_argument('--delay', type=float, default=0.0, help='sleep this many seconds before playing')
+    play.add_argument('--no-progress', action='store_true', help='no progress display')
+
+    info = commands.add_parser('info', help='summarise a bag')
+    info.add_argument('bag', help='bag directory (or a single .mcap file)')
+    return parser
+
+
+def print_info(reader: BagReader) -> None:
+    meta = reader.metadata
+    print(f'Files:        {", ".join(f.path for f in meta.files)}')
+    print(f'Storage:      {meta.storage_identifier} (metadata version {meta.version})')
+    print(f'Duration:     {meta.duration_ns / 1e9:.3f} s')
+    print(f'Start:        {meta.starting_time_ns / 1e9:.9f}')
+    print(f'Messages:     {meta.message_count}')
+    print('Topics:')
+    for topic in sorted(reader.topics.values(), key=lambda t: t.name):
+        print(f'  {topic.name} | {topic.type} | {topic.message_count} msgs | {topic.serialization_format}')
+
+
+def _spin_until_done(node, work) -> int:
+    """Spin `node` in a thread while `work()` runs in this one (the player)."""
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner.start()
+    try:
+        return work()
+    finally:
+        executor.shutdown(timeout_sec=1.0)
+        spinner.join(timeout=2.0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv if argv is None else argv
+    args = build_parser().parse_args(remove_ros_args(argv)[1:])
+    node = None
+    try:
+        if args.command == 'info':
+            print_info(BagReader(args.bag))
+            return 0
+        rclpy.init(args=argv)
+        if args.command == 'record':
+            node = BagRecorder(RecordOptions(
+                output=args.output, topics=args.topics, regex=args.regex, all_topics=args.all,
+                exclude=args.exclude, compression=args.compression, max_bag_size=args.max_bag_size,
+                max_bag_duration_s=args.max_bag_duration, progress=not args.no_progress))
+            rclpy.spin(node)
+        else:
+            node = BagPlayer(PlayOptions(
+                bag=args.bag, rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
+                duration_s=args.duration, topics=args.topics, remap=_remap(args.remap),
+                start_paused=args.start_paused, clock_hz=args.clock,
+                wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
+                progress=not args.no_progress))
+            count = _spin_until_done(node, node.play)
+            print(f'[bag_player] published {count} messages from {args.bag}', file=sys.stderr, flush=True)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    except (BagError, ValueError) as exc:
+        print(f'bag {args.command}: error: {exc}', file=sys.stderr, flush=True)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def entry_point() -> None:
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""The bag player node: publishes a bag's stored bytes with their recorded timing."""
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_srvs.srv import Trigger
+
+from weed_bringup.bag.qos import publisher_for
+from weed_bringup.bag.reader import BagReader
+from weed_bringup.bag.types import message_class
+
+
+@dataclass
+class PlayOptions:
+    bag: str
+    rate: float = 1.0
+    loop: bool = False
+    start_offset_s: float = 0.0
+    duration_s: float = 0.0
+    topics: list[str] = field(default_factory=list)
+    remap: dict[str, str] = field(default_factory=dict)
+    start_paused: bool = False
+    clock_hz: float = 0.0
+    wait_for_subscribers_s: float = 0.0
+    delay_s: float = 0.0
+    progress: bool = True
+
+
+class BagPlayer(Node):
+    """Publishes a bag; `play()` blocks until it is done (or shutdown), spinning is separate.
+
+    Services `~/pause`, `~/resume` and `~/toggle_paused` (std_srvs/Trigger) control it.
+    """
+
+    def __init__(self, options: PlayOptions) -> None:
+        super().__init__('bag_player')
+        if options.rate <= 0:
+            raise ValueError(f'--rate must be positive, got {options.rate}')
+        self._options = options
+        self._reader = BagReader(options.bag)
+        self._topics = options.topics or sorted(self._reader.topics)
+        self._reader.check_topics(self._topics)
+        self._topic_publishers = {}
+        for topic in self._topics:
+            info = self._reader.topics[topic]
+            self._topic_publishers[topic] = self.create_publisher(
+                message_class(info.type), options.remap.get(topic, topic),
+                publisher_for(info.offered_qos_profiles))
+        self._resumed = threading.Event()
+        if not options.start_paused:
+            self._resumed.set()
+        self._bag_time_ns = 0
+        self.create_service(Trigger, '~/pause', self._on_pause)
+        self.create_service(Trigger, '~/resume', self._on_resume)
+        self.create_service(Trigger, '~/toggle_paused', self._on_toggle)
+        if options.clock_hz > 0:
+            self._clock_publisher = self.create_publisher(Clock, '/clock', 10)
+            self.create_timer(1.0 / options.clock_hz, self._publish_clock)
+
+    # --- control ------------------------------------------------------------------
+    def _on_pause(self, _request, response):
+        self._resumed.clear()
+        response.success, response.message = True, 'paused'
+        return response
+
+    def _on_resume(self, _request, response):
+        self._resumed.set()
+        response.success, response.message = True, 'playing'
+        return response
+
+    def _on_toggle(self, request, response):
+        return (self._on_pause if self._resumed.is_set() else self._on_resume)(request, response)
+
+    def _publish_clock(self) -> None:
+        if self._bag_time_ns:
+            msg = Clock()
+            msg.clock.sec, msg.clock.nanosec = divmod(self._bag_time_ns, 1_000_000_000)
+            self._clock_publisher.publish(msg)
+
+    # --- playing ------------------------------------------------------------------
+    def _running(self) -> bool:
+        return self.context.ok()
+
+    def _wait_for_subscribers(self) -> None:
+        deadline = time.monotonic() + self._options.wait_for_subscribers_s
+        while self._running() and time.monotonic() < deadline:
+            if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
+                return
+            time.sleep(0.02)
+        lonely = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]
+        if lonely:
+            self.get_logger().warn(f'playing although nobody subscribes to {", ".join(lonely)}')
+
+    def play(self) -> int:
+        """Publish the bag (repeatedly with loop); return the number of messages published."""
+        opts = self._options
+        if opts.wait_for_subscribers_s > 0:
+            self._wait_for_subscribers()
+        if opts.delay_s > 0:
+            time.sleep(opts.delay_s)
+        start_ns = self._reader.metadata.starting_time_ns + int(opts.start_offset_s * 1e9)
+        end_ns = start_ns + int(opts.duration_s * 1e9) if opts.duration_s > 0 else None
+        total = sum(self._reader.topics[t].message_count for t in self._topics)
+        published = 0
+        progress = _Progress(self, total, enabled=opts.progress)
+        while self._running():
+            wall_origin = None
+            for message in self._reader.messages(self._topics, start_ns, end_ns):
+                if not self._running():
+                    break
+                if not self._resumed.is_set():
+                    paused_at = time.monotonic()
+                    while self._running() and not self._resumed.wait(0.1):
+                        pass
+                    if wall_origin is not None:
+                        wall_origin += time.monotonic() - paused_at
+                offset_s = (message.log_time_ns - start_ns) / 1e9 / opts.rate
+                if wall_origin is None:
+                    wall_origin = time.monotonic() - offset_s
+                delay = wall_origin + offset_s - time.monotonic()
+                while delay > 0 and self._running():
+                    time.sleep(min(delay, 0.1))
+                    delay = wall_origin + offset_s - time.monotonic()
+                self._bag_time_ns = message.log_time_ns
+                self._topic_publishers[message.topic].publish(message.data)
+                published += 1
+                progress.update(message.topic)
+            if not opts.loop:
+                break
+        progress.close()
+        for publisher in self._topic_publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=5))
+        return published
+
+
+class _Progress:
+    """A bar on a terminal, a log line every few seconds otherwise."""
+
+    def __init__(self, node: Node, total: int, *, enabled: bool) -> None:
+        self._node, self._total, self._count, self._last = node, total, 0, time.monotonic()
+        self._bar = None
+        if enabled and sys.stderr.isatty():
+            from tqdm import tqdm
+            self._bar = tqdm(total=total, unit='msg', desc='playing', file=sys.stderr)
+        self._enabled = enabled
+
+    def update(self, topic: str) -> None:
+        self._count += 1
+        if self._bar is not None:
+            self._bar.update(1)
+        elif self._enabled and time.monotonic() - self._last >= 5.0:
+            self._node.get_logger().info(f'played {self._count}/{self._total} messages (last on {topic})')
+            self._last = time.monotonic()
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()

@@ -1,0 +1,84 @@
+"""The main job: replay a bag through the weedbot graph and show what came out.
+
+With no arguments it replays the bundled bag. Each node runs in its own process under
+the graph runner; the output folder gets the recorded bag of every topic and a
+summary.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+from ament_index_python.packages import get_package_share_directory
+
+from weed_bringup.bag.errors import BagError
+from weed_bringup.bag.reader import BagReader
+from weed_bringup.graph.config import GraphConfigError, load_graph
+from weed_bringup.graph.supervisor import GraphRunner
+
+DEFAULT_BAG = 'bags/cones_stereo'
+
+
+def workspace_root() -> Path:
+    return Path(os.environ.get('WEEDBOT_ROOT', Path.cwd()))
+
+
+def summarise(input_bag: BagReader, output_bag: Path, elapsed_s: float) -> str:
+    recorded = BagReader(output_bag)
+    lines = [
+        '# weedbot replay summary',
+        '',
+        f'- input bag: `{input_bag.path}` ({input_bag.metadata.message_count} messages, '
+        f'{input_bag.metadata.duration_ns / 1e9:.2f} s)',
+        f'- output bag: `{output_bag}` ({recorded.metadata.message_count} messages)',
+        f'- wall time: {elapsed_s:.1f} s',
+        '',
+        '| topic | type | played | recorded |',
+        '| --- | --- | ---: | ---: |',
+    ]
+    for name in sorted(set(input_bag.topics) | set(recorded.topics)):
+        played = input_bag.topics[name].message_count if name in input_bag.topics else 0
+        out = recorded.topics.get(name)
+        type_name = (out or input_bag.topics.get(name)).type
+        lines.append(f'| {name} | {type_name} | {played} | {out.message_count if out else 0} |')
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='main', description=__doc__)
+    parser.add_argument('--bag', default=None, help=f'bag to replay (default: the bundled {DEFAULT_BAG})')
+    parser.add_argument('--output', default=None, help='output folder (default: output/replay-<time>)')
+    parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    args = parser.parse_args(argv)
+
+    root = workspace_root()
+    bag = Path(args.bag) if args.bag else root / DEFAULT_BAG
+    output = Path(args.output) if args.output else root / 'output' / time.strftime('replay-%Y%m%d-%H%M%S')
+    try:
+        input_bag = BagReader(bag)
+    except BagError as exc:
+        print(f'main: error: {exc}', file=sys.stderr)
+        return 1
+    output.mkdir(parents=True, exist_ok=True)
+    os.environ.update(WEEDBOT_BAG=str(bag.resolve()), WEEDBOT_OUTPUT=str(output.resolve()),
+                      WEEDBOT_RATE=str(args.rate))
+    graph_file = Path(get_package_share_directory('weed_bringup')) / 'config' / 'replay.graph.yaml'
+    try:
+        graph = load_graph(graph_file)
+    except GraphConfigError as exc:
+        print(f'main: error: {exc}', file=sys.stderr)
+        return 2
+    started = time.monotonic()
+    status = GraphRunner(graph).run()
+    summary = summarise(input_bag, output / 'bag', time.monotonic() - started)
+    (output / 'summary.md').write_text(summary)
+    print(summary)
+    print(f'output written to {output}')
+    return status
+
+
+def entry_point() -> None:
+    sys.exit(main())

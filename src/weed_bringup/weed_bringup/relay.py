@@ -1,0 +1,55 @@
+"""Relay node: republishes one topic's messages, as bytes, on another topic.
+
+topic_tools' relay is not on PyPI. The message type is taken from the graph once a
+publisher of the input appears, so one executable relays any type; its subscription
+matches the publishers' reliability, so a reliable stream stays lossless.
+"""
+from __future__ import annotations
+
+from rclpy.node import Node
+
+from weed_bringup.bag.qos import subscription_for
+from weed_bringup.bag.types import message_class
+from weed_common.diagnostics import NodeDiagnostics
+from weed_common.node_main import main_for
+from weed_common.parameters import Parameter, declare_parameters
+from weed_common.qos import overridable, publisher_qos
+
+PARAMETERS = [
+    Parameter('input_topic', 'input', 'Topic to read (any message type).', read_only=True),
+    Parameter('output_topic', 'output', 'Topic to republish on.', read_only=True),
+    Parameter('discovery_period', 0.1, 'Seconds between looks for the input type.', minimum=0.01, maximum=10.0),
+]
+
+
+class Relay(Node):
+    def __init__(self) -> None:
+        super().__init__('relay')
+        params = declare_parameters(self, PARAMETERS)
+        self._input = self.resolve_topic_name(params['input_topic'])
+        self._output = self.resolve_topic_name(params['output_topic'])
+        self._diagnostics = NodeDiagnostics(self)
+        self._publisher = None
+        self._subscription = None
+        self._discovery = self.create_timer(params['discovery_period'], self._connect)
+
+    def _connect(self) -> None:
+        types = dict(self.get_topic_names_and_types()).get(self._input)
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(self._input)]
+        if not types or not offered:
+            return
+        msg_type = message_class(types[0])
+        self._publisher = self.create_publisher(
+            msg_type, self._output, publisher_qos(depth=100), qos_overriding_options=overridable())
+        self._subscription = self.create_subscription(
+            msg_type, self._input, self._relay, subscription_for(offered), raw=True)
+        self._discovery.cancel()
+        self._diagnostics.set_value('type', types[0])
+        self.get_logger().info(f'relaying {self._input} -> {self._output} [{types[0]}]')
+
+    def _relay(self, data: bytes) -> None:
+        self._publisher.publish(data)
+        self._diagnostics.count('messages')
+
+
+main = main_for(Relay)

@@ -1,0 +1,31 @@
+import struct
+
+import pytest
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+from weed_common.cdr import CdrError, has_header, header_stamp_ns
+
+
+def test_stamp_read_from_serialized_image_matches_header():
+    image = Image(height=2, width=3, encoding='mono8', step=3, data=bytes(6))
+    image.header.stamp.sec = 1_765_000_123
+    image.header.stamp.nanosec = 456_789_012
+    assert header_stamp_ns(serialize_message(image)) == 1_765_000_123_456_789_012
+
+
+def test_big_endian_encapsulation_is_honoured():
+    data = b'\x00\x00\x00\x00' + struct.pack('>iI', 7, 9) + b'\x00' * 8
+    assert header_stamp_ns(data) == 7_000_000_009
+
+
+@pytest.mark.parametrize('data', [b'', b'\x00\x01\x00\x00', b'\x07\x07\x00\x00' + bytes(12)])
+def test_malformed_bytes_raise(data):
+    with pytest.raises(CdrError):
+        header_stamp_ns(data)
+
+
+def test_has_header():
+    assert has_header(Image)
+    assert not has_header(String)

@@ -1,0 +1,1 @@
+"""Helpers shared by every weedbot node (QoS, diagnostics, parameters, CDR headers, main())."""

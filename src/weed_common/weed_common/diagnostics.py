@@ -1,0 +1,96 @@
+"""Per-node health on /diagnostics: rates, latency since capture, drops and errors.
+
+Each node owns one `NodeDiagnostics`; its hot path only bumps counters (cheap, no
+allocation beyond a dict lookup) and a timer publishes one DiagnosticStatus a
+period. A period with errors reports WARN with the newest error's text, so a user
+watching /diagnostics sees why a node is unhappy without reading its log.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+
+from weed_common.qos import publisher_qos
+
+
+class NodeDiagnostics:
+    """Counters of one node, published as a DiagnosticStatus named after the node."""
+
+    def __init__(self, node: Node, period_s: float = 1.0, hardware_id: str = '') -> None:
+        self._node = node
+        self._name = node.get_fully_qualified_name()
+        self._hardware_id = hardware_id
+        self._lock = threading.Lock()
+        self._totals: Counter[str] = Counter()
+        self._period_counts: Counter[str] = Counter()
+        self._period_errors = 0
+        self._last_error = ''
+        self._latencies_ns: list[int] = []
+        self._values: dict[str, str] = {}
+        self._period_start = time.monotonic()
+        self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', publisher_qos())
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def count(self, key: str, n: int = 1) -> None:
+        """Count an event (a message in, out, dropped...); rates are derived per period."""
+        with self._lock:
+            self._totals[key] += n
+            self._period_counts[key] += n
+
+    def error(self, key: str, text: str) -> None:
+        """Count an error under `key`, log it, and surface it in the next status."""
+        self._node.get_logger().error(text, throttle_duration_sec=1.0)
+        with self._lock:
+            self._totals[key] += 1
+            self._period_counts[key] += 1
+            self._period_errors += 1
+            self._last_error = text
+
+    def latency(self, capture_stamp_ns: int) -> None:
+        """Record the age of a frame (now minus its capture stamp) as it is published."""
+        age_ns = self._node.get_clock().now().nanoseconds - capture_stamp_ns
+        with self._lock:
+            self._latencies_ns.append(age_ns)
+
+    def set_value(self, key: str, value: object) -> None:
+        """A state value shown as is (a mode, a device name, a queue depth)."""
+        with self._lock:
+            self._values[key] = str(value)
+
+    def totals(self) -> dict[str, int]:
+        with self._lock:
+            return dict(self._totals)
+
+    def publish(self) -> None:
+        now = time.monotonic()
+        with self._lock:
+            elapsed = max(now - self._period_start, 1e-9)
+            status = DiagnosticStatus(name=self._name, hardware_id=self._hardware_id)
+            if self._period_errors:
+                status.level = DiagnosticStatus.WARN
+                status.message = f'{self._period_errors} error(s); last: {self._last_error}'
+            else:
+                status.level = DiagnosticStatus.OK
+                status.message = 'ok'
+            values = [KeyValue(key=f'{k} total', value=str(v)) for k, v in sorted(self._totals.items())]
+            values += [
+                KeyValue(key=f'{k} rate (1/s)', value=f'{self._period_counts[k] / elapsed:.2f}')
+                for k in sorted(self._totals)
+            ]
+            if self._latencies_ns:
+                ordered = sorted(self._latencies_ns)
+                values.append(KeyValue(key='latency median (ms)', value=f'{ordered[len(ordered) // 2] / 1e6:.1f}'))
+                values.append(KeyValue(key='latency max (ms)', value=f'{ordered[-1] / 1e6:.1f}'))
+            values += [KeyValue(key=k, value=v) for k, v in sorted(self._values.items())]
+            status.values = values
+            self._period_counts.clear()
+            self._period_errors = 0
+            self._latencies_ns.clear()
+            self._period_start = now
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self._node.get_clock().now().to_msg()
+        self._publisher.publish(array)

@@ -1,0 +1,109 @@
+"""Test helpers shared by every package's tests: isolated ROS domains and node processes.
+
+Tests start real nodes as real processes over Fast DDS on loopback. Each test gets
+its own ROS_DOMAIN_ID so concurrent tests (or a graph a developer left running)
+never see each other's topics.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+_DOMAIN_FIRST, _DOMAIN_COUNT = 120, 100
+
+
+def fresh_domain_id() -> int:
+    """A ROS domain id no other test of this run uses at the same time."""
+    fresh_domain_id.counter = getattr(fresh_domain_id, 'counter', os.getpid()) + 1
+    return _DOMAIN_FIRST + fresh_domain_id.counter % _DOMAIN_COUNT
+
+
+def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
+    return {
+        **os.environ,
+        'ROS_DOMAIN_ID': str(domain_id),
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'PYTHONUNBUFFERED': '1',
+        'RCUTILS_COLORIZED_OUTPUT': '0',
+        **extra,
+    }
+
+
+class Process:
+    """A child process whose combined output is collected line by line as it runs."""
+
+    def __init__(self, command: Sequence[str | Path], env: dict[str, str], cwd: Path | None = None) -> None:
+        self.command = [str(c) for c in command]
+        self.lines: list[str] = []
+        self._changed = threading.Condition()
+        self.popen = subprocess.Popen(
+            self.command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, cwd=cwd,
+            start_new_session=True)
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for raw in iter(self.popen.stdout.readline, b''):
+            with self._changed:
+                self.lines.append(raw.decode(errors='replace').rstrip('\n'))
+                self._changed.notify_all()
+        with self._changed:
+            self._changed.notify_all()
+
+    @property
+    def output(self) -> str:
+        return '\n'.join(self.lines)
+
+    def wait_for_line(self, matches: Callable[[str], bool] | str, timeout: float = 20.0, start: int = 0) -> str:
+        """Block until an output line (from index `start`) matches; fail with the output so far."""
+        test = (lambda line: matches in line) if isinstance(matches, str) else matches
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while True:
+                for line in self.lines[start:]:
+                    if test(line):
+                        return line
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or (self.popen.poll() is not None and not self._reader.is_alive()):
+                    raise AssertionError(f'no line matching {matches!r} from {self.command[0]}; output:\n{self.output}')
+                self._changed.wait(min(remaining, 0.2))
+
+    def signal(self, signum: int = signal.SIGINT) -> None:
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, signum)
+
+    def wait(self, timeout: float = 20.0) -> int:
+        try:
+            code = self.popen.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.kill()
+            raise AssertionError(f'{self.command[0]} did not exit within {timeout} s; output:\n{self.output}') from None
+        self._reader.join(timeout=5.0)
+        return code
+
+    def stop(self, timeout: float = 20.0) -> int:
+        """SIGINT (Ctrl-C), then wait for a clean exit."""
+        self.signal(signal.SIGINT)
+        return self.wait(timeout)
+
+    def kill(self) -> None:
+        if self.popen.poll() is None:
+            os.killpg(self.popen.pid, signal.SIGKILL)
+            self.popen.wait()
+
+
+def pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie is dead for our purposes.
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().split()[2] != 'Z'
+    except OSError:
+        return False

@@ -1,0 +1,15 @@
+# One weed found by the detector in the left rectified image.
+
+# Index into the detector's class list (its checkpoint's class names).
+uint16 class_id
+# Class name, e.g. "crabgrass".
+string label
+# Detection confidence, 0..1.
+float32 score
+
+# Axis-aligned box in left rectified image pixels: x to the right, y down, origin at
+# the top-left corner of the top-left pixel; x_max and y_max are exclusive edges.
+float32 x_min
+float32 y_min
+float32 x_max
+float32 y_max

@@ -1,0 +1,9 @@
+# The weed targets of one frame.
+# header.stamp: capture stamp of the left image they were measured in, unchanged;
+# header.frame_id: the left camera optical frame of position_camera.
+std_msgs/Header header
+
+# Frame of position_laser and velocity.
+string laser_frame_id
+
+WeedTarget[] targets
