@@ -21,3 +21,26 @@ def write_string_bag(path: Path, count: int, topic: str = '/in', *, start_ns: in
         for i, data in enumerate(payloads):
             bag.write(topic, data, start_ns + i * period_ns)
     return payloads
+
+
+def bag_tool() -> str:
+    from weed_bringup.graph.config import find_executable
+    return str(find_executable('weed_bringup', 'bag'))
+
+
+def messages_by_topic(path: Path) -> dict[str, list[bytes]]:
+    from weed_bringup.bag import BagReader
+    found: dict[str, list[bytes]] = {}
+    for message in BagReader(path).messages():
+        found.setdefault(message.topic, []).append(message.data)
+    return found
+
+
+def same_payload(published: bytes, received: bytes) -> bool:
+    """The bytes a subscriber got are the ones published, up to DDS's alignment padding.
+
+    Fast DDS pads a serialized payload with zeros to a multiple of 4 bytes; a message
+    already padded crosses unchanged.
+    """
+    padding = received[len(published):]
+    return received[:len(published)] == published and len(padding) < 4 and not any(padding)

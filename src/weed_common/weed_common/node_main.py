@@ -21,6 +21,19 @@ class StartupError(RuntimeError):
     """A node could not start; the message says why and what to do."""
 
 
+def split_ros_args(argv: Sequence[str]) -> tuple[list[str], list[str]]:
+    """Split a command line into the program's own arguments and the ROS ones.
+
+    Only what follows `--ros-args` is ROS's; a program's own FROM:=TO arguments (a
+    bag player's remaps) must not be read by rcl as deprecated global remaps.
+    """
+    argv = list(argv)
+    if '--ros-args' not in argv:
+        return argv[1:], argv[:1]
+    index = argv.index('--ros-args')
+    return argv[1:index], [argv[0], *argv[index:]]
+
+
 def run_node(
     make_node: Callable[[], Node],
     args: Sequence[str] | None = None,

@@ -6,4 +6,5 @@ std_msgs/Header header
 uint32 image_width
 uint32 image_height
 
+# The detections, in no particular order.
 WeedDetection[] detections

@@ -6,4 +6,5 @@ std_msgs/Header header
 # Frame of position_laser and velocity.
 string laser_frame_id
 
+# The targets of this frame; track_id identifies each across frames.
 WeedTarget[] targets

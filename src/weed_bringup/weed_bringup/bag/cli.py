@@ -7,13 +7,13 @@ import threading
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.utilities import remove_ros_args
 
 from weed_bringup.bag.errors import BagError
 from weed_bringup.bag.player import BagPlayer, PlayOptions
 from weed_bringup.bag.reader import BagReader
 from weed_bringup.bag.recorder import BagRecorder, RecordOptions
 from weed_bringup.bag.writer import COMPRESSIONS
+from weed_common.node_main import split_ros_args
 
 
 def _remap(pairs: list[str]) -> dict[str, str]:
@@ -93,13 +93,14 @@ def _spin_until_done(node, work) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv if argv is None else argv
-    args = build_parser().parse_args(remove_ros_args(argv)[1:])
+    own_args, ros_args = split_ros_args(argv)
+    args = build_parser().parse_args(own_args)
     node = None
     try:
         if args.command == 'info':
             print_info(BagReader(args.bag))
             return 0
-        rclpy.init(args=argv)
+        rclpy.init(args=ros_args)
         if args.command == 'record':
             node = BagRecorder(RecordOptions(
                 output=args.output, topics=args.topics, regex=args.regex, all_topics=args.all,

@@ -1,0 +1,99 @@
+"""bag record and bag play as real processes over Fast DDS, and their error lines."""
+from __future__ import annotations
+
+import pytest
+from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_bag
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as RosbagsWriter
+
+from weed_bringup.bag import BagReader
+from weed_common.testing import Process, fresh_domain_id, ros_env
+
+
+@pytest.fixture
+def env():
+    return ros_env(fresh_domain_id())
+
+
+def record_while_playing(env, output, record_args, play_args) -> tuple[Process, Process]:
+    recorder = Process([bag_tool(), 'record', '-o', output, '--no-progress', *record_args], env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', *play_args, '--wait-for-subscribers', '10', '--no-progress'], env)
+    assert player.wait(60) == 0, player.output
+    assert recorder.stop() == 0, recorder.output
+    return recorder, player
+
+
+def test_record_play_record_is_byte_identical(env, tmp_path, bundled_bag):
+    record_while_playing(env, tmp_path / 'first', ['--all'], [bundled_bag])
+    record_while_playing(env, tmp_path / 'second', ['--all'], [tmp_path / 'first'])
+    original = messages_by_topic(bundled_bag)
+    first = messages_by_topic(tmp_path / 'first')
+    second = messages_by_topic(tmp_path / 'second')
+    for topic, payloads in original.items():
+        assert second[topic] == first[topic], topic  # record -> play -> record changes no byte
+        assert len(first[topic]) == len(payloads), topic
+        for played, recorded in zip(payloads, first[topic]):
+            assert same_payload(played, recorded), topic
+    first_meta = BagReader(tmp_path / 'first').metadata
+    assert first_meta.version == 8
+    assert first_meta.topic('/stereo/left/image_rect').type == 'sensor_msgs/msg/Image'
+    # Recorded timing follows the bag's: ten frames 0.1 s apart.
+    assert 0.6e9 < first_meta.duration_ns < 2.5e9
+
+
+def test_play_options_filter_remap_offset_rate(env, tmp_path, bundled_bag):
+    _, player = record_while_playing(
+        env, tmp_path / 'out', ['/cam/left'],
+        [bundled_bag, '--topics', '/stereo/left/image_rect', '--remap', '/stereo/left/image_rect:=/cam/left',
+         '--start-offset', '0.45', '--rate', '2'])
+    recorded = messages_by_topic(tmp_path / 'out')
+    original = messages_by_topic(bundled_bag)['/stereo/left/image_rect']
+    assert list(recorded) == ['/cam/left']
+    assert len(recorded['/cam/left']) == 5
+    assert all(same_payload(a, b) for a, b in zip(original[5:], recorded['/cam/left']))
+    assert 'published 5 messages' in player.output
+
+
+def test_split_and_compression_options_while_recording(env, tmp_path, bundled_bag):
+    record_while_playing(env, tmp_path / 'split', ['--all', '--max-bag-size', '300000', '--compression', 'none'],
+                         [bundled_bag])
+    reader = BagReader(tmp_path / 'split')
+    assert len(reader.metadata.files) >= 3
+    recorded = messages_by_topic(tmp_path / 'split')['/stereo/right/image_rect']
+    played = messages_by_topic(bundled_bag)['/stereo/right/image_rect']
+    assert len(recorded) == len(played) and all(map(same_payload, played, recorded))
+
+
+def one_error_line(process: Process) -> str:
+    assert process.wait() == 1
+    lines = [line for line in process.lines if line.strip()]
+    assert len(lines) == 1, process.output
+    assert 'error:' in lines[0]
+    return lines[0]
+
+
+def test_play_errors_are_one_clear_line(env, tmp_path):
+    line = one_error_line(Process([bag_tool(), 'play', tmp_path / 'absent'], env))
+    assert 'no such bag' in line
+
+    write_string_bag(tmp_path / 'good', 200)
+    line = one_error_line(Process([bag_tool(), 'play', tmp_path / 'good', '--topics', '/nope'], env))
+    assert 'not in the bag: /nope' in line
+
+    truncated = next((tmp_path / 'good').glob('*.mcap'))
+    truncated.write_bytes(truncated.read_bytes()[:-200])
+    line = one_error_line(Process([bag_tool(), 'play', tmp_path / 'good'], env))
+    assert 'truncated' in line and truncated.name in line
+
+    with RosbagsWriter(tmp_path / 'alien', version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection('/thing', 'alien_msgs/msg/Thing', msgdef='int32 value\n',
+                                           rihs01='RIHS01_' + '0' * 64)
+        writer.write(connection, 1, b'\x00\x01\x00\x00\x05\x00\x00\x00')
+    line = one_error_line(Process([bag_tool(), 'play', tmp_path / 'alien'], env))
+    assert "unknown message type 'alien_msgs/msg/Thing'" in line
+
+
+def test_record_without_topics_is_refused(env, tmp_path):
+    line = one_error_line(Process([bag_tool(), 'record', '-o', tmp_path / 'x'], env))
+    assert 'nothing to record' in line

@@ -1,0 +1,121 @@
+"""The graph runner with real node processes: data through a chain, restarts, shutdown."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+from pathlib import Path
+
+import pytest
+import yaml
+from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_bag
+
+from weed_bringup.bag import BagReader
+from weed_bringup.graph.config import find_executable
+from weed_common.testing import Process, fresh_domain_id, pid_alive, ros_env
+
+STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
+
+
+def chain_graph(tmp_path: Path, output: Path, **relay_b_options) -> Path:
+    """relay_a: /in -> /mid, relay_b: /mid -> /out, and a recorder of /out."""
+    def relay(name, source, target, **extra):
+        return {'name': name, 'package': 'weed_bringup', 'executable': 'relay',
+                'parameters': [{'input_topic': source, 'output_topic': target, 'type': 'std_msgs/msg/String'}],
+                **extra}
+
+    graph = {
+        'shutdown_timeout': 10.0,
+        'nodes': [
+            relay('relay_a', '/in', '/mid', shutdown_order=0),
+            relay('relay_b', '/mid', '/out', shutdown_order=10, **relay_b_options),
+            {'name': 'recorder', 'package': 'weed_bringup', 'executable': 'bag',
+             'arguments': ['record', '/out', '-o', str(output), '--no-progress'], 'shutdown_order': 100},
+        ],
+    }
+    path = tmp_path / 'chain.graph.yaml'
+    path.write_text(yaml.safe_dump(graph))
+    return path
+
+
+def start_graph(graph: Path, env) -> Process:
+    return Process([find_executable('weed_bringup', 'graph'), graph], env)
+
+
+def started_pids(runner: Process) -> dict[str, list[int]]:
+    pids: dict[str, list[int]] = {}
+    for line in runner.lines:
+        match = STARTED.search(line)
+        if match and line.startswith('[graph'):
+            pids.setdefault(match.group(1), []).append(int(match.group(2)))
+    return pids
+
+
+def play(bag: Path, env) -> None:
+    player = Process([bag_tool(), 'play', bag, '--wait-for-subscribers', '10', '--delay', '1.0',
+                      '--rate', '4', '--no-progress'], env)
+    assert player.wait(60) == 0, player.output
+
+
+@pytest.fixture
+def env():
+    return ros_env(fresh_domain_id())
+
+
+def test_bag_through_two_nodes_then_ctrl_c_stops_all_in_order(env, tmp_path):
+    payloads = write_string_bag(tmp_path / 'input', 200)
+    runner = start_graph(chain_graph(tmp_path, tmp_path / 'output'), env)
+    runner.wait_for_line('subscribed to /out')
+    play(tmp_path / 'input', env)
+    pids = started_pids(runner)
+    assert runner.stop(30) == 0, runner.output
+
+    for name, [pid] in pids.items():
+        assert not pid_alive(pid), f'{name} (pid {pid}) outlived the runner'
+    stopping = [line.split('stopping ')[1] for line in runner.lines if '] stopping ' in line]
+    assert stopping == ['relay_a (shutdown_order 0)', 'relay_b (shutdown_order 10)', 'recorder (shutdown_order 100)']
+    # The recording is complete and indexed: every message, in order, unchanged.
+    recorded = messages_by_topic(tmp_path / 'output')['/out']
+    assert len(recorded) == 200
+    assert all(map(same_payload, payloads, recorded))
+    assert BagReader(tmp_path / 'output').metadata.message_count == 200
+
+
+def test_a_killed_node_is_restarted_and_the_graph_works_again(env, tmp_path):
+    write_string_bag(tmp_path / 'input', 50)
+    runner = start_graph(chain_graph(tmp_path, tmp_path / 'output', restart_delay=0.2), env)
+    runner.wait_for_line('subscribed to /out')
+    [old_pid] = started_pids(runner)['relay_b']
+    mark = len(runner.lines)
+    os.kill(old_pid, signal.SIGKILL)
+    runner.wait_for_line('relay_b killed by SIGKILL; restart 1/5 in 0.2 s', start=mark)
+    runner.wait_for_line(lambda line: 'started relay_b' in line, start=mark)
+    runner.wait_for_line("relaying /mid -> /out", start=mark)
+    new_pid = started_pids(runner)['relay_b'][-1]
+    assert new_pid != old_pid and pid_alive(new_pid)
+    play(tmp_path / 'input', env)
+    assert runner.stop(30) == 0, runner.output
+    assert len(messages_by_topic(tmp_path / 'output')['/out']) == 50
+    assert not pid_alive(new_pid)
+
+
+def test_a_node_that_keeps_failing_stops_the_graph_with_an_error(env, tmp_path):
+    graph = tmp_path / 'failing.graph.yaml'
+    graph.write_text(yaml.safe_dump({'nodes': [
+        {'name': 'broken', 'package': 'weed_bringup', 'executable': 'relay',
+         'parameters': [{'type': 'no_such_msgs/msg/Nothing'}], 'max_restarts': 2, 'restart_delay': 0.1},
+    ]}))
+    runner = start_graph(graph, env)
+    assert runner.wait(60) == 1
+    # The node says why it cannot start; the runner retries, then gives up.
+    assert "unknown message type 'no_such_msgs/msg/Nothing'" in runner.output
+    assert 'restart 2/2' in runner.output
+    assert 'broken exited with status 2; gave up after 2 restarts' in runner.output
+
+
+def test_invalid_graph_file_is_one_error_and_status_2(env, tmp_path):
+    graph = tmp_path / 'typo.graph.yaml'
+    graph.write_text(yaml.safe_dump({'nodes': [{'name': 'a', 'package': 'weed_bringup', 'executable': 'relai'}]}))
+    runner = start_graph(graph, env)
+    assert runner.wait() == 2
+    assert len(runner.lines) == 1 and "has no executable 'relai'" in runner.lines[0]
