@@ -1,10 +1,17 @@
 """bag record and bag play as real processes over Fast DDS, and their error lines."""
 from __future__ import annotations
 
+import time
+
 import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message
+from rosgraph_msgs.msg import Clock
 from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_bag
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
+from std_srvs.srv import Trigger
 
 from weed_bringup.bag import BagReader
 from weed_common.testing import Process, fresh_domain_id, ros_env
@@ -97,3 +104,69 @@ def test_play_errors_are_one_clear_line(env, tmp_path):
 def test_record_without_topics_is_refused(env, tmp_path):
     line = one_error_line(Process([bag_tool(), 'record', '-o', tmp_path / 'x'], env))
     assert 'nothing to record' in line
+
+
+def test_start_paused_waits_for_the_resume_service(env, tmp_path, bundled_bag, monkeypatch):
+    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '-o', tmp_path / 'out', '--no-progress'], env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', bundled_bag, '--start-paused', '--topics', '/stereo/left/camera_info',
+                      '--no-progress'], env)
+    monkeypatch.setenv('ROS_DOMAIN_ID', env['ROS_DOMAIN_ID'])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('resume_client', context=context)
+        client = node.create_client(Trigger, '/bag_player/resume')
+        assert client.wait_for_service(timeout_sec=20)
+        recorder.wait_for_line('/stereo/left/camera_info: publisher connected')
+        assert player.popen.poll() is None  # paused: still waiting, nothing played
+        future = client.call_async(Trigger.Request())
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        executor.spin_until_future_complete(future, timeout_sec=10)
+        assert future.result().success
+        assert player.wait(30) == 0, player.output
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert recorder.stop() == 0
+    assert len(messages_by_topic(tmp_path / 'out')['/stereo/left/camera_info']) == 10
+
+
+def test_ctrl_c_mid_recording_leaves_a_complete_bag(env, tmp_path):
+    write_string_bag(tmp_path / 'long', 400, period_ns=20_000_000)  # 8 s of messages
+    recorder = Process([bag_tool(), 'record', '/in', '-o', tmp_path / 'cut', '--no-progress'], env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', tmp_path / 'long', '--wait-for-subscribers', '10', '--no-progress'], env)
+    recorder.wait_for_line('subscribed to /in')
+    time.sleep(2.0)
+    assert recorder.stop() == 0
+    player.stop()
+    closing = recorder.wait_for_line('closed ')
+    received = int(closing.split(': ')[1].split(' messages')[0])
+    recorded = messages_by_topic(tmp_path / 'cut')['/in']
+    assert 20 < received < 400
+    assert len(recorded) == received  # every message the recorder took is in the bag
+    assert BagReader(tmp_path / 'cut').metadata.message_count == received
+
+
+def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
+    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '/clock', '-o', tmp_path / 'out',
+                        '--no-progress'], env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
+                      '--loop', '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
+    recorder.wait_for_line('subscribed to /clock')
+    time.sleep(2.0)
+    assert player.stop() == 0
+    assert recorder.stop() == 0
+    recorded = messages_by_topic(tmp_path / 'out')
+    infos = recorded['/stereo/left/camera_info']
+    first_three = messages_by_topic(bundled_bag)['/stereo/left/camera_info'][:3]
+    # Each pass plays the first 0.25 s (frames at 0, 0.1, 0.2 s), then starts again.
+    assert len(infos) >= 6
+    assert all(same_payload(first_three[i % 3], data) for i, data in enumerate(infos))
+    clock_ns = [deserialize_message(d, Clock).clock for d in recorded['/clock']]
+    start = BagReader(bundled_bag).metadata.starting_time_ns
+    assert len(clock_ns) > 20
+    assert all(start <= c.sec * 10**9 + c.nanosec <= start + 250_000_000 for c in clock_ns)

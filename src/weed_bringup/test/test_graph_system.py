@@ -51,9 +51,14 @@ def started_pids(runner: Process) -> dict[str, list[int]]:
     return pids
 
 
+def wait_until_connected(runner: Process, start: int = 0) -> None:
+    """relay_b hears relay_a and the recorder hears relay_b: the chain behind /in is whole."""
+    runner.wait_for_line(lambda line: line.startswith('[relay_b') and '/mid: publisher connected' in line, start=start)
+    runner.wait_for_line(lambda line: line.startswith('[recorder') and '/out: publisher connected' in line, start=start)
+
+
 def play(bag: Path, env) -> None:
-    player = Process([bag_tool(), 'play', bag, '--wait-for-subscribers', '10', '--delay', '1.0',
-                      '--rate', '4', '--no-progress'], env)
+    player = Process([bag_tool(), 'play', bag, '--wait-for-subscribers', '10', '--rate', '4', '--no-progress'], env)
     assert player.wait(60) == 0, player.output
 
 
@@ -65,7 +70,7 @@ def env():
 def test_bag_through_two_nodes_then_ctrl_c_stops_all_in_order(env, tmp_path):
     payloads = write_string_bag(tmp_path / 'input', 200)
     runner = start_graph(chain_graph(tmp_path, tmp_path / 'output'), env)
-    runner.wait_for_line('subscribed to /out')
+    wait_until_connected(runner)
     play(tmp_path / 'input', env)
     pids = started_pids(runner)
     assert runner.stop(30) == 0, runner.output
@@ -84,13 +89,13 @@ def test_bag_through_two_nodes_then_ctrl_c_stops_all_in_order(env, tmp_path):
 def test_a_killed_node_is_restarted_and_the_graph_works_again(env, tmp_path):
     write_string_bag(tmp_path / 'input', 50)
     runner = start_graph(chain_graph(tmp_path, tmp_path / 'output', restart_delay=0.2), env)
-    runner.wait_for_line('subscribed to /out')
+    wait_until_connected(runner)
     [old_pid] = started_pids(runner)['relay_b']
     mark = len(runner.lines)
     os.kill(old_pid, signal.SIGKILL)
     runner.wait_for_line('relay_b killed by SIGKILL; restart 1/5 in 0.2 s', start=mark)
     runner.wait_for_line(lambda line: 'started relay_b' in line, start=mark)
-    runner.wait_for_line("relaying /mid -> /out", start=mark)
+    wait_until_connected(runner, start=mark)
     new_pid = started_pids(runner)['relay_b'][-1]
     assert new_pid != old_pid and pid_alive(new_pid)
     play(tmp_path / 'input', env)

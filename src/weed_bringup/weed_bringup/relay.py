@@ -15,7 +15,7 @@ from weed_bringup.bag.types import message_class
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters
-from weed_common.qos import overridable, publisher_qos
+from weed_common.qos import overridable, publisher_events, publisher_qos, subscription_events
 
 def _known_type(type_name: str) -> str | None:
     if not type_name:
@@ -61,8 +61,11 @@ class Relay(Node):
     def _connect(self, type_name: str, input_qos) -> None:
         msg_type = message_class(type_name)
         self._publisher = self.create_publisher(
-            msg_type, self._output, publisher_qos(depth=100), qos_overriding_options=overridable())
-        self._subscription = self.create_subscription(msg_type, self._input, self._relay, input_qos, raw=True)
+            msg_type, self._output, publisher_qos(depth=100), qos_overriding_options=overridable(),
+            event_callbacks=publisher_events(self, self._output))
+        self._subscription = self.create_subscription(
+            msg_type, self._input, self._relay, input_qos, raw=True,
+            event_callbacks=subscription_events(self, self._input))
         self._diagnostics.set_value('type', type_name)
         self.get_logger().info(f'relaying {self._input} -> {self._output} [{type_name}]')
 

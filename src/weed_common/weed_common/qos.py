@@ -13,6 +13,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
     qos_profile_sensor_data,
 )
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 
@@ -38,3 +39,26 @@ def sensor_qos(depth: int = 1) -> QoSProfile:
 def overridable() -> QoSOverridingOptions:
     """Let users override history, depth and reliability per topic from parameters."""
     return QoSOverridingOptions.with_default_policies()
+
+
+def log_matches(node, topic: str, peer: str):
+    """Event callbacks that log each peer connecting to or leaving a topic endpoint.
+
+    A graph is ready when its endpoints have matched; these lines are how a user (or
+    a test) sees that, rather than guessing with sleeps.
+    """
+    def on_matched(status) -> None:
+        if status.current_count_change > 0:
+            node.get_logger().info(f'{topic}: {peer} connected ({status.current_count} now)')
+        elif status.current_count_change < 0:
+            node.get_logger().info(f'{topic}: {peer} left ({status.current_count} now)')
+
+    return on_matched
+
+
+def subscription_events(node, topic: str) -> SubscriptionEventCallbacks:
+    return SubscriptionEventCallbacks(matched=log_matches(node, topic, 'publisher'))
+
+
+def publisher_events(node, topic: str) -> PublisherEventCallbacks:
+    return PublisherEventCallbacks(matched=log_matches(node, topic, 'subscriber'))

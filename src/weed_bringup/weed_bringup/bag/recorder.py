@@ -12,6 +12,7 @@ from weed_bringup.bag.errors import BagError
 from weed_bringup.bag.qos import profile_to_dict, subscription_for
 from weed_bringup.bag.types import message_class
 from weed_bringup.bag.writer import BagWriter
+from weed_common.qos import subscription_events
 
 # Graph plumbing every node has; recorded only when named explicitly.
 HIDDEN_BY_DEFAULT = ('/rosout', '/parameter_events')
@@ -83,7 +84,8 @@ class BagRecorder(Node):
                 continue
             self._writer.add_topic(topic, type_name, [profile_to_dict(p) for p in offered])
             self._recorded[topic] = self.create_subscription(
-                msg_type, topic, self._make_callback(topic), subscription_for(offered), raw=True)
+                msg_type, topic, self._make_callback(topic), subscription_for(offered), raw=True,
+                event_callbacks=subscription_events(self, topic))
             self.get_logger().info(f'subscribed to {topic} [{type_name}]')
 
     def _make_callback(self, topic: str):
