@@ -14,12 +14,7 @@ from rosbags.rosbag2 import Writer as RosbagsWriter
 from std_srvs.srv import Trigger
 
 from weed_bringup.bag import BagReader
-from weed_common.testing import Process, fresh_domain_id, ros_env
-
-
-@pytest.fixture
-def env():
-    return ros_env(fresh_domain_id())
+from weed_common.testing import Process
 
 
 def record_while_playing(env, output, record_args, play_args) -> tuple[Process, Process]:
@@ -106,12 +101,11 @@ def test_record_without_topics_is_refused(env, tmp_path):
     assert 'nothing to record' in line
 
 
-def test_start_paused_waits_for_the_resume_service(env, tmp_path, bundled_bag, monkeypatch):
+def test_start_paused_waits_for_the_resume_service(env, tmp_path, bundled_bag):
     recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('recording to')
     player = Process([bag_tool(), 'play', bundled_bag, '--start-paused', '--topics', '/stereo/left/camera_info',
                       '--no-progress'], env)
-    monkeypatch.setenv('ROS_DOMAIN_ID', env['ROS_DOMAIN_ID'])
     context = rclpy.Context()
     rclpy.init(context=context)
     try:

@@ -12,7 +12,7 @@ from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_
 
 from weed_bringup.bag import BagReader
 from weed_bringup.graph.config import find_executable
-from weed_common.testing import Process, fresh_domain_id, pid_alive, ros_env
+from weed_common.testing import Process, pid_alive
 
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
@@ -60,11 +60,6 @@ def wait_until_connected(runner: Process, start: int = 0) -> None:
 def play(bag: Path, env) -> None:
     player = Process([bag_tool(), 'play', bag, '--wait-for-subscribers', '10', '--rate', '4', '--no-progress'], env)
     assert player.wait(60) == 0, player.output
-
-
-@pytest.fixture
-def env():
-    return ros_env(fresh_domain_id())
 
 
 def test_bag_through_two_nodes_then_ctrl_c_stops_all_in_order(env, tmp_path):

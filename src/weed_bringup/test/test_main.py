@@ -4,11 +4,11 @@ from __future__ import annotations
 from bag_helpers import messages_by_topic, same_payload
 
 from weed_bringup.graph.config import find_executable
-from weed_common.testing import Process, fresh_domain_id, ros_env
+from weed_common.testing import Process
 
 
-def test_main_replays_the_bundled_bag_through_the_graph(tmp_path, bundled_bag):
-    main = Process([find_executable('weed_bringup', 'main'), '--output', tmp_path], ros_env(fresh_domain_id()))
+def test_main_replays_the_bundled_bag_through_the_graph(env, tmp_path, bundled_bag):
+    main = Process([find_executable('weed_bringup', 'main'), '--output', tmp_path], env)
     assert main.wait(120) == 0, main.output
     summary = (tmp_path / 'summary.md').read_text()
     played = messages_by_topic(bundled_bag)

@@ -3,7 +3,6 @@ import rclpy
 from rclpy.parameter import Parameter as RclpyParameter
 
 from weed_common.parameters import Parameter, ParameterError, declare_parameters
-from weed_common.testing import fresh_domain_id
 
 SPECS = [
     Parameter('rate', 10.0, 'Frames per second.', minimum=0.5, maximum=60.0),
@@ -13,8 +12,7 @@ SPECS = [
 
 
 @pytest.fixture
-def context(monkeypatch):
-    monkeypatch.setenv('ROS_DOMAIN_ID', str(fresh_domain_id()))
+def context(ros_domain_id):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     yield ctx

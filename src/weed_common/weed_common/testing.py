@@ -6,21 +6,44 @@ never see each other's topics.
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import os
+import random
 import signal
 import subprocess
+import tempfile
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 _DOMAIN_FIRST, _DOMAIN_COUNT = 120, 100
 
 
-def fresh_domain_id() -> int:
-    """A ROS domain id no other test of this run uses at the same time."""
-    fresh_domain_id.counter = getattr(fresh_domain_id, 'counter', os.getpid()) + 1
-    return _DOMAIN_FIRST + fresh_domain_id.counter % _DOMAIN_COUNT
+@contextlib.contextmanager
+def reserved_domain_id() -> Iterator[int]:
+    """A ROS domain id that no other test, in this or any concurrent test run, holds.
+
+    Reservations are advisory file locks, so they vanish with the process holding them.
+    """
+    lock_dir = Path(tempfile.gettempdir()) / 'weedbot-ros-domains'
+    lock_dir.mkdir(exist_ok=True)
+    candidates = list(range(_DOMAIN_FIRST, _DOMAIN_FIRST + _DOMAIN_COUNT))
+    random.shuffle(candidates)
+    for domain_id in candidates:
+        lock = (lock_dir / f'{domain_id}.lock').open('w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            lock.close()
+            continue
+        try:
+            yield domain_id
+        finally:
+            lock.close()
+        return
+    raise RuntimeError(f'all {_DOMAIN_COUNT} test ROS domain ids are in use')
 
 
 def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
