@@ -29,6 +29,18 @@ stamp_of() {  # hash of the given files' contents, order-independent of the cwd
   sha256sum "$@" | sha256sum | cut -c1-32
 }
 
+# --- 0. system libraries: headless OpenGL for the simulator's renderer -----------
+egl_packages=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2)
+if ! { ldconfig -p | grep -q 'libEGL_mesa.so.0'; } 2>/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then
+    log "installing Mesa's EGL/OpenGL libraries (${egl_packages[*]})"
+    apt-get install -y -q --no-install-recommends "${egl_packages[@]}" >&2 \
+      || { apt-get update -q >&2 && apt-get install -y -q --no-install-recommends "${egl_packages[@]}" >&2; }
+  else
+    log "warning: Mesa's EGL library is missing; the simulator cannot render until you install: ${egl_packages[*]}"
+  fi
+fi
+
 # --- 1. virtual environment with pinned packages -------------------------------
 env_stamp="$(stamp_of requirements.lock tools/bootstrap.sh)"
 if [ "$(cat "$venv/.weedbot-env-stamp" 2>/dev/null)" != "$env_stamp" ]; then

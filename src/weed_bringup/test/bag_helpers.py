@@ -8,7 +8,8 @@ from std_msgs.msg import String
 
 from weed_bringup.bag.writer import BagWriter
 
-BUNDLED_BAG = Path(__file__).resolve().parents[3] / 'bags' / 'cones_stereo'
+BUNDLED_BAGS = Path(__file__).resolve().parents[3] / 'bags'
+BUNDLED_BAG = BUNDLED_BAGS / 'cones_stereo'
 RELIABLE = [{'history': 1, 'depth': 10, 'reliability': 1, 'durability': 2, 'liveliness': 1}]
 
 

@@ -105,7 +105,7 @@ def test_start_paused_waits_for_the_resume_service(env, tmp_path, bundled_bag):
     recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('recording to')
     player = Process([bag_tool(), 'play', bundled_bag, '--start-paused', '--topics', '/stereo/left/camera_info',
-                      '--no-progress'], env)
+                      '--wait-for-subscribers', '10', '--no-progress'], env)
     context = rclpy.Context()
     rclpy.init(context=context)
     try:

@@ -1,13 +1,14 @@
 """The README's main command on the bundled bag."""
 from __future__ import annotations
 
-from bag_helpers import messages_by_topic, same_payload
+from bag_helpers import BUNDLED_BAGS, messages_by_topic, same_payload
 
 from weed_bringup.graph.config import find_executable
 from weed_common.testing import Process
 
 
-def test_main_replays_the_bundled_bag_through_the_graph(env, tmp_path, bundled_bag):
+def test_main_replays_the_bundled_bag_through_the_graph(env, tmp_path):
+    bundled_bag = BUNDLED_BAGS / 'sim_static_300mm'
     main = Process([find_executable('weed_bringup', 'main'), '--output', tmp_path], env)
     assert main.wait(120) == 0, main.output
     summary = (tmp_path / 'summary.md').read_text()

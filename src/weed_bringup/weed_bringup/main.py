@@ -19,7 +19,7 @@ from weed_bringup.bag.reader import BagReader
 from weed_bringup.graph.config import GraphConfigError, load_graph
 from weed_bringup.graph.supervisor import GraphRunner
 
-DEFAULT_BAG = 'bags/cones_stereo'
+DEFAULT_BAG = 'bags/sim_static_300mm'
 
 
 def workspace_root() -> Path:

@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('--start-paused', action='store_true', help='wait for ~/resume (std_srvs/Trigger) first')
     play.add_argument('--clock', type=float, default=0.0, metavar='HZ', help='publish /clock at this rate')
     play.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SECONDS',
-                      help='wait up to this long until every topic has a subscriber')
+                      help='wait up to this long until every topic has a subscriber (and no more join for 0.5 s)')
     play.add_argument('--delay', type=float, default=0.0, help='sleep this many seconds before playing')
     play.add_argument('--no-progress', action='store_true', help='no progress display')
 

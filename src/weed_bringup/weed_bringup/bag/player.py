@@ -16,6 +16,9 @@ from weed_bringup.bag.reader import BagReader
 from weed_bringup.bag.types import message_class
 
 
+SUBSCRIBERS_SETTLE_S = 0.5
+
+
 @dataclass
 class PlayOptions:
     bag: str
@@ -88,9 +91,18 @@ class BagPlayer(Node):
         return self.context.ok()
 
     def _wait_for_subscribers(self) -> None:
+        """Wait until every topic has a subscriber and the counts have settled.
+
+        A graph often has several consumers per topic (a monitor and a recorder); the
+        first to connect must not start the replay while the others are still matching.
+        """
         deadline = time.monotonic() + self._options.wait_for_subscribers_s
+        counts, stable_since = None, time.monotonic()
         while self._running() and time.monotonic() < deadline:
-            if all(p.get_subscription_count() > 0 for p in self._topic_publishers.values()):
+            now_counts = [p.get_subscription_count() for p in self._topic_publishers.values()]
+            if now_counts != counts:
+                counts, stable_since = now_counts, time.monotonic()
+            if min(counts) > 0 and time.monotonic() - stable_since >= SUBSCRIBERS_SETTLE_S:
                 return
             time.sleep(0.02)
         lonely = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]

@@ -1,0 +1,154 @@
+"""`sim`: render bags, datasets, a contact sheet, and the renderer benchmark.
+
+    sim bags [--out bags] [--large]     the bundled test bags (or the full-size set)
+    sim yolo --scenes N --out DIR       a YOLO detection dataset (split by scene)
+    sim stereo --scenes N --out DIR     a stereo training set (left, right, disparity)
+    sim contact-sheet --out FILE.png    one plant per class under each lighting
+    sim bench [--frames N]              stereo frames per second at 1280x800
+"""
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from weed_sim import export
+from weed_sim.camera import StereoCamera
+from weed_sim.imaging import Sensor
+from weed_sim.plants import CLASS_NAMES
+from weed_sim.render import StereoRenderer
+from weed_sim.scene import LIGHTING_NAMES, SCENE_KINDS, generate_scene
+from weed_sim.sequences import (SequenceSpec, board_sequence, conveyor_sequence, render_sequence,
+                                static_sequence)
+
+DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
+
+
+def bundled_bags(scale: float) -> dict[str, SequenceSpec]:
+    """The small bags committed in bags/: reduced resolution, few frames."""
+    camera = StereoCamera().scaled(scale)
+    return {
+        'sim_static_300mm': static_sequence(300, camera, 0.30, frames=3, kind='mixed', lighting='overcast'),
+        'sim_conveyor': conveyor_sequence(301, camera, speed=0.05, frames=6, switch_frame=3),
+    }
+
+
+def full_bags() -> dict[str, SequenceSpec]:
+    """Table 9, 11 and 12 sequences at 1280x800: regenerate with `sim bags --large`."""
+    camera = StereoCamera()
+    specs = {f'sim_static_{mm}mm': static_sequence(400 + mm, camera, mm / 1000, frames=10) for mm in (300, 500, 800)}
+    specs['sim_board_300mm'] = board_sequence(500, camera, 0.30, frames=10)
+    specs['sim_conveyor_50mm_s'] = conveyor_sequence(501, camera, speed=0.05, frames=30, switch_frame=15)
+    return specs
+
+
+def command_bags(args: argparse.Namespace) -> None:
+    specs = full_bags() if args.large else bundled_bags(args.scale)
+    for name, spec in specs.items():
+        if (args.out / name / 'metadata.yaml').is_file():  # regenerating: replace the old bag
+            shutil.rmtree(args.out / name)
+        frames = tqdm(render_sequence(spec), total=spec.frames, desc=name, unit='frame')
+        count = export.write_bag(args.out / name, frames, spec.camera, description=f'{DATASET_DESCRIPTION}: {name}')
+        print(f'wrote {args.out / name} ({count} frames, {spec.camera.width}x{spec.camera.height_px})')
+
+
+def dataset_scene(index: int, camera: StereoCamera) -> SequenceSpec:
+    """Scene `index` of a dataset: heights, tilts, kinds and lightings cycle through their ranges."""
+    rng = np.random.default_rng(10_000 + index)
+    at = camera.at(float(rng.uniform(0.25, 1.0)), float(rng.uniform(0.0, 0.25)))
+    return static_sequence(10_000 + index, at, at.height, frames=1, kind=SCENE_KINDS[index % len(SCENE_KINDS)],
+                           lighting=LIGHTING_NAMES[(index // len(SCENE_KINDS)) % len(LIGHTING_NAMES)])
+
+
+def command_dataset(args: argparse.Namespace) -> None:
+    camera = StereoCamera().scaled(args.scale)
+    renderer = StereoRenderer(camera)
+    for index in tqdm(range(args.scenes), desc=f'{args.command} set', unit='scene'):
+        spec = dataset_scene(index, camera)
+        for frame in render_sequence(spec, renderer=renderer):
+            if args.command == 'yolo':
+                export.write_yolo_frame(args.out, index, frame)
+            else:
+                export.write_stereo_frame(args.out, index, frame)
+    if args.command == 'yolo':
+        export.write_yolo_yaml(args.out, DATASET_DESCRIPTION)
+    print(f'wrote {args.scenes} scenes to {args.out}')
+
+
+def command_contact_sheet(args: argparse.Namespace) -> None:
+    camera = StereoCamera().scaled(0.5).at(0.3)
+    renderer = StereoRenderer(camera)
+    tile = 200
+    sheet = np.full((tile * len(CLASS_NAMES) + 30, 110 + tile * len(LIGHTING_NAMES), 3), 255, np.uint8)
+    for column, lighting in enumerate(LIGHTING_NAMES):
+        cv2.putText(sheet, lighting, (110 + column * tile + 10, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 1)
+    for row, name in enumerate(tqdm(CLASS_NAMES, desc='contact sheet', unit='class')):
+        cv2.putText(sheet, name.replace('_', ' ')[:14], (4, 30 + row * tile + tile // 2), cv2.FONT_HERSHEY_SIMPLEX,
+                    0.42, (0, 0, 0), 1)
+        for column, lighting in enumerate(LIGHTING_NAMES):
+            scene = generate_scene(20_000 + row * 7 + column, camera, kind='single', lighting=lighting,
+                                   classes=(row,))
+            spec = SequenceSpec(scene, camera, 1, seed=row)
+            frame = next(render_sequence(spec, renderer=renderer))
+            weed = next((p for p in frame.truth.plants if p.is_weed), None)
+            image = frame.left[..., ::-1]
+            if weed is not None:  # crop a square around the weed
+                x0, y0, x1, y1 = weed.box
+                side = max(x1 - x0, y1 - y0, 80) + 20
+                cx, cy = (x0 + x1) // 2, (y0 + y1) // 2
+                left, top = np.clip(cx - side // 2, 0, camera.width - side), np.clip(cy - side // 2, 0, camera.height_px - side)
+                image = image[max(top, 0):top + side, max(left, 0):left + side]
+            sheet[30 + row * tile:30 + (row + 1) * tile, 110 + column * tile:110 + (column + 1) * tile] = \
+                cv2.resize(np.ascontiguousarray(image), (tile, tile), interpolation=cv2.INTER_AREA)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(args.out), sheet)
+    print(f'wrote {args.out}')
+
+
+def command_bench(args: argparse.Namespace) -> None:
+    camera = StereoCamera()
+    renderer = StereoRenderer(camera)
+    specs = [dataset_scene(i, camera) for i in range(args.frames)]
+    next(render_sequence(specs[0], renderer=renderer))  # warm-up: shader compilation
+    started = time.perf_counter()
+    triangles = 0
+    for spec in specs:
+        next(render_sequence(spec, renderer=renderer, sensor=Sensor()))
+        triangles += spec.scene.triangle_count
+    elapsed = time.perf_counter() - started
+    print(f'{args.frames} stereo frames at {camera.width}x{camera.height_px} (render both views, shadows where sunny, '
+          f'sensor model, ground truth; scene generation excluded): {args.frames / elapsed:.2f} frames/s, '
+          f'{elapsed / args.frames * 1000:.0f} ms per frame, {triangles / args.frames / 1000:.0f}k triangles per scene')
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='sim', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest='command', required=True)
+    bags = commands.add_parser('bags', help='render the bundled bags (or --large: the full-size set)')
+    bags.add_argument('--out', type=Path, default=Path('bags'))
+    bags.add_argument('--large', action='store_true', help='1280x800, 10-30 frames per sequence (hundreds of MB)')
+    bags.add_argument('--scale', type=float, default=0.25, help='resolution factor of the bundled bags')
+    for name in ('yolo', 'stereo'):
+        dataset = commands.add_parser(name, help=f'render a {name} dataset')
+        dataset.add_argument('--scenes', type=int, required=True)
+        dataset.add_argument('--out', type=Path, required=True)
+        dataset.add_argument('--scale', type=float, default=0.5, help='resolution factor (1 = 1280x800)')
+    sheet = commands.add_parser('contact-sheet', help='one plant per class under each lighting condition')
+    sheet.add_argument('--out', type=Path, default=Path('output/contact_sheet.png'))
+    bench = commands.add_parser('bench', help='measure stereo frames per second at 1280x800')
+    bench.add_argument('--frames', type=int, default=10)
+    args = parser.parse_args(argv)
+    handlers = {'bags': command_bags, 'yolo': command_dataset, 'stereo': command_dataset,
+                'contact-sheet': command_contact_sheet, 'bench': command_bench}
+    handlers[args.command](args)
+    return 0
+
+
+def entry_point() -> None:
+    sys.exit(main())

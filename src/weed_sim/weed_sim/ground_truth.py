@@ -1,0 +1,61 @@
+"""Per-frame ground truth from a render: depth, disparity, masks, boxes, 3D reference points."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from weed_sim.camera import StereoCamera
+from weed_sim.render import StereoRender
+from weed_sim.scene import Scene
+
+MIN_VISIBLE_PIXELS = 12  # fewer visible pixels than this is not a detectable plant
+
+
+@dataclass(frozen=True)
+class PlantTruth:
+    instance: int
+    class_id: int
+    label: str
+    box: tuple[int, int, int, int]   # x_min, y_min, x_max, y_max in pixels; max edges exclusive
+    visible_pixels: int
+    reference_camera: np.ndarray     # base centre, left optical frame, metres
+    reference_pixel: np.ndarray      # its projection into the left image
+
+    @property
+    def is_weed(self) -> bool:
+        return self.class_id >= 0
+
+
+@dataclass
+class FrameTruth:
+    depth: np.ndarray      # (H, W) float32 metres along the optical axis, 0 = none
+    disparity: np.ndarray  # (H, W) float32 pixels, x_right = x_left - d, 0 = none
+    instance: np.ndarray   # (H, W) int32: plant/distractor instance, -1 ground
+    plants: list[PlantTruth]
+    markers_camera: np.ndarray  # (N, 3) board targets in the left optical frame
+
+    def mask(self, instance: int) -> np.ndarray:
+        return self.instance == instance
+
+
+def frame_truth(scene: Scene, camera: StereoCamera, render: StereoRender, *, offset=(0.0, 0.0, 0.0),
+                hidden=()) -> FrameTruth:
+    depth = render.left.depth
+    valid = depth > 0
+    disparity = np.where(valid, camera.fx * camera.baseline / np.where(valid, depth, 1.0), 0.0).astype(np.float32)
+    instance = render.left.instance
+    plants = []
+    present = np.bincount(instance.ravel() + 1)
+    offset = np.asarray(offset, float)
+    for plant in scene.plants:
+        if plant.instance in hidden or plant.instance + 1 >= len(present) or present[plant.instance + 1] < MIN_VISIBLE_PIXELS:
+            continue
+        rows, cols = np.nonzero(instance == plant.instance)
+        reference = camera.to_left_optical((plant.reference_world + offset)[None])[0]
+        plants.append(PlantTruth(
+            instance=plant.instance, class_id=plant.class_id, label=plant.label,
+            box=(int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1),
+            visible_pixels=len(rows), reference_camera=reference, reference_pixel=camera.project(reference)))
+    markers = camera.to_left_optical(scene.markers + offset) if len(scene.markers) else np.zeros((0, 3))
+    return FrameTruth(depth, disparity, instance, plants, markers)

@@ -1,0 +1,87 @@
+"""The laser spot: where a commanded beam meets the scene, drawn into the views.
+
+The laser frame follows the camera's optical convention: the beam leaves along +z at
+pan = tilt = 0; pan turns it about the laser's y axis (towards +x), tilt about its x
+axis (towards -y). The beam is marched against the left view's exact depth map, so
+the spot lands on leaves or soil with the occlusions the camera sees.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from weed_sim.camera import StereoCamera
+from weed_sim.render import View
+
+
+def _rotation_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _rotation_y(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+
+
+@dataclass(frozen=True)
+class LaserUnit:
+    """Pose of the laser frame in the left camera's optical frame."""
+
+    position_camera: np.ndarray = field(default_factory=lambda: np.array([0.06, 0.0, 0.0]))
+    rotation_camera: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def beam_direction_camera(self, pan: float, tilt: float) -> np.ndarray:
+        return self.rotation_camera @ _rotation_y(pan) @ _rotation_x(tilt) @ np.array([0.0, 0.0, 1.0])
+
+    def angles_towards(self, point_camera: np.ndarray) -> tuple[float, float]:
+        """The pan and tilt that aim the beam at a point of the camera frame."""
+        d = self.rotation_camera.T @ (np.asarray(point_camera) - self.position_camera)
+        pan = np.arctan2(d[0], d[2])
+        tilt = np.arctan2(-d[1], np.hypot(d[0], d[2]))
+        return float(pan), float(tilt)
+
+
+def beam_hit(laser: LaserUnit, pan: float, tilt: float, camera: StereoCamera, left: View,
+             max_range: float = 2.0, step: float = 0.0005) -> np.ndarray | None:
+    """First point (left optical frame) where the beam passes behind the visible surface."""
+    direction = laser.beam_direction_camera(pan, tilt)
+    distances = np.arange(step, max_range, step)
+    points = laser.position_camera + distances[:, None] * direction
+    ahead = points[:, 2] > camera.near
+    pixels = camera.project(np.where(ahead[:, None], points, [0.0, 0.0, 1.0]))
+    cols, rows = np.round(pixels[:, 0]).astype(int), np.round(pixels[:, 1]).astype(int)
+    inside = ahead & (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height_px)
+    surface = np.full(len(points), np.inf)
+    surface[inside] = left.depth[rows[inside], cols[inside]]
+    behind = inside & (surface > 0) & (points[:, 2] >= surface)
+    if not behind.any():
+        return None
+    k = int(np.argmax(behind))
+    low, high = distances[max(k - 1, 0)], distances[k]
+    for _ in range(20):  # bisect between the last point in front and the first behind
+        middle = (low + high) / 2
+        point = laser.position_camera + middle * direction
+        u, v = camera.project(point)
+        depth = left.depth[int(round(v)), int(round(u))]
+        low, high = (low, middle) if point[2] >= depth > 0 else (middle, high)
+    return laser.position_camera + high * direction
+
+
+def draw_spot(radiance: np.ndarray, depth: np.ndarray, camera: StereoCamera, point_view: np.ndarray,
+              *, radius: float = 0.0015, power: float = 4.0, colour=(1.0, 0.05, 0.02)) -> None:
+    """Add a laser spot of `radius` metres at a point of this view's optical frame, where visible."""
+    if point_view[2] <= camera.near:
+        return
+    u, v = camera.project(point_view)
+    sigma = max(radius * camera.fx / point_view[2], 0.8)
+    half = int(np.ceil(3 * sigma))
+    c0, c1 = max(int(u) - half, 0), min(int(u) + half + 2, camera.width)
+    r0, r1 = max(int(v) - half, 0), min(int(v) + half + 2, camera.height_px)
+    if c0 >= c1 or r0 >= r1:
+        return
+    rows, cols = np.mgrid[r0:r1, c0:c1]
+    weight = np.exp(-((cols - u) ** 2 + (rows - v) ** 2) / (2 * sigma ** 2))
+    visible = np.abs(depth[r0:r1, c0:c1] - point_view[2]) < 0.004
+    radiance[r0:r1, c0:c1] += (power * weight * visible)[..., None] * np.asarray(colour, np.float32)
