@@ -35,7 +35,7 @@ def barnyard_grass(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, ins
     colour = _green(rng, (0.16, 0.36, 0.08))
     for k in range(rng.integers(4, 9)):
         g.leaf(b, p.base + [0, 0, 0.001], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.3),
-               pitch=rng.uniform(0.7, 1.3), length=p.stage * rng.uniform(0.06, 0.14),
+               pitch=rng.uniform(0.7, 1.3), length=p.stage * rng.uniform(0.04, 0.10),
                width=p.stage * rng.uniform(0.0025, 0.0045), bend=-rng.uniform(0.35, 0.8), cup=0.15,
                shape=(g.SHAPE_BLADE, 0.25, 0.0, rng.uniform(0.4, 0.9)), albedo=colour, instance=instance, nu=14, nv=2)
 
