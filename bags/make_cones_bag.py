@@ -19,50 +19,25 @@ from pathlib import Path
 import cv2
 import numpy as np
 from rclpy.serialization import serialize_message
-from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 
 from weed_bringup.bag.writer import BagWriter
+from weed_sim.camera import StereoCamera
+from weed_sim.export import LEFT_FRAME, RELIABLE, RIGHT_FRAME, camera_info, image_message
 
 FRAMES = 10
 PERIOD_NS = 100_000_000
 START_NS = 1_765_000_000 * 1_000_000_000  # a fixed epoch keeps the bag deterministic
 BASELINE_M = 0.020  # OAK-D-SR
 FX_NOMINAL = 760.0 * 450 / 1280
-FRAME_ID = 'oak_left_camera_optical_frame'
-RELIABLE = [{'history': 1, 'depth': 10, 'reliability': 1, 'durability': 2, 'liveliness': 1}]
 
 
-def camera_info(stamp_ns: int, width: int, height: int, right: bool) -> CameraInfo:
-    info = CameraInfo(width=width, height=height, distortion_model='plumb_bob')
-    info.header.frame_id = FRAME_ID
-    info.header.stamp.sec, info.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    cx, cy = (width - 1) / 2, (height - 1) / 2
-    info.d = [0.0] * 5
-    info.k = [FX_NOMINAL, 0.0, cx, 0.0, FX_NOMINAL, cy, 0.0, 0.0, 1.0]
-    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    tx = -FX_NOMINAL * BASELINE_M if right else 0.0
-    info.p = [FX_NOMINAL, 0.0, cx, tx, 0.0, FX_NOMINAL, cy, 0.0, 0.0, 0.0, 1.0, 0.0]
-    return info
-
-
-def mono_image(stamp_ns: int, pixels: np.ndarray) -> Image:
-    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding='mono8', step=pixels.shape[1])
-    msg.header.frame_id = FRAME_ID
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    msg.data = pixels.tobytes()
-    return msg
-
-
-def disparity_image(stamp_ns: int, disparity: np.ndarray) -> DisparityImage:
+def disparity_image(stamp_ns: int, disparity: np.ndarray, camera: StereoCamera) -> DisparityImage:
     valid = np.isfinite(disparity)
     values = np.where(valid, disparity, 0.0).astype(np.float32)
-    msg = DisparityImage(f=FX_NOMINAL, t=BASELINE_M, delta_d=1.0 / 16)
-    msg.header.frame_id = FRAME_ID
-    msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-    msg.image = Image(height=values.shape[0], width=values.shape[1], encoding='32FC1', step=values.shape[1] * 4)
-    msg.image.header = msg.header
-    msg.image.data = values.tobytes()
+    msg = DisparityImage(f=camera.fx, t=camera.baseline, delta_d=1.0 / 16)
+    msg.image = image_message(values, '32FC1', stamp_ns, LEFT_FRAME)
+    msg.header = msg.image.header
     msg.min_disparity = float(values[valid].min())  # 0 marks unknown pixels, below this
     msg.max_disparity = float(values[valid].max())
     return msg
@@ -79,6 +54,8 @@ def main() -> None:
     right = cv2.imread(str(args.data / 'right.png'), cv2.IMREAD_GRAYSCALE)
     truth = np.load(args.data / 'disp_gt.npy').astype(np.float32)
     height, width = left.shape
+    camera = StereoCamera(width=width, height_px=height, fx=FX_NOMINAL, fy=FX_NOMINAL, cx=(width - 1) / 2,
+                          cy=(height - 1) / 2, baseline=BASELINE_M)
     if args.output.exists():
         shutil.rmtree(args.output)
     # One large chunk holds all frames, so zstd stores the repeated static images once.
@@ -95,11 +72,11 @@ def main() -> None:
         for frame in range(FRAMES):
             stamp = START_NS + frame * PERIOD_NS
             messages = {
-                '/stereo/left/image_rect': mono_image(stamp, left),
-                '/stereo/right/image_rect': mono_image(stamp, right),
-                '/stereo/left/camera_info': camera_info(stamp, width, height, right=False),
-                '/stereo/right/camera_info': camera_info(stamp, width, height, right=True),
-                '/ground_truth/disparity': disparity_image(stamp, truth),
+                '/stereo/left/image_rect': image_message(left, 'mono8', stamp, LEFT_FRAME),
+                '/stereo/right/image_rect': image_message(right, 'mono8', stamp, RIGHT_FRAME),
+                '/stereo/left/camera_info': camera_info(camera, stamp, right=False),
+                '/stereo/right/camera_info': camera_info(camera, stamp, right=True),
+                '/ground_truth/disparity': disparity_image(stamp, truth, camera),
             }
             for name, msg in messages.items():
                 bag.write(name, serialize_message(msg), stamp)

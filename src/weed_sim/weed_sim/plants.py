@@ -31,22 +31,27 @@ def _green(rng: np.random.Generator, hue: tuple[float, float, float], spread: fl
     return np.clip(colour, 0.01, 0.95)
 
 
+def _grass_tuft(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int, *, hue, blades, pitch,
+                length, width, bend, base_tint, segments: int) -> None:
+    """Blades fanning out of one base; the ranges given as (low, high) are drawn per blade."""
+    colour = _green(rng, hue)
+    for k in range(rng.integers(*blades)):
+        g.leaf(b, p.base + [0, 0, 0.001], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.35),
+               pitch=rng.uniform(*pitch), length=p.stage * rng.uniform(*length), width=p.stage * rng.uniform(*width),
+               bend=-rng.uniform(*bend), cup=0.12, shape=(g.SHAPE_BLADE, 0.0, 0.0, rng.uniform(*base_tint)),
+               albedo=colour, instance=instance, nu=segments, nv=2)
+
+
 def barnyard_grass(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
-    colour = _green(rng, (0.16, 0.36, 0.08))
-    for k in range(rng.integers(4, 9)):
-        g.leaf(b, p.base + [0, 0, 0.001], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.3),
-               pitch=rng.uniform(0.7, 1.3), length=p.stage * rng.uniform(0.04, 0.10),
-               width=p.stage * rng.uniform(0.0025, 0.0045), bend=-rng.uniform(0.35, 0.8), cup=0.15,
-               shape=(g.SHAPE_BLADE, 0.25, 0.0, rng.uniform(0.4, 0.9)), albedo=colour, instance=instance, nu=14, nv=2)
+    """Few coarse, upright, arching blades with a purplish base."""
+    _grass_tuft(b, p, rng, instance, hue=(0.16, 0.36, 0.08), blades=(4, 9), pitch=(0.7, 1.3), length=(0.04, 0.10),
+                width=(0.0025, 0.0045), bend=(0.35, 0.8), base_tint=(0.4, 0.9), segments=14)
 
 
 def crabgrass(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
-    colour = _green(rng, (0.30, 0.48, 0.12))
-    for k in range(rng.integers(8, 18)):
-        g.leaf(b, p.base + [0, 0, 0.001], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.4),
-               pitch=rng.uniform(0.2, 0.75), length=p.stage * rng.uniform(0.03, 0.08),
-               width=p.stage * rng.uniform(0.0012, 0.0022), bend=-rng.uniform(0.2, 0.6), cup=0.1,
-               shape=(g.SHAPE_BLADE, 0.15, 0.0, 0.0), albedo=colour, instance=instance, nu=10, nv=2)
+    """Many slender, low, spreading blades, lighter green."""
+    _grass_tuft(b, p, rng, instance, hue=(0.30, 0.48, 0.12), blades=(8, 18), pitch=(0.2, 0.75), length=(0.03, 0.08),
+                width=(0.0012, 0.0022), bend=(0.2, 0.6), base_tint=(0.0, 0.0), segments=10)
 
 
 def canada_thistle(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
