@@ -31,49 +31,49 @@ def _green(rng: np.random.Generator, hue: tuple[float, float, float], spread: fl
     return np.clip(colour, 0.01, 0.95)
 
 
-def _grass_tuft(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int, *, hue, blades, pitch,
-                length, width, bend, base_tint, segments: int) -> None:
-    """Blades fanning out of one base; the ranges given as (low, high) are drawn per blade."""
+def _rosette(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int, *, hue, leaves, pitch,
+             length, width, bend, cup: float, shape: int, lobes=(0.0, 0.0), lobe_depth=(0.0, 0.0), tip=(0.0, 0.0),
+             lift_step: float = 0.0, yaw_jitter: float = 0.3, segments: tuple[int, int] = (10, 2)) -> None:
+    """Leaves (or blades) fanning out of one base at golden-angle steps.
+
+    Ranges are (low, high), drawn once per plant for the outline's lobes and per leaf
+    for the rest; `tip` is the outline's last parameter (spines, or a grass's purple base).
+    """
     colour = _green(rng, hue)
-    for k in range(rng.integers(*blades)):
-        g.leaf(b, p.base + [0, 0, 0.001], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.35),
+    lobe_count = rng.uniform(*lobes)
+    for k in range(rng.integers(*leaves)):
+        g.leaf(b, p.base + [0, 0, 0.001 + lift_step * k], yaw=p.yaw + k * 2.4 + rng.normal(0, yaw_jitter),
                pitch=rng.uniform(*pitch), length=p.stage * rng.uniform(*length), width=p.stage * rng.uniform(*width),
-               bend=-rng.uniform(*bend), cup=0.12, shape=(g.SHAPE_BLADE, 0.0, 0.0, rng.uniform(*base_tint)),
-               albedo=colour, instance=instance, nu=segments, nv=2)
+               bend=-rng.uniform(*bend), cup=cup, shape=(shape, lobe_count, rng.uniform(*lobe_depth), rng.uniform(*tip)),
+               albedo=colour, instance=instance, nu=segments[0], nv=segments[1])
 
 
 def barnyard_grass(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
     """Few coarse, upright, arching blades with a purplish base."""
-    _grass_tuft(b, p, rng, instance, hue=(0.16, 0.36, 0.08), blades=(4, 9), pitch=(0.7, 1.3), length=(0.04, 0.10),
-                width=(0.0025, 0.0045), bend=(0.35, 0.8), base_tint=(0.4, 0.9), segments=14)
+    _rosette(b, p, rng, instance, hue=(0.16, 0.36, 0.08), leaves=(4, 9), pitch=(0.7, 1.3), length=(0.04, 0.10),
+             width=(0.0025, 0.0045), bend=(0.35, 0.8), cup=0.12, shape=g.SHAPE_BLADE, tip=(0.4, 0.9),
+             yaw_jitter=0.35, segments=(14, 2))
 
 
 def crabgrass(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
     """Many slender, low, spreading blades, lighter green."""
-    _grass_tuft(b, p, rng, instance, hue=(0.30, 0.48, 0.12), blades=(8, 18), pitch=(0.2, 0.75), length=(0.03, 0.08),
-                width=(0.0012, 0.0022), bend=(0.2, 0.6), base_tint=(0.0, 0.0), segments=10)
+    _rosette(b, p, rng, instance, hue=(0.30, 0.48, 0.12), leaves=(8, 18), pitch=(0.2, 0.75), length=(0.03, 0.08),
+             width=(0.0012, 0.0022), bend=(0.2, 0.6), cup=0.12, shape=g.SHAPE_BLADE, yaw_jitter=0.35,
+             segments=(10, 2))
 
 
 def canada_thistle(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
-    colour = _green(rng, (0.10, 0.26, 0.08))
-    lobes = rng.uniform(3, 6)
-    for k in range(rng.integers(5, 10)):
-        g.leaf(b, p.base + [0, 0, 0.002 + 0.002 * k], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.2),
-               pitch=rng.uniform(0.1, 0.45), length=p.stage * rng.uniform(0.035, 0.075),
-               width=p.stage * rng.uniform(0.008, 0.015), bend=-rng.uniform(0.1, 0.35), cup=-0.25,
-               shape=(g.SHAPE_SPINY_LOBED, lobes, rng.uniform(0.25, 0.45), 0.6), albedo=colour,
-               instance=instance, nu=16, nv=6)
+    """A rosette of dark, lanceolate, wavy-lobed leaves with spiny tips and a pale midrib."""
+    _rosette(b, p, rng, instance, hue=(0.10, 0.26, 0.08), leaves=(5, 10), pitch=(0.1, 0.45), length=(0.035, 0.075),
+             width=(0.008, 0.015), bend=(0.1, 0.35), cup=-0.25, shape=g.SHAPE_SPINY_LOBED, lobes=(3, 6),
+             lobe_depth=(0.25, 0.45), tip=(0.6, 0.6), lift_step=0.002, yaw_jitter=0.2, segments=(16, 6))
 
 
 def shepherds_purse(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
-    colour = _green(rng, (0.20, 0.38, 0.13))
-    lobes = rng.uniform(4, 7)
-    for k in range(rng.integers(6, 14)):
-        g.leaf(b, p.base + [0, 0, 0.001 + 0.0008 * k], yaw=p.yaw + k * 2.4 + rng.normal(0, 0.15),
-               pitch=rng.uniform(0.0, 0.2), length=p.stage * rng.uniform(0.03, 0.065),
-               width=p.stage * rng.uniform(0.006, 0.012), bend=-rng.uniform(0.0, 0.15), cup=0.1,
-               shape=(g.SHAPE_RUNCINATE, lobes, rng.uniform(0.55, 0.8), 0.0), albedo=colour, instance=instance,
-               nu=16, nv=6)
+    """A flat basal rosette of deeply (runcinately) lobed leaves."""
+    _rosette(b, p, rng, instance, hue=(0.20, 0.38, 0.13), leaves=(6, 14), pitch=(0.0, 0.2), length=(0.03, 0.065),
+             width=(0.006, 0.012), bend=(0.0, 0.15), cup=0.1, shape=g.SHAPE_RUNCINATE, lobes=(4, 7),
+             lobe_depth=(0.55, 0.8), lift_step=0.0008, yaw_jitter=0.15, segments=(16, 6))
 
 
 def carolina_geranium(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
