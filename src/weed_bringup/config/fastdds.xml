@@ -12,7 +12,7 @@
       <transport_descriptor>
         <transport_id>weedbot_shm</transport_id>
         <type>SHM</type>
-        <segment_size>67108864</segment_size>
+        <segment_size>33554432</segment_size>
         <maxMessageSize>16777216</maxMessageSize>
       </transport_descriptor>
       <transport_descriptor>
