@@ -152,7 +152,7 @@ def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
                       '--loop', '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
     recorder.wait_for_line('subscribed to /clock')
     time.sleep(2.0)
-    assert player.stop() == 0
+    assert player.stop() == 0, player.output
     assert recorder.stop() == 0
     recorded = messages_by_topic(tmp_path / 'out')
     infos = recorded['/stereo/left/camera_info']

@@ -55,6 +55,10 @@ def run_node(
         name = node.get_name() if node is not None else getattr(make_node, '__name__', 'node')
         print(f'[{name}] error: {exc}', file=sys.stderr, flush=True)
         status = EXIT_START_FAILED
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C while the node was creating its entities: a clean stop, not a crash.
     finally:
         if node is not None:
             node.destroy_node()

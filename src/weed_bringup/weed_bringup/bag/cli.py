@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import threading
 
 import rclpy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from weed_bringup.bag.errors import BagError
@@ -100,20 +102,24 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == 'info':
             print_info(BagReader(args.bag))
             return 0
-        rclpy.init(args=ros_args)
         if args.command == 'record':
+            rclpy.init(args=ros_args)
             node = BagRecorder(RecordOptions(
                 output=args.output, topics=args.topics, regex=args.regex, all_topics=args.all,
                 exclude=args.exclude, compression=args.compression, max_bag_size=args.max_bag_size,
                 max_bag_duration_s=args.max_bag_duration, progress=not args.no_progress))
             rclpy.spin(node)
         else:
+            # The player stops itself on Ctrl-C/SIGTERM: its main thread is busy playing, not spinning.
+            rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = BagPlayer(PlayOptions(
                 bag=args.bag, rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
                 duration_s=args.duration, topics=args.topics, remap=_remap(args.remap),
                 start_paused=args.start_paused, clock_hz=args.clock,
                 wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
                 progress=not args.no_progress))
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(signum, lambda *_: node.request_stop())
             count = _spin_until_done(node, node.play)
             print(f'[bag_player] published {count} messages from {args.bag}', file=sys.stderr, flush=True)
         return 0
@@ -122,6 +128,10 @@ def main(argv: list[str] | None = None) -> int:
     except (BagError, ValueError) as exc:
         print(f'bag {args.command}: error: {exc}', file=sys.stderr, flush=True)
         return 1
+    except Exception:
+        if rclpy.ok():
+            raise
+        return 0  # Ctrl-C while creating or destroying ROS entities: a clean stop, not a crash
     finally:
         if node is not None:
             node.destroy_node()

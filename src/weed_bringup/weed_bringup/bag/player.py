@@ -38,7 +38,8 @@ class PlayOptions:
 class BagPlayer(Node):
     """Publishes a bag; `play()` blocks until it is done (or shutdown), spinning is separate.
 
-    Services `~/pause`, `~/resume` and `~/toggle_paused` (std_srvs/Trigger) control it.
+    Services `~/pause`, `~/resume` and `~/toggle_paused` (std_srvs/Trigger) control it;
+    `request_stop()` (what Ctrl-C calls) ends `play()` within 0.1 s.
     """
 
     def __init__(self, options: PlayOptions) -> None:
@@ -55,6 +56,7 @@ class BagPlayer(Node):
             self._topic_publishers[topic] = self.create_publisher(
                 message_class(info.type), options.remap.get(topic, topic),
                 publisher_for(info.offered_qos_profiles))
+        self._stop = threading.Event()
         self._resumed = threading.Event()
         if not options.start_paused:
             self._resumed.set()
@@ -87,8 +89,12 @@ class BagPlayer(Node):
             self._clock_publisher.publish(msg)
 
     # --- playing ------------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Stop playing soon (safe from a signal handler)."""
+        self._stop.set()
+
     def _running(self) -> bool:
-        return self.context.ok()
+        return self.context.ok() and not self._stop.is_set()
 
     def _wait_for_subscribers(self) -> None:
         """Wait until every topic has a subscriber and the counts have settled.
@@ -140,14 +146,20 @@ class BagPlayer(Node):
                     time.sleep(min(delay, 0.1))
                     delay = wall_origin + offset_s - time.monotonic()
                 self._bag_time_ns = message.log_time_ns
-                self._topic_publishers[message.topic].publish(message.data)
+                try:
+                    self._topic_publishers[message.topic].publish(message.data)
+                except Exception:
+                    if self._running():
+                        raise
+                    break  # Ctrl-C invalidated the context between the check and the publish
                 published += 1
                 progress.update(message.topic)
             if not opts.loop:
                 break
         progress.close()
-        for publisher in self._topic_publishers.values():
-            publisher.wait_for_all_acked(Duration(seconds=5))
+        if self._running():  # let reliable subscribers take the last messages before exiting
+            for publisher in self._topic_publishers.values():
+                publisher.wait_for_all_acked(Duration(seconds=5))
         return published
 
 
