@@ -1,0 +1,16 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>weed_detector</name>
+  <version>0.1.0</version>
+  <description>MCS-YOLOv8 (MobileNetV3 backbone, CBAM neck, Shape-IoU loss) and YOLOv8n in plain torch, with the weed-detector command.</description>
+  <maintainer email="weedbot@example.com">weedbot developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>python3-torch</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
