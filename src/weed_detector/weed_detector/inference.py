@@ -1,0 +1,69 @@
+"""From an image to detections: letterbox, forward, confidence filter, class-aware NMS,
+boxes mapped back to the original image's pixels."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+
+from weed_detector.box_losses import iou
+
+
+@dataclass(frozen=True)
+class Letterbox:
+    """How an image was fitted into the square network input: scale, then padding."""
+
+    scale: float
+    pad_x: float
+    pad_y: float
+    width: int    # original image size
+    height: int
+
+    def to_image(self, boxes: torch.Tensor) -> torch.Tensor:
+        """Network-input xyxy boxes to original-image pixels, clipped to the image."""
+        out = boxes.clone()
+        out[:, [0, 2]] = ((boxes[:, [0, 2]] - self.pad_x) / self.scale).clamp(0, self.width)
+        out[:, [1, 3]] = ((boxes[:, [1, 3]] - self.pad_y) / self.scale).clamp(0, self.height)
+        return out
+
+
+def letterbox(image: np.ndarray, size: int, fill: int = 114) -> tuple[torch.Tensor, Letterbox]:
+    """HxWx3 uint8 RGB (any aspect ratio) to a (1, 3, size, size) float tensor in [0, 1]."""
+    height, width = image.shape[:2]
+    scale = min(size / width, size / height)
+    new_w, new_h = int(round(width * scale)), int(round(height * scale))
+    pad_x, pad_y = (size - new_w) / 2, (size - new_h) / 2
+    canvas = np.full((size, size, 3), fill, np.uint8)
+    left, top = int(round(pad_x - 0.1)), int(round(pad_y - 0.1))
+    canvas[top:top + new_h, left:left + new_w] = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
+    tensor = torch.from_numpy(canvas).permute(2, 0, 1).float().div_(255.0).unsqueeze(0)
+    return tensor, Letterbox(scale, left, top, width, height)
+
+
+def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_threshold: float = 0.45,
+                        max_detections: int = 300) -> torch.Tensor:
+    """One image's (4 + C, A) network output to (K, 6) rows: x1, y1, x2, y2, score, class.
+
+    Greedy and class-aware: a box suppresses only lower-scoring boxes of its own class.
+    """
+    boxes, class_scores = decoded[:4].T, decoded[4:].T
+    scores, classes = class_scores.max(1)
+    keep = scores > confidence
+    boxes, scores, classes = boxes[keep], scores[keep], classes[keep]
+    order = scores.argsort(descending=True)[: max_detections * 10]
+    boxes, scores, classes = boxes[order], scores[order], classes[order]
+    kept = []
+    suppressed = torch.zeros(len(boxes), dtype=torch.bool)
+    overlaps = iou(boxes[:, None, :], boxes[None, :, :]) if len(boxes) else torch.zeros(0, 0)
+    same_class = classes[:, None] == classes[None, :]
+    for i in range(len(boxes)):
+        if suppressed[i]:
+            continue
+        kept.append(i)
+        if len(kept) == max_detections:
+            break
+        suppressed |= (overlaps[i] > iou_threshold) & same_class[i]
+    index = torch.tensor(kept, dtype=torch.long)
+    return torch.cat([boxes[index], scores[index, None], classes[index, None].float()], 1)
