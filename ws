@@ -29,7 +29,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-37}"
 export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 # Large shared-memory segments for images, UDP only on loopback (see the file's comment).
-export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE:-$root/src/weed_bringup/config/fastdds.xml}"
+export FASTRTPS_DEFAULT_PROFILES_FILE="${FASTRTPS_DEFAULT_PROFILES_FILE-$root/src/weed_bringup/config/fastdds.xml}"  # set it empty for Fast DDS defaults
 export PYTHONUNBUFFERED=1
 export WEEDBOT_ROOT="$root"
 
