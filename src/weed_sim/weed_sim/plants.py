@@ -76,16 +76,24 @@ def shepherds_purse(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, in
              lobe_depth=(0.55, 0.8), lift_step=0.0008, yaw_jitter=0.15, segments=(16, 6))
 
 
+def _stem(b: g.MeshBuilder, base: np.ndarray, yaw: float, reach: float, rise: np.ndarray, *, colour,
+          instance: int) -> np.ndarray:
+    """A stalk from `base` along `yaw`, `reach` metres out, rising by `rise` (one height per sample)."""
+    t = np.linspace(0, 1, len(rise))[:, None]
+    path = base + np.hstack([np.cos(yaw) * reach * t, np.sin(yaw) * reach * t, rise[:, None]])
+    g.ribbon(b, path, 0.0012, albedo=colour, material=g.LEAF, instance=instance)
+    return path
+
+
 def carolina_geranium(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
+    """Round, palmately divided, toothed leaves held up on long reddish stalks."""
     colour = _green(rng, (0.20, 0.40, 0.14))
     stalk_colour = _green(rng, (0.35, 0.22, 0.14))
     for k in range(rng.integers(3, 7)):
         yaw = p.yaw + k * 2.4 + rng.normal(0, 0.2)
         reach = p.stage * rng.uniform(0.012, 0.035)
-        rise = p.stage * rng.uniform(0.015, 0.04)
-        t = np.linspace(0, 1, 8)[:, None]
-        path = p.base + np.hstack([np.cos(yaw) * reach * t, np.sin(yaw) * reach * t, rise * np.sin(t * np.pi / 2)])
-        g.ribbon(b, path, 0.0012, albedo=stalk_colour, material=g.LEAF, instance=instance)
+        rise = p.stage * rng.uniform(0.015, 0.04) * np.sin(np.linspace(0, 1, 8) * np.pi / 2)
+        path = _stem(b, p.base, yaw, reach, rise, colour=stalk_colour, instance=instance)
         diameter = p.stage * rng.uniform(0.02, 0.04)
         # The blade is centred on the stalk's end: start half a diameter behind it.
         centre_offset = np.array([np.cos(yaw), np.sin(yaw), 0.0]) * diameter / 2
@@ -95,14 +103,14 @@ def carolina_geranium(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, 
 
 
 def roundleaf_toothcup(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance: int) -> None:
+    """Short creeping stems with pairs of small, opposite, round leaves."""
     colour = _green(rng, (0.26, 0.44, 0.16))
     stem_colour = _green(rng, (0.45, 0.25, 0.20))
     for k in range(rng.integers(2, 5)):
         yaw = p.yaw + k * 2.1 + rng.normal(0, 0.3)
         length = p.stage * rng.uniform(0.02, 0.045)
-        t = np.linspace(0, 1, 10)[:, None]
-        path = p.base + np.hstack([np.cos(yaw) * length * t, np.sin(yaw) * length * t, 0.008 * p.stage * np.sin(t * 2)])
-        g.ribbon(b, path, 0.0012, albedo=stem_colour, material=g.LEAF, instance=instance)
+        rise = 0.008 * p.stage * np.sin(np.linspace(0, 1, 10) * 2)
+        path = _stem(b, p.base, yaw, length, rise, colour=stem_colour, instance=instance)
         for node in range(int(rng.integers(2, 5))):
             anchor = path[2 + node * 2 if 2 + node * 2 < len(path) else -1]
             size = p.stage * rng.uniform(0.005, 0.009)
