@@ -1,0 +1,72 @@
+"""COCO-protocol detection metrics through pycocotools (no hand-written AP).
+
+Predictions per image are (K, 6) rows x1, y1, x2, y2, score, class; ground truth per
+image (n, 5) rows class, x1, y1, x2, y2; all in the same pixel frame.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+
+import numpy as np
+import torch
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+
+def _xywh(box) -> list[float]:
+    x0, y0, x1, y1 = (float(v) for v in box)
+    return [x0, y0, x1 - x0, y1 - y0]
+
+
+def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], class_names: tuple[str, ...],
+                 image_sizes: list[tuple[int, int]], confidence: float = 0.25) -> dict:
+    """mAP@0.5, mAP@0.5:0.95, per-class AP, and precision/recall at `confidence` (IoU 0.5)."""
+    images = [{'id': i, 'width': w, 'height': h} for i, (w, h) in enumerate(image_sizes)]
+    annotations = []
+    for i, rows in enumerate(targets):
+        for row in rows.tolist():
+            box = _xywh(row[1:5])
+            annotations.append({'id': len(annotations) + 1, 'image_id': i, 'category_id': int(row[0]), 'bbox': box,
+                                'area': box[2] * box[3], 'iscrowd': 0})
+    detections = [{'image_id': i, 'category_id': int(row[5]), 'bbox': _xywh(row[:4]), 'score': float(row[4])}
+                  for i, rows in enumerate(predictions) for row in rows.tolist()]
+    result = {'map50': 0.0, 'map50_95': 0.0, 'precision': 0.0, 'recall': 0.0,
+              'per_class': {name: {'ap50': 0.0, 'ap50_95': 0.0} for name in class_names},
+              'images': len(images), 'instances': len(annotations)}
+    if not annotations or not detections:
+        return result
+    ground_truth = COCO()
+    ground_truth.dataset = {'images': images, 'annotations': annotations,
+                            'categories': [{'id': k, 'name': n} for k, n in enumerate(class_names)]}
+    with contextlib.redirect_stdout(io.StringIO()):
+        ground_truth.createIndex()
+        evaluation = COCOeval(ground_truth, ground_truth.loadRes(detections), 'bbox')
+        evaluation.evaluate()
+        evaluation.accumulate()
+        evaluation.summarize()
+    result['map50_95'], result['map50'] = float(evaluation.stats[0]), float(evaluation.stats[1])
+    precision = evaluation.eval['precision']  # (IoU thresholds, recall points, classes, areas, max dets)
+    for k, name in enumerate(class_names):
+        all_iou = precision[:, :, k, 0, -1]
+        at_50 = precision[0, :, k, 0, -1]
+        result['per_class'][name] = {'ap50': float(at_50[at_50 > -1].mean()) if (at_50 > -1).any() else 0.0,
+                                     'ap50_95': float(all_iou[all_iou > -1].mean()) if (all_iou > -1).any() else 0.0}
+    # Precision and recall at one confidence, from pycocotools' own IoU-0.5 matches.
+    true_positive = false_positive = matched_gt = total_gt = 0
+    for record in evaluation.evalImgs:
+        if record is None or record['aRng'] != evaluation.params.areaRng[0]:
+            continue
+        scores = np.asarray(record['dtScores'])
+        confident = scores >= confidence
+        matches = np.asarray(record['dtMatches'][0]) > 0
+        ignored = np.asarray(record['dtIgnore'][0]).astype(bool)
+        true_positive += int((matches & confident & ~ignored).sum())
+        false_positive += int((~matches & confident & ~ignored).sum())
+        gt_ignored = np.asarray(record['gtIgnore']).astype(bool)
+        total_gt += int((~gt_ignored).sum())
+        gt_matched_ids = set(np.asarray(record['dtMatches'][0])[matches & confident].tolist())
+        matched_gt += len(gt_matched_ids)
+    result['precision'] = true_positive / max(true_positive + false_positive, 1)
+    result['recall'] = matched_gt / max(total_gt, 1)
+    return result
