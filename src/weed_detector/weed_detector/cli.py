@@ -2,6 +2,8 @@
 
     weed-detector info --model mcs-yolov8 --imgsz 640 --json
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
+    weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
+    weed-detector val --weights best.pt --data data.yaml [--json]
 """
 from __future__ import annotations
 
@@ -11,7 +13,10 @@ import sys
 
 import torch
 
+from weed_detector import checkpoint
 from weed_detector.complexity import gflops, parameter_count
+from weed_detector.data import YoloDataset
+from weed_detector.train import TrainOptions, train, validate
 from weed_detector.models import WEED_CLASSES, Detector, ablation_config
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
@@ -45,7 +50,43 @@ def main(argv: list[str] | None = None) -> int:
     info.add_argument('--classes', type=int, default=0, help='number of classes (default: the six weeds)')
     info.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     info.add_argument('--json', action='store_true', help='print one JSON object')
+    defaults = TrainOptions(data='')
+    training = commands.add_parser('train', help="train on a YOLO-format data.yaml (the paper's recipe by default)")
+    training.add_argument('--data', required=True, help='data.yaml with train and val splits')
+    training.add_argument('--model', default=defaults.model, help='yolov8n, mcs-yolov8, or ablation modules (M, C, S)')
+    for name, kind, help_text in (('imgsz', int, 'square input size'), ('epochs', int, 'epochs'),
+                                  ('batch', int, 'images per batch'), ('lr0', float, 'initial learning rate'),
+                                  ('momentum', float, 'SGD momentum'), ('weight_decay', float, 'weight decay'),
+                                  ('warmup_epochs', float, 'warm-up epochs'), ('workers', int, 'data loader workers'),
+                                  ('threads', int, 'torch CPU threads'), ('val_interval', int, 'validate every N epochs')):
+        field = 'image_size' if name == 'imgsz' else name
+        training.add_argument(f'--{name.replace("_", "-")}', dest=field, type=kind, default=getattr(defaults, field),
+                              help=f'{help_text} (default {getattr(defaults, field)})')
+    training.add_argument('--box-loss', default=None, help='giou, diou, ciou or shape_iou (default: by variant)')
+    training.add_argument('--no-augment', action='store_true', help='train without augmentation')
+    training.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
+    training.add_argument('--output', default=defaults.output, help='folder for checkpoints and history')
+    training.add_argument('--resume', action='store_true', help='continue from OUTPUT/last_state.pt')
+    validation = commands.add_parser('val', help='COCO metrics of a checkpoint on a split of a data.yaml')
+    validation.add_argument('--weights', required=True)
+    validation.add_argument('--data', required=True)
+    validation.add_argument('--split', default='val')
+    validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
+    validation.add_argument('--json', action='store_true')
     args = parser.parse_args(argv)
+    if args.command == 'train':
+        options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}
+        best = train(TrainOptions(**options, augment=not args.no_augment))
+        print(json.dumps({k: v for k, v in best.items() if k != 'per_class'}))
+        return 0
+    if args.command == 'val':
+        model, _ = checkpoint.load(args.weights)
+        dataset = YoloDataset(args.data, args.split, args.imgsz or model.config.image_size)
+        metrics = validate(model, dataset)
+        print(json.dumps(metrics) if args.json else
+              f"mAP@0.5 {metrics['map50']:.3f}  mAP@0.5:0.95 {metrics['map50_95']:.3f}  "
+              f"P {metrics['precision']:.3f}  R {metrics['recall']:.3f}  ({metrics['images']} images)")
+        return 0
     if args.command == 'info':
         if args.imgsz % 32:
             parser.error(f'--imgsz must be a multiple of 32, got {args.imgsz}')

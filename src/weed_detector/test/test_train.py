@@ -1,0 +1,64 @@
+"""Training: it overfits a tiny generated set, writes checkpoints, and resumes."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from weed_detector import checkpoint
+from weed_detector.cli import main as cli_main
+from weed_detector.train import TrainOptions, train
+
+
+@pytest.fixture(scope='module')
+def tiny_set(tmp_path_factory):
+    """Six 128x128 images with a red (class 0) and a blue (class 1) rectangle; val = train."""
+    root = tmp_path_factory.mktemp('tiny')
+    (root / 'images' / 'train').mkdir(parents=True)
+    (root / 'labels' / 'train').mkdir(parents=True)
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        image = np.full((128, 128, 3), 90, np.uint8)
+        rows = []
+        for class_id, colour in ((0, (0, 0, 255)), (1, (255, 0, 0))):
+            w, h = (int(v) for v in rng.integers(20, 45, 2))
+            x, y = int(rng.integers(0, 128 - w)), int(rng.integers(0, 128 - h))
+            cv2.rectangle(image, (x, y), (x + w - 1, y + h - 1), colour, -1)
+            rows.append(f'{class_id} {(x + w / 2) / 128} {(y + h / 2) / 128} {w / 128} {h / 128}')
+        cv2.imwrite(str(root / 'images' / 'train' / f'{i}.png'), image)
+        (root / 'labels' / 'train' / f'{i}.txt').write_text('\n'.join(rows) + '\n')
+    (root / 'data.yaml').write_text('path: .\ntrain: images/train\nval: images/train\nnames: [red, blue]\n')
+    return root / 'data.yaml'
+
+
+def test_training_overfits_a_tiny_set(tiny_set, tmp_path):
+    # 200 steps: enough for BatchNorm's running statistics (momentum 0.03) to catch up with the weights.
+    best = train(TrainOptions(data=str(tiny_set), model='mcs-yolov8', image_size=128, epochs=200, batch=6,
+                              augment=False, workers=0, output=str(tmp_path), val_interval=100))
+    history = json.loads((tmp_path / 'history.json').read_text())
+    assert history[-1]['loss_box'] < 0.5 * history[0]['loss_box']
+    assert best['map50'] >= 0.9
+    model, metadata = checkpoint.load(tmp_path / 'best.pt')
+    assert model.config.class_names == ('red', 'blue') and model.config.variant == 'mcs-yolov8'
+    assert metadata['val']['map50'] == pytest.approx(best['map50'])
+    assert metadata['trained_on'] == str(tiny_set) and metadata['epochs'] == best['epoch']
+
+
+def test_resume_continues_where_it_stopped(tiny_set, tmp_path):
+    options = dict(data=str(tiny_set), model='yolov8n', image_size=64, batch=6, augment=True, workers=0,
+                   output=str(tmp_path))
+    train(TrainOptions(epochs=2, **options))
+    train(TrainOptions(epochs=3, resume=True, **options))
+    history = json.loads((tmp_path / 'history.json').read_text())
+    assert [row['epoch'] for row in history] == [3]  # only the epoch the resumed run trained
+    assert checkpoint.load(tmp_path / 'last.pt')[1]['epochs'] == 3
+
+
+def test_train_and_val_commands(tiny_set, tmp_path, capsys):
+    cli_main(['train', '--data', str(tiny_set), '--model', 'yolov8n', '--imgsz', '64', '--epochs', '1',
+              '--batch', '6', '--workers', '0', '--output', str(tmp_path)])
+    cli_main(['val', '--weights', str(tmp_path / 'last.pt'), '--data', str(tiny_set), '--json'])
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert {'map50', 'map50_95', 'precision', 'recall', 'per_class'} <= set(result)
