@@ -7,7 +7,12 @@
   <maintainer email="weedbot@example.com">weedbot developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>weed_msgs</exec_depend>
+  <exec_depend>weed_common</exec_depend>
   <exec_depend>python3-torch</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'weed_detector'
@@ -9,6 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -16,5 +19,6 @@ setup(
     maintainer_email='weedbot@example.com',
     description='MCS-YOLOv8 and YOLOv8n in plain torch.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['weed-detector = weed_detector.cli:entry_point']},
+    entry_points={'console_scripts': ['weed-detector = weed_detector.cli:entry_point',
+                                    'detector_node = weed_detector.node:main']},
 )

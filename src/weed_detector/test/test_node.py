@@ -1,0 +1,93 @@
+"""The detector node on a replayed bag, on a malformed image, and without weights."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import Image
+
+from weed_bringup.bag import BagReader
+from weed_bringup.graph.config import find_executable
+from weed_common.qos import publisher_qos
+from weed_common.testing import Process
+from weed_detector import checkpoint
+from weed_detector.models import Detector, ablation_config
+from weed_msgs.msg import WeedDetectionArray
+from weed_sim.plants import CLASS_NAMES
+
+BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
+
+
+@pytest.fixture(scope='module')
+def weights(tmp_path_factory):
+    path = tmp_path_factory.mktemp('weights') / 'untrained.pt'
+    checkpoint.save(Detector(ablation_config('MCS', CLASS_NAMES, 64)), path, trained_on='nothing (test)')
+    return path
+
+
+def start_detector(env, weights) -> Process:
+    return Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
+                    '-p', 'confidence_threshold:=0.0', '-r', 'image:=/stereo/left/image_rect',
+                    '-r', 'detections:=/weedbot/detections'], env)
+
+
+def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_path):
+    detector = start_detector(env, weights)
+    detector.wait_for_line('mcs-yolov8 on cpu')
+    bag = find_executable('weed_bringup', 'bag')
+    recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
+    recorder.wait_for_line('/weedbot/detections: publisher connected')
+    player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '--rate', '0.5',
+                      '--wait-for-subscribers', '10', '--no-progress'], env)
+    assert player.wait(60) == 0, player.output
+    assert recorder.stop() == 0
+    assert detector.stop() == 0, detector.output
+    images = [m for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
+    arrays = [deserialize_message(m.data, WeedDetectionArray) for m in BagReader(tmp_path / 'out').messages()]
+    assert len(arrays) == len(images) == 3
+    for image, array in zip(images, arrays):
+        stamp = deserialize_message(image.data, Image).header.stamp
+        assert (array.header.stamp.sec, array.header.stamp.nanosec) == (stamp.sec, stamp.nanosec)
+        assert array.header.frame_id == 'oak_left_camera_optical_frame'
+        assert (array.image_width, array.image_height) == (320, 200)
+        for d in array.detections:  # boxes in the image's own pixels, labels from the checkpoint
+            assert 0 <= d.x_min <= d.x_max <= 320 and 0 <= d.y_min <= d.y_max <= 200
+            assert d.label in CLASS_NAMES
+
+
+def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):
+    detector = start_detector(env, weights)
+    detector.wait_for_line('mcs-yolov8 on cpu')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node('bad_camera', context=context)
+        publisher = node.create_publisher(Image, '/stereo/left/image_rect', publisher_qos())
+        statuses = []
+        node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(m.status), 10)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        bad = Image(height=10, width=10, encoding='rgb8', step=30, data=bytes(100))  # needs 300 bytes
+        for _ in range(200):
+            publisher.publish(bad)
+            executor.spin_once(timeout_sec=0.05)
+            counts = {v.key: v.value for s in statuses if s.name == '/detector' for v in s.values}
+            if counts.get('bad images total') not in (None, '0'):
+                break
+        assert int(counts.get('bad images total', 0)) >= 1, statuses
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert detector.popen.poll() is None  # still running
+    assert 'data holds 100 bytes' in detector.output
+    assert detector.stop() == 0
+
+
+def test_missing_weights_is_a_clear_start_error(env, tmp_path):
+    node = Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p',
+                    f'weights:={tmp_path / "absent.pt"}'], env)
+    assert node.wait(30) == 2
+    assert 'cannot load weights' in node.output and 'absent.pt' in node.output
