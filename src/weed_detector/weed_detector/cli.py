@@ -4,12 +4,14 @@
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
     weed-detector val --weights best.pt --data data.yaml [--json]
+    weed-detector bench [--imgsz 640] [--runs 30]   forward latency, YOLOv8n and MCS-YOLOv8
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import time
 
 import torch
 
@@ -36,6 +38,26 @@ def command_info(args: argparse.Namespace) -> None:
     else:
         print(f"{info['variant']}: {info['params'] / 1e6:.3f} M parameters, {info['gflops']:.2f} GFLOPs at "
               f"{args.imgsz}x{args.imgsz}, {info['num_classes']} classes")
+
+
+def command_bench(args: argparse.Namespace) -> None:
+    """Median forward time (eval mode, no grad, channels-last) over `runs` after `warmup` passes."""
+    torch.set_num_threads(args.threads)
+    image = torch.rand(1, 3, args.imgsz, args.imgsz).contiguous(memory_format=torch.channels_last)
+    medians = {}
+    for name, modules in MODELS.items():
+        model = Detector(ablation_config(modules, WEED_CLASSES, args.imgsz)).eval().to(memory_format=torch.channels_last)
+        times = []
+        with torch.no_grad():
+            for run in range(args.warmup + args.runs):
+                started = time.perf_counter()
+                model(image)
+                if run >= args.warmup:
+                    times.append(time.perf_counter() - started)
+        medians[name] = sorted(times)[len(times) // 2] * 1000
+        print(f'{name}: forward {medians[name]:.1f} ms median over {args.runs} runs '
+              f'(batch 1, {args.imgsz}x{args.imgsz}, {args.threads} threads, eager torch, channels-last)')
+    print(f"mcs-yolov8 / yolov8n forward time: {medians['mcs-yolov8'] / medians['yolov8n']:.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,7 +95,15 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--split', default='val')
     validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
     validation.add_argument('--json', action='store_true')
+    bench = commands.add_parser('bench', help='batch-1 forward latency of YOLOv8n and MCS-YOLOv8 on this CPU')
+    bench.add_argument('--imgsz', type=int, default=640)
+    bench.add_argument('--runs', type=int, default=30)
+    bench.add_argument('--warmup', type=int, default=10)
+    bench.add_argument('--threads', type=int, default=2)
     args = parser.parse_args(argv)
+    if args.command == 'bench':
+        command_bench(args)
+        return 0
     if args.command == 'train':
         options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}
         best = train(TrainOptions(**options, augment=not args.no_augment))
