@@ -4,20 +4,24 @@
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
     weed-detector val --weights best.pt --data data.yaml [--json]
-    weed-detector bench [--imgsz 640] [--runs 30]   forward latency, YOLOv8n and MCS-YOLOv8
+    weed-detector export --weights best.pt [--output best.onnx]
+    weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
 """
 from __future__ import annotations
 
 import argparse
 import json
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import torch
 
 from weed_detector import checkpoint
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import YoloDataset
+from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.train import TrainOptions, train, validate
 from weed_detector.models import WEED_CLASSES, Detector, ablation_config
 
@@ -40,24 +44,34 @@ def command_info(args: argparse.Namespace) -> None:
               f"{args.imgsz}x{args.imgsz}, {info['num_classes']} classes")
 
 
+def _median_ms(run, image: torch.Tensor, warmup: int, runs: int) -> float:
+    times = []
+    for index in range(warmup + runs):
+        started = time.perf_counter()
+        run(image)
+        if index >= warmup:
+            times.append(time.perf_counter() - started)
+    return sorted(times)[len(times) // 2] * 1000
+
+
 def command_bench(args: argparse.Namespace) -> None:
-    """Median forward time (eval mode, no grad, channels-last) over `runs` after `warmup` passes."""
+    """Median batch-1 forward time: eager torch (eval, no grad, channels-last) and ONNX Runtime."""
     torch.set_num_threads(args.threads)
-    image = torch.rand(1, 3, args.imgsz, args.imgsz).contiguous(memory_format=torch.channels_last)
-    medians = {}
-    for name, modules in MODELS.items():
-        model = Detector(ablation_config(modules, WEED_CLASSES, args.imgsz)).eval().to(memory_format=torch.channels_last)
-        times = []
-        with torch.no_grad():
-            for run in range(args.warmup + args.runs):
-                started = time.perf_counter()
-                model(image)
-                if run >= args.warmup:
-                    times.append(time.perf_counter() - started)
-        medians[name] = sorted(times)[len(times) // 2] * 1000
-        print(f'{name}: forward {medians[name]:.1f} ms median over {args.runs} runs '
-              f'(batch 1, {args.imgsz}x{args.imgsz}, {args.threads} threads, eager torch, channels-last)')
-    print(f"mcs-yolov8 / yolov8n forward time: {medians['mcs-yolov8'] / medians['yolov8n']:.2f}")
+    image = torch.rand(1, 3, args.imgsz, args.imgsz)
+    eager = {}
+    with tempfile.TemporaryDirectory() as folder:
+        for name, modules in MODELS.items():
+            model = Detector(ablation_config(modules, WEED_CLASSES, args.imgsz)).eval()
+            onnx_path = export_onnx(model, Path(folder) / f'{name}.onnx', args.imgsz)
+            fast = model.to(memory_format=torch.channels_last)
+            with torch.no_grad():
+                eager[name] = _median_ms(fast, image.contiguous(memory_format=torch.channels_last), args.warmup,
+                                         args.runs)
+            onnx_ms = _median_ms(OnnxDetector(onnx_path, args.threads), image, args.warmup, args.runs)
+            print(f'{name}: eager torch {eager[name]:.1f} ms, ONNX Runtime {onnx_ms:.1f} ms '
+                  f'(x{eager[name] / onnx_ms:.2f}); median of {args.runs}, batch 1, {args.imgsz}x{args.imgsz}, '
+                  f'{args.threads} threads')
+    print(f"mcs-yolov8 / yolov8n eager forward time: {eager['mcs-yolov8'] / eager['yolov8n']:.2f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,6 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--split', default='val')
     validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
     validation.add_argument('--json', action='store_true')
+    exporting = commands.add_parser('export', help='ONNX model with box decoding inside (NMS outside)')
+    exporting.add_argument('--weights', required=True)
+    exporting.add_argument('--output', default=None, help='default: the weights path with .onnx')
+    exporting.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
     bench = commands.add_parser('bench', help='batch-1 forward latency of YOLOv8n and MCS-YOLOv8 on this CPU')
     bench.add_argument('--imgsz', type=int, default=640)
     bench.add_argument('--runs', type=int, default=30)
@@ -103,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == 'bench':
         command_bench(args)
+        return 0
+    if args.command == 'export':
+        model, _ = checkpoint.load(args.weights)
+        output = export_onnx(model, args.output or Path(args.weights).with_suffix('.onnx'), args.imgsz or None)
+        print(f'wrote {output}')
         return 0
     if args.command == 'train':
         options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}

@@ -1,0 +1,45 @@
+"""ONNX export with the box decoding inside the graph.
+
+The exported model takes `images` (N, 3, S, S) float RGB in [0, 1] and returns
+`detections` (N, 4 + C, A): xyxy boxes in input pixels, then class probabilities, exactly
+the torch model's eval output. NMS stays outside (weed_detector.inference), where its
+thresholds can change at run time.
+"""
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+
+import torch
+
+from weed_detector.models import Detector
+
+OPSET = 17
+
+
+def export_onnx(model: Detector, path: str | Path, image_size: int | None = None, *, dynamic_batch: bool = True) -> Path:
+    path = Path(path)
+    size = image_size or model.config.image_size
+    model = model.eval()
+    example = torch.zeros(1, 3, size, size)
+    with warnings.catch_warnings():
+        # The TorchScript-based exporter is the one that needs no onnxscript; it is deprecated, not gone.
+        warnings.simplefilter('ignore', DeprecationWarning)
+        torch.onnx.export(model, (example,), str(path), input_names=['images'], output_names=['detections'],
+                          opset_version=OPSET, dynamo=False,
+                          dynamic_axes={'images': {0: 'batch'}, 'detections': {0: 'batch'}} if dynamic_batch else None)
+    return path
+
+
+class OnnxDetector:
+    """onnxruntime session with the torch model's eval-mode call signature."""
+
+    def __init__(self, path: str | Path, threads: int = 2) -> None:
+        import onnxruntime
+
+        options = onnxruntime.SessionOptions()
+        options.intra_op_num_threads = threads
+        self.session = onnxruntime.InferenceSession(str(path), options, providers=['CPUExecutionProvider'])
+
+    def __call__(self, images: torch.Tensor) -> torch.Tensor:
+        return torch.from_numpy(self.session.run(None, {'images': images.numpy()})[0])
