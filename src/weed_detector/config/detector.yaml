@@ -2,7 +2,9 @@ detector:
   ros__parameters:
     # Checkpoint file (weed-detector train output).
     weights: ''
-    # Torch device ('cpu', 'cuda', 'cuda:1').
+    # Inference engine, torch or onnxruntime (runs the .onnx beside the weights, exported at start when missing).
+    backend: torch
+    # Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.
     device: cpu
     # Torch CPU threads.
     threads: 2

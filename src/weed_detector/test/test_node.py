@@ -28,15 +28,17 @@ def weights(tmp_path_factory):
     return path
 
 
-def start_detector(env, weights) -> Process:
+def start_detector(env, weights, backend: str = 'torch') -> Process:
     return Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
+                    '-p', f'backend:={backend}',
                     '-p', 'confidence_threshold:=0.0', '-r', 'image:=/stereo/left/image_rect',
                     '-r', 'detections:=/weedbot/detections'], env)
 
 
-def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_path):
-    detector = start_detector(env, weights)
-    detector.wait_for_line('mcs-yolov8 on cpu')
+@pytest.mark.parametrize('backend', ['torch', 'onnxruntime'])
+def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_path, backend):
+    detector = start_detector(env, weights, backend)
+    detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu')
     bag = find_executable('weed_bringup', 'bag')
     recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/weedbot/detections: publisher connected')
@@ -60,7 +62,7 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_p
 
 def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):
     detector = start_detector(env, weights)
-    detector.wait_for_line('mcs-yolov8 on cpu')
+    detector.wait_for_line('mcs-yolov8 on torch/cpu')
     context = rclpy.Context()
     rclpy.init(context=context)
     try:

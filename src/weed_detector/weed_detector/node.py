@@ -7,6 +7,7 @@ boxes drawn. A slow detector drops stale frames (sensor-data QoS, depth 1).
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import cv2
 import torch
@@ -19,13 +20,16 @@ from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_detector import checkpoint
+from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.inference import letterbox, non_max_suppression
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
 PARAMETERS = [
     Parameter('weights', '', 'Checkpoint file (weed-detector train output).', read_only=True,
               check=lambda v: None if v else 'weights: a checkpoint path is required'),
-    Parameter('device', 'cpu', "Torch device ('cpu', 'cuda', 'cuda:1').", read_only=True),
+    Parameter('backend', 'torch', 'Inference engine; onnxruntime runs WEIGHTS with .onnx beside the checkpoint '
+              '(exported at start when missing).', choices=['torch', 'onnxruntime'], read_only=True),
+    Parameter('device', 'cpu', "Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.", read_only=True),
     Parameter('threads', 2, 'Torch CPU threads.', minimum=1, maximum=64, read_only=True),
     Parameter('image_size', 0, 'Square network input in pixels (multiple of 32); 0 = the checkpoint\'s.',
               minimum=0, maximum=2048, read_only=True, check=lambda v: None if v % 32 == 0 else
@@ -48,6 +52,13 @@ class DetectorNode(Node):
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load weights '{self.params['weights']}': {exc}") from None
         self.image_size = self.params['image_size'] or self.model.config.image_size
+        self.forward = self.model
+        if self.params['backend'] == 'onnxruntime':
+            onnx_path = Path(self.params['weights']).with_suffix('.onnx')
+            if not onnx_path.is_file():
+                export_onnx(self.model, onnx_path, self.image_size)
+            self.forward = OnnxDetector(onnx_path, self.params['threads'])
+            self.image_size = self.forward.input_size  # an .onnx found beside the weights fixes the input size
         self.class_names = self.model.config.class_names
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({self.params["weights"]})')
@@ -56,7 +67,8 @@ class DetectorNode(Node):
         self.annotated = (self.create_publisher(Image, 'detections/image', publisher_qos(depth=2))
                           if self.params['publish_annotated'] else None)
         self.create_subscription(Image, 'image', self.on_image, sensor_qos(depth=1))
-        self.get_logger().info(f'{self.model.config.variant} on {self.params["device"]}, input {self.image_size}, '
+        self.get_logger().info(f'{self.model.config.variant} on {self.params["backend"]}/{self.params["device"]}, '
+                               f'input {self.image_size}, '
                                f'classes {", ".join(self.class_names)}')
 
     def on_image(self, msg: Image) -> None:
@@ -69,7 +81,8 @@ class DetectorNode(Node):
         started = time.perf_counter()
         tensor, fit = letterbox(rgb, self.image_size)
         with torch.no_grad():
-            decoded = self.model(tensor.to(self.params['device']))[0].cpu()
+            decoded = self.forward(tensor if self.params['backend'] == 'onnxruntime'
+                                   else tensor.to(self.params['device']))[0].cpu()
         # Read the live values: thresholds may be changed at run time.
         kept = non_max_suppression(decoded, self.get_parameter('confidence_threshold').value,
                                    self.get_parameter('iou_threshold').value,
