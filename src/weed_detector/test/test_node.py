@@ -1,6 +1,7 @@
 """The detector node on a replayed bag, on a malformed image, and without weights."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -28,28 +29,34 @@ def weights(tmp_path_factory):
     return path
 
 
-def start_detector(env, weights, backend: str = 'torch') -> Process:
+def start_detector(env, weights, backend: str = 'torch', *qos: str) -> Process:
     return Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
-                    '-p', f'backend:={backend}',
-                    '-p', 'confidence_threshold:=0.0', '-r', 'image:=/stereo/left/image_rect',
+                    '-p', f'backend:={backend}', *qos,
+                    '-p', 'confidence_threshold:=0.001', '-r', 'image:=/stereo/left/image_rect',
                     '-r', 'detections:=/weedbot/detections'], env)
 
 
 @pytest.mark.parametrize('backend', ['torch', 'onnxruntime'])
 def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_path, backend):
-    detector = start_detector(env, weights, backend)
+    # A lossless image subscription (through the node's QoS overrides), so that this counts frames, not load:
+    # by default the node keeps only the newest frame and drops what it cannot keep up with.
+    lossless = ['-p', 'qos_overrides./stereo/left/image_rect.subscription.reliability:=reliable',
+                '-p', 'qos_overrides./stereo/left/image_rect.subscription.depth:=10']
+    detector = start_detector(env, weights, backend, *lossless)
     detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu')
     bag = find_executable('weed_bringup', 'bag')
     recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/weedbot/detections: publisher connected')
-    player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '--rate', '0.5',
+    # The pause after playing lets the detector finish the last frame before the recorder stops.
+    player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '--rate', '0.2',
                       '--wait-for-subscribers', '10', '--no-progress'], env)
     assert player.wait(60) == 0, player.output
+    time.sleep(2.0)
     assert recorder.stop() == 0
     assert detector.stop() == 0, detector.output
     images = [m for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
     arrays = [deserialize_message(m.data, WeedDetectionArray) for m in BagReader(tmp_path / 'out').messages()]
-    assert len(arrays) == len(images) == 3
+    assert len(arrays) == len(images) == 3, [a.header.stamp.nanosec for a in arrays]
     for image, array in zip(images, arrays):
         stamp = deserialize_message(image.data, Image).header.stamp
         assert (array.header.stamp.sec, array.header.stamp.nanosec) == (stamp.sec, stamp.nanosec)

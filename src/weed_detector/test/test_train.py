@@ -62,3 +62,16 @@ def test_train_and_val_commands(tiny_set, tmp_path, capsys):
     cli_main(['val', '--weights', str(tmp_path / 'last.pt'), '--data', str(tiny_set), '--json'])
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert {'map50', 'map50_95', 'precision', 'recall', 'per_class'} <= set(result)
+
+
+def test_predict_writes_annotated_images_and_json(tiny_set, tmp_path):
+    train(TrainOptions(data=str(tiny_set), model='yolov8n', image_size=64, epochs=1, batch=6, augment=False,
+                       workers=0, output=str(tmp_path / 'run')))
+    cli_main(['predict', '--weights', str(tmp_path / 'run' / 'last.pt'), '--source', str(tiny_set.parent / 'images'),
+              '--output', str(tmp_path / 'out'), '--conf', '0.0'])
+    lines = [json.loads(line) for line in (tmp_path / 'out' / 'detections.jsonl').read_text().splitlines()]
+    assert len(lines) == 6 and len(list((tmp_path / 'out').glob('*.png'))) == 6
+    for line in lines:
+        for detection in line['detections']:
+            x0, y0, x1, y1 = detection['box']
+            assert 0 <= x0 <= x1 <= 128 and 0 <= y0 <= y1 <= 128 and detection['label'] in ('red', 'blue')

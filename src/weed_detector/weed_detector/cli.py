@@ -4,6 +4,7 @@
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
     weed-detector val --weights best.pt --data data.yaml [--json]
+    weed-detector predict --weights best.pt --source images/ [--output runs/predict]
     weed-detector export --weights best.pt [--output best.onnx]
     weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
 """
@@ -16,12 +17,14 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import torch
 
 from weed_detector import checkpoint
 from weed_detector.complexity import gflops, parameter_count
-from weed_detector.data import YoloDataset
+from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
 from weed_detector.export import OnnxDetector, export_onnx
+from weed_detector.inference import detect, draw
 from weed_detector.train import TrainOptions, train, validate
 from weed_detector.models import WEED_CLASSES, Detector, ablation_config
 
@@ -42,6 +45,28 @@ def command_info(args: argparse.Namespace) -> None:
     else:
         print(f"{info['variant']}: {info['params'] / 1e6:.3f} M parameters, {info['gflops']:.2f} GFLOPs at "
               f"{args.imgsz}x{args.imgsz}, {info['num_classes']} classes")
+
+
+def command_predict(args: argparse.Namespace) -> None:
+    model, _ = checkpoint.load(args.weights)
+    size = args.imgsz or model.config.image_size
+    files = [p for source in map(Path, args.source)
+             for p in (sorted(source.rglob('*')) if source.is_dir() else [source]) if p.suffix.lower() in IMAGE_SUFFIXES]
+    output = Path(args.output)
+    output.mkdir(parents=True, exist_ok=True)
+    with (output / 'detections.jsonl').open('w') as lines:
+        for path in files:
+            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            if image is None:
+                print(f'skipped {path}: not an image', file=sys.stderr)
+                continue
+            rgb = image[..., ::-1]
+            found = detect(model, rgb, size, confidence=args.conf, iou_threshold=args.iou)
+            cv2.imwrite(str(output / f'{path.stem}.png'), draw(rgb, found, model.config.class_names)[..., ::-1])
+            lines.write(json.dumps({'image': str(path), 'detections': [
+                {'label': model.config.class_names[int(c)], 'class_id': int(c), 'score': round(sc, 4),
+                 'box': [round(v, 1) for v in (x0, y0, x1, y1)]} for x0, y0, x1, y1, sc, c in found.tolist()]}) + '\n')
+    print(f'{len(files)} images -> {output}')
 
 
 def _median_ms(run, image: torch.Tensor, warmup: int, runs: int) -> float:
@@ -109,6 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--split', default='val')
     validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
     validation.add_argument('--json', action='store_true')
+    predicting = commands.add_parser('predict', help='detect weeds in images; annotated PNGs and JSON lines out')
+    predicting.add_argument('--weights', required=True)
+    predicting.add_argument('--source', nargs='+', required=True, help='image files or folders')
+    predicting.add_argument('--output', default='runs/predict')
+    predicting.add_argument('--conf', type=float, default=0.25, help='confidence threshold')
+    predicting.add_argument('--iou', type=float, default=0.45, help='NMS IoU threshold')
+    predicting.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
     exporting = commands.add_parser('export', help='ONNX model with box decoding inside (NMS outside)')
     exporting.add_argument('--weights', required=True)
     exporting.add_argument('--output', default=None, help='default: the weights path with .onnx')
@@ -121,6 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command == 'bench':
         command_bench(args)
+        return 0
+    if args.command == 'predict':
+        command_predict(args)
         return 0
     if args.command == 'export':
         model, _ = checkpoint.load(args.weights)

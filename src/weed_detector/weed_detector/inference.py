@@ -67,3 +67,27 @@ def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_thr
         suppressed |= (overlaps[i] > iou_threshold) & same_class[i]
     index = torch.tensor(kept, dtype=torch.long)
     return torch.cat([boxes[index], scores[index, None], classes[index, None].float()], 1)
+
+
+def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.25, iou_threshold: float = 0.45,
+           max_detections: int = 300, device: str = 'cpu') -> torch.Tensor:
+    """(K, 6) detections (x1, y1, x2, y2, score, class) in the pixels of an RGB uint8 image.
+
+    `forward` is an eval-mode Detector or an OnnxDetector.
+    """
+    tensor, fit = letterbox(rgb, image_size)
+    with torch.no_grad():
+        decoded = forward(tensor.to(device))[0].cpu()
+    kept = non_max_suppression(decoded, confidence, iou_threshold, max_detections)
+    kept[:, :4] = fit.to_image(kept[:, :4])
+    return kept
+
+
+def draw(rgb: np.ndarray, detections: torch.Tensor, class_names) -> np.ndarray:
+    """A copy of the image with each detection's box, label and score drawn in."""
+    canvas = np.ascontiguousarray(rgb).copy()
+    for x0, y0, x1, y1, score, class_id in detections.tolist():
+        cv2.rectangle(canvas, (int(x0), int(y0)), (int(x1), int(y1)), (255, 220, 40), 2)
+        cv2.putText(canvas, f'{class_names[int(class_id)]} {score:.2f}', (int(x0), max(int(y0) - 4, 10)),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 220, 40), 1, cv2.LINE_AA)
+    return canvas

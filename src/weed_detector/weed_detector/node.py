@@ -9,7 +9,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import cv2
+import numpy as np
 import torch
 from rclpy.node import Node
 from sensor_msgs.msg import Image
@@ -21,7 +21,7 @@ from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_detector import checkpoint
 from weed_detector.export import OnnxDetector, export_onnx
-from weed_detector.inference import letterbox, non_max_suppression
+from weed_detector.inference import detect, draw
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
 PARAMETERS = [
@@ -60,16 +60,23 @@ class DetectorNode(Node):
             self.forward = OnnxDetector(onnx_path, self.params['threads'])
             self.image_size = self.forward.input_size  # an .onnx found beside the weights fixes the input size
         self.class_names = self.model.config.class_names
+        # One pass before the first frame: lazy initialisation would otherwise delay it by a second or more.
+        detect(self.forward, np.zeros((self.image_size, self.image_size, 3), np.uint8), self.image_size,
+               device=self._device())
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({self.params["weights"]})')
         self.publisher = self.create_publisher(WeedDetectionArray, 'detections', publisher_qos(),
                                                qos_overriding_options=overridable())
         self.annotated = (self.create_publisher(Image, 'detections/image', publisher_qos(depth=2))
                           if self.params['publish_annotated'] else None)
-        self.create_subscription(Image, 'image', self.on_image, sensor_qos(depth=1))
+        self.create_subscription(Image, 'image', self.on_image, sensor_qos(depth=1),
+                                 qos_overriding_options=overridable())
         self.get_logger().info(f'{self.model.config.variant} on {self.params["backend"]}/{self.params["device"]}, '
                                f'input {self.image_size}, '
                                f'classes {", ".join(self.class_names)}')
+
+    def _device(self) -> str:
+        return 'cpu' if self.params['backend'] == 'onnxruntime' else self.params['device']
 
     def on_image(self, msg: Image) -> None:
         self.diagnostics.count('images in')
@@ -79,17 +86,14 @@ class DetectorNode(Node):
             self.diagnostics.error('bad images', f'skipped an image: {exc}')
             return
         started = time.perf_counter()
-        tensor, fit = letterbox(rgb, self.image_size)
-        with torch.no_grad():
-            decoded = self.forward(tensor if self.params['backend'] == 'onnxruntime'
-                                   else tensor.to(self.params['device']))[0].cpu()
         # Read the live values: thresholds may be changed at run time.
-        kept = non_max_suppression(decoded, self.get_parameter('confidence_threshold').value,
-                                   self.get_parameter('iou_threshold').value,
-                                   self.get_parameter('max_detections').value)
-        boxes = fit.to_image(kept[:, :4])
+        kept = detect(self.forward, rgb, self.image_size,
+                      confidence=self.get_parameter('confidence_threshold').value,
+                      iou_threshold=self.get_parameter('iou_threshold').value,
+                      max_detections=self.get_parameter('max_detections').value,
+                      device=self._device())
         out = WeedDetectionArray(header=msg.header, image_width=msg.width, image_height=msg.height)
-        for (x0, y0, x1, y1), score, class_id in zip(boxes.tolist(), kept[:, 4].tolist(), kept[:, 5].tolist()):
+        for x0, y0, x1, y1, score, class_id in kept.tolist():
             out.detections.append(WeedDetection(class_id=int(class_id), label=self.class_names[int(class_id)],
                                                 score=float(score), x_min=x0, y_min=y0, x_max=x1, y_max=y1))
         self.publisher.publish(out)
@@ -97,17 +101,7 @@ class DetectorNode(Node):
         self.diagnostics.latency(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
         if self.annotated is not None:
-            self.annotated.publish(numpy_to_image(draw(rgb, out), 'rgb8', msg.header))
-
-
-def draw(rgb, detections: WeedDetectionArray):
-    """The image with each detection's box, label and score."""
-    canvas = rgb.copy()
-    for d in detections.detections:
-        cv2.rectangle(canvas, (int(d.x_min), int(d.y_min)), (int(d.x_max), int(d.y_max)), (255, 220, 40), 2)
-        cv2.putText(canvas, f'{d.label} {d.score:.2f}', (int(d.x_min), max(int(d.y_min) - 4, 10)),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 220, 40), 1, cv2.LINE_AA)
-    return canvas
+            self.annotated.publish(numpy_to_image(draw(rgb, kept, self.class_names), 'rgb8', msg.header))
 
 
 main = main_for(DetectorNode)
