@@ -61,10 +61,6 @@ class NodeDiagnostics:
         with self._lock:
             self._values[key] = str(value)
 
-    def totals(self) -> dict[str, int]:
-        with self._lock:
-            return dict(self._totals)
-
     def publish(self) -> None:
         now = time.monotonic()
         with self._lock:

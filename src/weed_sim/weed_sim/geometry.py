@@ -49,10 +49,6 @@ class MeshBuilder:
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         return np.concatenate(self._vertices), np.concatenate(self._indices)
 
-    @property
-    def triangle_count(self) -> int:
-        return sum(len(t) for t in self._indices)
-
 
 def grid_triangles(nu: int, nv: int) -> np.ndarray:
     """Two triangles per cell of an (nu+1) x (nv+1) vertex grid, row-major in u."""
