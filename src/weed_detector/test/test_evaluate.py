@@ -4,7 +4,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from weed_detector.evaluate import coco_metrics
+import numpy as np
+
+from weed_detector.evaluate import coco_metrics, confusion_matrix
 
 NAMES = ('crop', 'weed')
 TARGETS = [torch.tensor([[0, 10.0, 10, 50, 50], [1, 60, 60, 90, 100]]), torch.tensor([[1, 5.0, 5, 40, 30]])]
@@ -18,6 +20,21 @@ def test_perfect_predictions_score_one():
     assert metrics['map50'] == pytest.approx(1.0) and metrics['map50_95'] == pytest.approx(1.0)
     assert metrics['precision'] == 1.0 and metrics['recall'] == 1.0
     assert metrics['per_class']['weed']['ap50'] == pytest.approx(1.0)
+    assert metrics['pr_curves']['weed'] == [1.0] * 101  # precision 1 at every recall
+
+
+def test_confusion_matrix_counts_swaps_misses_and_false_alarms():
+    predictions = [torch.tensor([[10.0, 10, 50, 50, 0.9, 1],      # the crop, called a weed
+                                 [60, 60, 90, 100, 0.8, 1],       # the weed, right
+                                 [100, 0, 120, 20, 0.6, 0],       # nothing there: a false crop
+                                 [60, 60, 90, 100, 0.1, 0]]),     # below the confidence: ignored
+                   torch.zeros(0, 6)]                             # the second image's weed missed
+    matrix = confusion_matrix(predictions, TARGETS, 2, confidence=0.25)
+    # rows predicted (crop, weed, background), columns true
+    assert matrix.tolist() == [[0, 0, 1],
+                               [1, 1, 0],
+                               [0, 1, 0]]
+    assert matrix.sum() == 4 and np.trace(matrix) == 1
 
 
 def test_a_missed_object_and_a_false_alarm():

@@ -3,7 +3,8 @@
     weed-detector info --model mcs-yolov8 --imgsz 640 --json
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
-    weed-detector val --weights best.pt --data data.yaml [--json]
+    torchrun --nproc_per_node 4 -m weed_detector.cli train --data data.yaml --device cuda   (DDP)
+    weed-detector val --weights best.pt --data data.yaml [--json]   COCO metrics, latency, memory, plots
     weed-detector predict --weights best.pt --source images/ [--output runs/predict]
     weed-detector export --weights best.pt [--output best.onnx]
     weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
@@ -23,10 +24,13 @@ import torch
 from weed_detector import checkpoint
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
+from weed_detector.evaluate import coco_metrics, confusion_matrix, predict_dataset
 from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.inference import detect, draw
-from weed_detector.train import TrainOptions, train, validate
 from weed_detector.models import WEED_CLASSES, Detector, ablation_config
+from weed_detector.plots import save_confusion_matrix, save_pr_curves
+from weed_detector.profiling import detection_latency, median_ms, peak_memory_mb
+from weed_detector.train import Distributed, TrainOptions, train
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 
@@ -69,14 +73,54 @@ def command_predict(args: argparse.Namespace) -> None:
     print(f'{len(files)} images -> {output}')
 
 
-def _median_ms(run, image: torch.Tensor, warmup: int, runs: int) -> float:
-    times = []
-    for index in range(warmup + runs):
-        started = time.perf_counter()
-        run(image)
-        if index >= warmup:
-            times.append(time.perf_counter() - started)
-    return sorted(times)[len(times) // 2] * 1000
+def command_val(args: argparse.Namespace) -> None:
+    torch.set_num_threads(args.threads)
+    model, metadata = checkpoint.load(args.weights)
+    size = args.imgsz or model.config.image_size
+    dataset = YoloDataset(args.data, args.split, size)
+    names = model.config.class_names
+    report = {'weights': str(args.weights), 'data': str(args.data), 'split': args.split,
+              'variant': model.config.variant, 'image_size': size, 'params': parameter_count(model),
+              'gflops': round(gflops(model, size), 3),
+              'file_size_mb': round(Path(args.weights).stat().st_size / 2 ** 20, 3),
+              'device': args.device, 'threads': args.threads, 'trained_on': metadata.get('trained_on')}
+    model.to(args.device)
+    if args.runs:  # before the batched evaluation, so the peak memory is that of batch-1 detection
+        images = [cv2.imread(str(path), cv2.IMREAD_COLOR)[..., ::-1].copy() for path in dataset.images[:20]]
+        report['latency'] = detection_latency(model, images, size, warmup=args.warmup, runs=args.runs,
+                                              device=args.device, confidence=args.conf, iou_threshold=args.iou)
+        report.update(peak_memory_mb(args.device))
+    predictions, targets = predict_dataset(model, dataset, batch=args.batch, device=args.device)
+    metrics = coco_metrics(predictions, targets, names, [(size, size)] * len(predictions), confidence=args.conf)
+    matrix = confusion_matrix(predictions, targets, len(names), confidence=args.conf, iou_threshold=args.iou)
+    output = Path(args.output)
+    output.mkdir(parents=True, exist_ok=True)
+    title = f'{model.config.variant}, {Path(args.data).parent.name}/{args.split}'
+    report.update(metrics, confidence=args.conf, confusion_matrix=matrix.tolist(), files={
+        'pr_curves': str(save_pr_curves(metrics['pr_curves'], metrics['per_class'], output / 'pr_curves.png',
+                                        f'{title}: precision-recall at IoU 0.5')),
+        'confusion_matrix': str(save_confusion_matrix(matrix, names, output / 'confusion_matrix.png',
+                                                      f'{title}: confusion, conf >= {args.conf}')),
+        'metrics': str(output / 'metrics.json')})
+    (output / 'metrics.json').write_text(json.dumps(report, indent=1))
+    if args.json:
+        print(json.dumps(report))
+        return
+    print(f"{report['variant']} on {args.data} [{args.split}]: {metrics['images']} images, "
+          f"{metrics['instances']} objects")
+    print(f"  mAP@0.5 {metrics['map50']:.3f}  mAP@0.5:0.95 {metrics['map50_95']:.3f}  "
+          f"P {metrics['precision']:.3f}  R {metrics['recall']:.3f} (conf >= {args.conf})")
+    for name, ap in metrics['per_class'].items():
+        print(f"  {name:>20}: AP@0.5 {ap['ap50']:.3f}  AP@0.5:0.95 {ap['ap50_95']:.3f}")
+    print(f"  {report['params']:,} parameters, {report['gflops']:.2f} GFLOPs at {size}, "
+          f"{report['file_size_mb']:.2f} MB file")
+    if args.runs:
+        latency = report['latency']
+        print(f"  latency {latency['total_ms']:.1f} ms = pre {latency['preprocess_ms']:.1f} + forward "
+              f"{latency['forward_ms']:.1f} + NMS {latency['nms_ms']:.1f} ({latency['fps']:.1f} FPS; batch 1, "
+              f"mean of {args.runs} after {args.warmup} warm-ups, {args.device}, {args.threads} threads); "
+              f"peak RSS {report['peak_rss_mb']:.0f} MB")
+    print(f'  plots and metrics.json in {output}')
 
 
 def command_bench(args: argparse.Namespace) -> None:
@@ -90,9 +134,9 @@ def command_bench(args: argparse.Namespace) -> None:
             onnx_path = export_onnx(model, Path(folder) / f'{name}.onnx', args.imgsz)
             fast = model.to(memory_format=torch.channels_last)
             with torch.no_grad():
-                eager[name] = _median_ms(fast, image.contiguous(memory_format=torch.channels_last), args.warmup,
+                eager[name] = median_ms(fast, image.contiguous(memory_format=torch.channels_last), args.warmup,
                                          args.runs)
-            onnx_ms = _median_ms(OnnxDetector(onnx_path, args.threads), image, args.warmup, args.runs)
+            onnx_ms = median_ms(OnnxDetector(onnx_path, args.threads), image, args.warmup, args.runs)
             print(f'{name}: eager torch {eager[name]:.1f} ms, ONNX Runtime {onnx_ms:.1f} ms '
                   f'(x{eager[name] / onnx_ms:.2f}); median of {args.runs}, batch 1, {args.imgsz}x{args.imgsz}, '
                   f'{args.threads} threads')
@@ -128,12 +172,23 @@ def main(argv: list[str] | None = None) -> int:
     training.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
     training.add_argument('--output', default=defaults.output, help='folder for checkpoints and history')
     training.add_argument('--resume', action='store_true', help='continue from OUTPUT/last_state.pt')
-    validation = commands.add_parser('val', help='COCO metrics of a checkpoint on a split of a data.yaml')
+    validation = commands.add_parser('val', help='COCO metrics, latency, memory, PR curves and confusion matrix '
+                                                 'of a checkpoint on a split of a data.yaml')
     validation.add_argument('--weights', required=True)
     validation.add_argument('--data', required=True)
     validation.add_argument('--split', default='val')
     validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
-    validation.add_argument('--json', action='store_true')
+    validation.add_argument('--batch', type=int, default=8, help='images per batch for the metrics')
+    validation.add_argument('--conf', type=float, default=0.25,
+                            help='confidence for precision, recall, the confusion matrix and the latency runs')
+    validation.add_argument('--iou', type=float, default=0.45, help='NMS IoU of the latency runs; matching IoU of '
+                                                                    'the confusion matrix')
+    validation.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
+    validation.add_argument('--threads', type=int, default=2, help='torch CPU threads')
+    validation.add_argument('--warmup', type=int, default=50, help='untimed batch-1 runs before the latency runs')
+    validation.add_argument('--runs', type=int, default=100, help='timed batch-1 runs (0: no latency, no memory)')
+    validation.add_argument('--output', default='runs/val', help='folder for metrics.json and the PNGs')
+    validation.add_argument('--json', action='store_true', help='print the report as one JSON object')
     predicting = commands.add_parser('predict', help='detect weeds in images; annotated PNGs and JSON lines out')
     predicting.add_argument('--weights', required=True)
     predicting.add_argument('--source', nargs='+', required=True, help='image files or folders')
@@ -165,15 +220,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == 'train':
         options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}
         best = train(TrainOptions(**options, augment=not args.no_augment))
-        print(json.dumps({k: v for k, v in best.items() if k != 'per_class'}))
+        if Distributed.from_environment().main:
+            print(json.dumps({k: v for k, v in best.items() if k != 'per_class'}))
         return 0
     if args.command == 'val':
-        model, _ = checkpoint.load(args.weights)
-        dataset = YoloDataset(args.data, args.split, args.imgsz or model.config.image_size)
-        metrics = validate(model, dataset)
-        print(json.dumps(metrics) if args.json else
-              f"mAP@0.5 {metrics['map50']:.3f}  mAP@0.5:0.95 {metrics['map50_95']:.3f}  "
-              f"P {metrics['precision']:.3f}  R {metrics['recall']:.3f}  ({metrics['images']} images)")
+        command_val(args)
         return 0
     if args.command == 'info':
         if args.imgsz % 32:
@@ -187,3 +238,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def entry_point() -> None:
     sys.exit(main())
+
+
+if __name__ == '__main__':
+    entry_point()

@@ -1,4 +1,5 @@
-"""COCO-protocol detection metrics through pycocotools (no hand-written AP).
+"""COCO-protocol detection metrics through pycocotools (no hand-written AP), and a
+confusion matrix.
 
 Predictions per image are (K, 6) rows x1, y1, x2, y2, score, class; ground truth per
 image (n, 5) rows class, x1, y1, x2, y2; all in the same pixel frame.
@@ -13,6 +14,11 @@ import torch
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
 
+from weed_detector.box_losses import iou
+from weed_detector.data import YoloDataset, collate
+from weed_detector.inference import non_max_suppression
+from weed_detector.models import Detector
+
 
 def _xywh(box) -> list[float]:
     x0, y0, x1, y1 = (float(v) for v in box)
@@ -21,7 +27,8 @@ def _xywh(box) -> list[float]:
 
 def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], class_names: tuple[str, ...],
                  image_sizes: list[tuple[int, int]], confidence: float = 0.25) -> dict:
-    """mAP@0.5, mAP@0.5:0.95, per-class AP, and precision/recall at `confidence` (IoU 0.5)."""
+    """mAP@0.5, mAP@0.5:0.95, per-class AP, precision/recall at `confidence` (IoU 0.5), and
+    per class the precision-recall curve at IoU 0.5 (`pr_curves`: precision at recall 0, 0.01 .. 1)."""
     images = [{'id': i, 'width': w, 'height': h} for i, (w, h) in enumerate(image_sizes)]
     annotations = []
     for i, rows in enumerate(targets):
@@ -33,6 +40,7 @@ def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], c
                   for i, rows in enumerate(predictions) for row in rows.tolist()]
     result = {'map50': 0.0, 'map50_95': 0.0, 'precision': 0.0, 'recall': 0.0,
               'per_class': {name: {'ap50': 0.0, 'ap50_95': 0.0} for name in class_names},
+              'pr_curves': {name: [0.0] * 101 for name in class_names},
               'images': len(images), 'instances': len(annotations)}
     if not annotations or not detections:
         return result
@@ -52,6 +60,7 @@ def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], c
         at_50 = precision[0, :, k, 0, -1]
         result['per_class'][name] = {'ap50': float(at_50[at_50 > -1].mean()) if (at_50 > -1).any() else 0.0,
                                      'ap50_95': float(all_iou[all_iou > -1].mean()) if (all_iou > -1).any() else 0.0}
+        result['pr_curves'][name] = [round(float(p), 4) for p in np.clip(at_50, 0, None)]
     # Precision and recall at one confidence, from pycocotools' own IoU-0.5 matches.
     true_positive = false_positive = matched_gt = total_gt = 0
     for record in evaluation.evalImgs:
@@ -70,3 +79,53 @@ def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], c
     result['precision'] = true_positive / max(true_positive + false_positive, 1)
     result['recall'] = matched_gt / max(total_gt, 1)
     return result
+
+
+def confusion_matrix(predictions: list[torch.Tensor], targets: list[torch.Tensor], num_classes: int,
+                     confidence: float = 0.25, iou_threshold: float = 0.45) -> np.ndarray:
+    """(C + 1) x (C + 1) counts, rows the predicted class, columns the true one; index C is background.
+
+    Detections above `confidence` are matched one-to-one to ground truth by IoU regardless
+    of class, best pairs first: a matched pair counts at (predicted, true), an unmatched
+    detection at (predicted, background), an unmatched object at (background, true).
+    """
+    matrix = np.zeros((num_classes + 1, num_classes + 1), np.int64)
+    for detections, truth in zip(predictions, targets):
+        detections = detections[detections[:, 4] >= confidence]
+        overlaps = (iou(detections[:, None, :4], truth[None, :, 1:5]) if len(detections) and len(truth)
+                    else torch.zeros(len(detections), len(truth)))
+        pairs = sorted(((float(overlaps[d, t]), d, t) for d, t in zip(*torch.nonzero(overlaps > iou_threshold).T.tolist())),
+                       reverse=True)
+        used_detections, used_truth = set(), set()
+        for _, d, t in pairs:
+            if d not in used_detections and t not in used_truth:
+                used_detections.add(d)
+                used_truth.add(t)
+                matrix[int(detections[d, 5]), int(truth[t, 0])] += 1
+        for d in set(range(len(detections))) - used_detections:
+            matrix[int(detections[d, 5]), num_classes] += 1
+        for t in set(range(len(truth))) - used_truth:
+            matrix[num_classes, int(truth[t, 0])] += 1
+    return matrix
+
+
+@torch.no_grad()
+def predict_dataset(model: Detector, dataset: YoloDataset, *, batch: int = 8, confidence: float = 0.001,
+                    iou_threshold: float = 0.6, device: str = 'cpu') -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+    """Per image the NMS-ed detections and the ground truth, both in the letterboxed input frame."""
+    model.eval()
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
+    predictions, targets = [], []
+    for images, rows in loader:
+        decoded = model(images.to(device)).cpu()
+        for i in range(len(images)):
+            predictions.append(non_max_suppression(decoded[i], confidence, iou_threshold))
+            targets.append(rows[rows[:, 0] == i, 1:])
+    return predictions, targets
+
+
+def validate(model: Detector, dataset: YoloDataset, *, device: str = 'cpu', **options) -> dict:
+    """COCO metrics of `model` on `dataset` (options as `predict_dataset`'s)."""
+    predictions, targets = predict_dataset(model, dataset, device=device, **options)
+    size = dataset.image_size
+    return coco_metrics(predictions, targets, dataset.class_names, [(size, size)] * len(predictions))

@@ -2,6 +2,7 @@
 boxes mapped back to the original image's pixels."""
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import cv2
@@ -70,16 +71,24 @@ def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_thr
 
 
 def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.25, iou_threshold: float = 0.45,
-           max_detections: int = 300, device: str = 'cpu') -> torch.Tensor:
+           max_detections: int = 300, device: str = 'cpu', timings: dict[str, float] | None = None) -> torch.Tensor:
     """(K, 6) detections (x1, y1, x2, y2, score, class) in the pixels of an RGB uint8 image.
 
-    `forward` is an eval-mode Detector or an OnnxDetector.
+    `forward` is an eval-mode Detector or an OnnxDetector. With `timings`, the seconds of
+    the three stages the paper's latency sums are stored there: preprocess, forward, nms.
     """
+    started = time.perf_counter()
     tensor, fit = letterbox(rgb, image_size)
+    tensor = tensor.to(device)
+    prepared = time.perf_counter()
     with torch.no_grad():
-        decoded = forward(tensor.to(device))[0].cpu()
+        decoded = forward(tensor)[0].cpu()  # .cpu() waits for a GPU to finish
+    forwarded = time.perf_counter()
     kept = non_max_suppression(decoded, confidence, iou_threshold, max_detections)
     kept[:, :4] = fit.to_image(kept[:, :4])
+    if timings is not None:
+        timings.update(preprocess=prepared - started, forward=forwarded - prepared,
+                       nms=time.perf_counter() - forwarded)
     return kept
 
 

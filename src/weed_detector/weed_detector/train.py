@@ -1,4 +1,4 @@
-"""Training and validation loops: the paper's recipe as defaults (SGD, lr 0.01, momentum
+"""Training: the paper's recipe as defaults (SGD, lr 0.01, momentum
 0.92, weight decay 5e-4, 640x640, batch 32, 300 epochs) with YOLOv8's warm-up, linear
 learning-rate decay and an exponential moving average of the weights (EMA)."""
 from __future__ import annotations
@@ -6,18 +6,19 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
 
 from weed_detector import checkpoint
 from weed_detector.data import Augmentations, YoloDataset, collate
-from weed_detector.evaluate import coco_metrics
-from weed_detector.inference import non_max_suppression
+from weed_detector.evaluate import validate
 from weed_detector.loss import DetectionLoss
 from weed_detector.models import Detector, ablation_config
 
@@ -82,93 +83,164 @@ def model_config(options: TrainOptions, class_names: tuple[str, ...]):
     return ablation_config(modules, class_names, options.image_size)
 
 
-@torch.no_grad()
-def validate(model: Detector, dataset: YoloDataset, *, batch: int = 8, confidence: float = 0.001,
-             iou: float = 0.6, device: str = 'cpu') -> dict:
-    """COCO metrics of `model` on `dataset` (boxes in the letterboxed input frame)."""
-    model.eval()
-    loader = torch.utils.data.DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
-    predictions, targets = [], []
-    for images, rows in loader:
-        decoded = model(images.to(device)).cpu()
-        for i in range(len(images)):
-            predictions.append(non_max_suppression(decoded[i], confidence, iou))
-            targets.append(rows[rows[:, 0] == i, 1:])
-    size = dataset.image_size
-    return coco_metrics(predictions, targets, dataset.class_names, [(size, size)] * len(predictions))
+@dataclass(frozen=True)
+class Distributed:
+    """This process's place in a torchrun job (rank 0 of 1 when started without torchrun)."""
+
+    rank: int = 0
+    local_rank: int = 0
+    world_size: int = 1
+
+    @classmethod
+    def from_environment(cls) -> Distributed:
+        return cls(int(os.environ.get('RANK', 0)), int(os.environ.get('LOCAL_RANK', 0)),
+                   int(os.environ.get('WORLD_SIZE', 1)))
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _seed_worker(worker_id: int) -> None:
+    """Each data-loader worker (and each rank) draws its own augmentations, not copies of one stream."""
+    info = torch.utils.data.get_worker_info()
+    info.dataset.rng = np.random.default_rng(torch.initial_seed() % 2 ** 32)
 
 
 def train(options: TrainOptions) -> dict:
-    """Train, validating the EMA weights after every epoch; returns the best epoch's metrics."""
-    torch.manual_seed(options.seed)
-    torch.set_num_threads(options.threads)
-    output = Path(options.output)
-    output.mkdir(parents=True, exist_ok=True)
-    augment = Augmentations() if options.augment else None
-    train_set = YoloDataset(options.data, 'train', options.image_size, augment, seed=options.seed)
-    val_set = YoloDataset(options.data, 'val', options.image_size)
-    model = Detector(model_config(options, train_set.class_names)).to(options.device)
-    criterion = DetectionLoss(model, box=options.box_loss)
-    optimizer = _optimizer(model, options)
-    ema = ModelEMA(model)
-    start_epoch, best = 0, {'map50_95': -1.0}
-    state_path = output / 'last_state.pt'
-    if options.resume and state_path.is_file():
-        state = torch.load(state_path, map_location=options.device, weights_only=False)
-        model.load_state_dict(state['model'])
-        ema.model.load_state_dict(state['ema'])
-        ema.updates = state['ema_updates']
-        optimizer.load_state_dict(state['optimizer'])
-        start_epoch, best = state['epoch'] + 1, state['best']
-    loader = torch.utils.data.DataLoader(train_set, batch_size=options.batch, shuffle=True, collate_fn=collate,
-                                         num_workers=options.workers, drop_last=len(train_set) > options.batch,
-                                         persistent_workers=options.workers > 0)
-    batches = len(loader)
-    warmup_iterations = max(round(options.warmup_epochs * batches), 1) if options.warmup_epochs > 0 else 0
-    schedule = lambda epoch: (1 - epoch / options.epochs) * (1.0 - options.lrf) + options.lrf  # noqa: E731
-    history = []
-    started = time.monotonic()
-    for epoch in range(start_epoch, options.epochs):
-        model.train()
-        progress = tqdm(loader, desc=f'epoch {epoch + 1}/{options.epochs}', unit='batch', leave=False)
-        totals = {'box': 0.0, 'cls': 0.0, 'dfl': 0.0}
-        for step, (images, targets) in enumerate(progress):
-            iteration = step + batches * epoch
-            target_lr = options.lr0 * schedule(epoch)
-            for index, group in enumerate(optimizer.param_groups):
-                if iteration < warmup_iterations:  # linear warm-up; the no-decay group starts high, as YOLOv8's biases
-                    fraction = iteration / warmup_iterations
-                    start = 0.1 if index == 1 else 0.0
-                    group['lr'] = start + (target_lr - start) * fraction
-                    group['momentum'] = 0.8 + (options.momentum - 0.8) * fraction
-                else:
-                    group['lr'] = target_lr
-                    group['momentum'] = options.momentum
-            loss, parts = criterion(model(images.to(options.device)), targets.to(options.device))
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
-            optimizer.step()
-            ema.update(model)
-            for key in totals:
-                totals[key] += parts[key]
-            progress.set_postfix({k: f'{v / (step + 1):.3f}' for k, v in totals.items()})
-        if (epoch + 1) % options.val_interval and epoch + 1 != options.epochs:
-            continue
-        metrics = validate(ema.model, val_set, device=options.device)
-        record = {'epoch': epoch + 1, **{f'loss_{k}': v / max(batches, 1) for k, v in totals.items()},
-                  'map50': metrics['map50'], 'map50_95': metrics['map50_95'],
-                  'precision': metrics['precision'], 'recall': metrics['recall']}
-        history.append(record)
+    """Train, validating the EMA weights every `val_interval` epochs; returns the best epoch's metrics.
+
+    Under torchrun each process trains on its share of every batch (`batch` is the total
+    over all processes) with DistributedDataParallel: NCCL on CUDA, one GPU per process
+    (LOCAL_RANK), gloo on the CPU. Only rank 0 validates, writes checkpoints and shows progress.
+    """
+    job = Distributed.from_environment()
+    device = options.device
+    if job.world_size > 1:
+        if options.batch % job.world_size:
+            raise ValueError(f'batch {options.batch} does not split evenly over {job.world_size} processes')
+        if device.startswith('cuda'):
+            device = f'cuda:{job.local_rank}'
+            torch.cuda.set_device(device)
+        torch.distributed.init_process_group('nccl' if device.startswith('cuda') else 'gloo')
+    try:
+        return Trainer(options, job, device).fit()
+    finally:
+        if job.world_size > 1:
+            torch.distributed.destroy_process_group()
+
+
+class Trainer:
+    """One training run in this process: model, EMA, optimiser, data, and the best epoch so far."""
+
+    def __init__(self, options: TrainOptions, job: Distributed, device: str) -> None:
+        self.options, self.job, self.device = options, job, device
+        torch.manual_seed(options.seed)
+        torch.set_num_threads(options.threads)
+        self.output = Path(options.output)
+        self.output.mkdir(parents=True, exist_ok=True)
+        augment = Augmentations() if options.augment else None
+        self.train_set = YoloDataset(options.data, 'train', options.image_size, augment, seed=options.seed + job.rank)
+        self.val_set = YoloDataset(options.data, 'val', options.image_size)
+        self.model = Detector(model_config(options, self.train_set.class_names)).to(device)
+        self.criterion = DetectionLoss(self.model, box=options.box_loss)
+        self.optimizer = _optimizer(self.model, options)
+        self.ema = ModelEMA(self.model)
+        self.start_epoch, self.best, self.previous_seconds = 0, {'map50_95': -1.0}, 0.0
+        self.history: list[dict] = []
+        state_path = self.output / 'last_state.pt'
+        if options.resume and state_path.is_file():
+            state = torch.load(state_path, map_location=device, weights_only=False)
+            self.model.load_state_dict(state['model'])
+            self.ema.model.load_state_dict(state['ema'])
+            self.ema.updates = state['ema_updates']
+            self.optimizer.load_state_dict(state['optimizer'])
+            self.start_epoch, self.best = state['epoch'] + 1, state['best']
+            self.previous_seconds = state.get('train_seconds', 0.0)
+        self.forward: nn.Module = self.model
+        self.sampler = None
+        if job.world_size > 1:
+            self.forward = torch.nn.parallel.DistributedDataParallel(
+                self.model, device_ids=[job.local_rank] if device.startswith('cuda') else None)
+            self.sampler = torch.utils.data.distributed.DistributedSampler(
+                self.train_set, job.world_size, job.rank, shuffle=True, seed=options.seed)
+        self.loader = torch.utils.data.DataLoader(
+            self.train_set, batch_size=options.batch // job.world_size, shuffle=self.sampler is None,
+            sampler=self.sampler, collate_fn=collate, num_workers=options.workers,
+            drop_last=len(self.train_set) > options.batch, worker_init_fn=_seed_worker,
+            persistent_workers=options.workers > 0, generator=torch.Generator().manual_seed(options.seed + job.rank))
+
+    def fit(self) -> dict:
+        options, batches = self.options, len(self.loader)
+        started = time.monotonic()
+        for epoch in range(self.start_epoch, options.epochs):
+            self.model.train()
+            if self.sampler is not None:
+                self.sampler.set_epoch(epoch)
+            progress = tqdm(self.loader, desc=f'epoch {epoch + 1}/{options.epochs}', unit='batch', leave=False,
+                            disable=not self.job.main)
+            totals = {'box': 0.0, 'cls': 0.0, 'dfl': 0.0}
+            for step, (images, targets) in enumerate(progress):
+                iteration = step + batches * epoch
+                self._set_learning_rate(iteration, epoch, batches)
+                loss, parts = self.criterion(self.forward(images.to(self.device)), targets.to(self.device))
+                self.optimizer.zero_grad(set_to_none=True)
+                # DDP averages gradients over processes; the loss scales with the batch, so this
+                # restores the gradient one process would get from the whole batch.
+                (loss * self.job.world_size).backward()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), 10.0)
+                self.optimizer.step()
+                self.ema.update(self.model)
+                for key in totals:
+                    totals[key] += parts[key]
+                per_step = (time.monotonic() - started) / (iteration + 1 - batches * self.start_epoch)
+                progress.set_postfix({**{k: f'{v / (step + 1):.3f}' for k, v in totals.items()},
+                                      'run_eta': _duration(per_step * (batches * options.epochs - iteration - 1))})
+            if (epoch + 1) % options.val_interval and epoch + 1 != options.epochs:
+                continue
+            if self.job.main:
+                losses = {f'loss_{k}': v / max(batches, 1) for k, v in totals.items()}
+                self._validate_and_save(epoch, losses, self.previous_seconds + time.monotonic() - started)
+            if self.job.world_size > 1:
+                torch.distributed.barrier()
+        if self.job.main:
+            (self.output / 'history.json').write_text(json.dumps(self.history, indent=1))
+        return self.best
+
+    def _set_learning_rate(self, iteration: int, epoch: int, batches: int) -> None:
+        """Linear warm-up (the no-decay group, YOLOv8's biases, starts high), then linear decay per epoch."""
+        options = self.options
+        warmup = max(round(options.warmup_epochs * batches), 1) if options.warmup_epochs > 0 else 0
+        target = options.lr0 * ((1 - epoch / options.epochs) * (1.0 - options.lrf) + options.lrf)
+        for index, group in enumerate(self.optimizer.param_groups):
+            if iteration < warmup:
+                fraction = iteration / warmup
+                start = 0.1 if index == 1 else 0.0
+                group['lr'] = start + (target - start) * fraction
+                group['momentum'] = 0.8 + (options.momentum - 0.8) * fraction
+            else:
+                group['lr'] = target
+                group['momentum'] = options.momentum
+
+    def _validate_and_save(self, epoch: int, losses: dict, train_seconds: float) -> None:
+        """Validate the EMA weights; write the history, last/best checkpoints and the resume state."""
+        metrics = validate(self.ema.model, self.val_set, device=self.device)
+        record = {'epoch': epoch + 1, **losses, **{k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall')}}
+        self.history.append(record)
         tqdm.write(json.dumps(record))
-        metadata = {'trained_on': str(options.data), 'epochs': epoch + 1, 'options': asdict(options),
-                    'val': {k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall', 'per_class')},
-                    'train_seconds': round(time.monotonic() - started, 1)}
-        checkpoint.save(ema.model, output / 'last.pt', **metadata)
-        if metrics['map50_95'] > best['map50_95']:
-            best = {**record, 'per_class': metrics['per_class']}
-            checkpoint.save(ema.model, output / 'best.pt', **metadata)
-        torch.save({'model': model.state_dict(), 'ema': ema.model.state_dict(), 'ema_updates': ema.updates,
-                    'optimizer': optimizer.state_dict(), 'epoch': epoch, 'best': best}, state_path)
-    (output / 'history.json').write_text(json.dumps(history, indent=1))
-    return best
+        metadata = {'trained_on': str(self.options.data), 'epochs': epoch + 1, 'options': asdict(self.options),
+                    'train_images': len(self.train_set), 'val_images': len(self.val_set),
+                    'processes': self.job.world_size, 'train_seconds': round(train_seconds, 1),
+                    'val': {k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall', 'per_class')}}
+        checkpoint.save(self.ema.model, self.output / 'last.pt', **metadata)
+        if metrics['map50_95'] > self.best['map50_95']:
+            self.best = {**record, 'per_class': metrics['per_class']}
+            checkpoint.save(self.ema.model, self.output / 'best.pt', **metadata)
+        torch.save({'model': self.model.state_dict(), 'ema': self.ema.model.state_dict(),
+                    'ema_updates': self.ema.updates, 'optimizer': self.optimizer.state_dict(), 'epoch': epoch,
+                    'best': self.best, 'train_seconds': train_seconds}, self.output / 'last_state.pt')
+
+
+def _duration(seconds: float) -> str:
+    minutes, seconds = divmod(int(seconds), 60)
+    return f'{minutes // 60}:{minutes % 60:02d}:{seconds:02d}'
