@@ -98,9 +98,9 @@ def command_val(args: argparse.Namespace) -> None:
     title = f'{model.config.variant}, {Path(args.data).parent.name}/{args.split}'
     report.update(metrics, confidence=args.conf, confusion_matrix=matrix.tolist(), files={
         'pr_curves': str(save_pr_curves(metrics['pr_curves'], metrics['per_class'], output / 'pr_curves.png',
-                                        f'{title}: precision-recall at IoU 0.5')),
+                                        f'{title}\nprecision-recall at IoU 0.5')),
         'confusion_matrix': str(save_confusion_matrix(matrix, names, output / 'confusion_matrix.png',
-                                                      f'{title}: confusion, conf >= {args.conf}')),
+                                                      f'{title}\nconfusion at conf >= {args.conf}, IoU {args.iou}')),
         'metrics': str(output / 'metrics.json')})
     (output / 'metrics.json').write_text(json.dumps(report, indent=1))
     if args.json:

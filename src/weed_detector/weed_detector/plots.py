@@ -16,12 +16,12 @@ def save_pr_curves(curves: dict[str, list[float]], per_class: dict[str, dict], p
     figure, axes = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     recall = np.linspace(0, 1, 101)
     for name, precision in curves.items():
-        axes.plot(recall, precision, linewidth=1.5, label=f"{name} {per_class[name]['ap50']:.3f}")
+        axes.plot(recall, precision, linewidth=1.5, label=f"{name}: AP@0.5 {per_class[name]['ap50']:.3f}")
     if curves:
         mean = np.mean([curves[name] for name in curves], 0)
-        axes.plot(recall, mean, 'k', linewidth=2.5, label=f"all classes {np.mean([v['ap50'] for v in per_class.values()]):.3f}")
-    axes.set(xlabel='recall', ylabel='precision', xlim=(0, 1), ylim=(0, 1.02),
-             title=title or 'precision-recall at IoU 0.5 (legend: AP@0.5)')
+        axes.plot(recall, mean, 'k', linewidth=2.5, label=f"all classes: mAP@0.5 {np.mean([v['ap50'] for v in per_class.values()]):.3f}")
+    axes.set(xlabel='recall', ylabel='precision', xlim=(0, 1), ylim=(0, 1.02))
+    axes.set_title(title or 'precision-recall at IoU 0.5', fontsize=10)
     axes.grid(alpha=0.3)
     axes.legend(loc='lower left', fontsize=8)
     figure.tight_layout()
@@ -45,7 +45,8 @@ def save_confusion_matrix(matrix: np.ndarray, class_names: tuple[str, ...], path
                           color='white' if column_share[row, column] > 0.5 else 'black')
     axes.set_xticks(range(len(labels)), labels, rotation=45, ha='right', fontsize=8)
     axes.set_yticks(range(len(labels)), labels, fontsize=8)
-    axes.set(xlabel='true', ylabel='predicted', title=title or 'confusion matrix (colour: share of the true class)')
+    axes.set(xlabel='true', ylabel='predicted')
+    axes.set_title(title or 'confusion matrix', fontsize=10)
     figure.colorbar(image, ax=axes, fraction=0.046)
     figure.tight_layout()
     figure.savefig(path)
