@@ -1,6 +1,9 @@
 """Fixtures for every package's tests (pytest runs from the workspace root)."""
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 
 from weed_common.testing import reserved_domain_id, ros_env
@@ -18,3 +21,15 @@ def ros_domain_id(monkeypatch) -> int:
 def env(ros_domain_id) -> dict[str, str]:
     """The environment for node processes a test starts: its own domain, loopback only."""
     return ros_env(ros_domain_id)
+
+
+@pytest.fixture(scope='session')
+def shared_data() -> Path:
+    """The real data beside the checkout (`../shared/data`, or $WEEDBOT_SHARED_DATA).
+
+    Tests on it skip, saying so, in a checkout that has no such folder beside it.
+    """
+    folder = Path(os.environ.get('WEEDBOT_SHARED_DATA', Path(__file__).resolve().parent.parent / 'shared' / 'data'))
+    if not folder.is_dir():
+        pytest.skip(f'no shared data at {folder} (set WEEDBOT_SHARED_DATA)')
+    return folder

@@ -11,6 +11,11 @@ cd "$root"
 
 log() { printf '[weedbot setup] %s\n' "$*" >&2; }
 
+# One set-up at a time per checkout: concurrent ./ws calls (parallel test runs, a
+# terminal beside CI) wait here instead of building into the same folders at once.
+exec 9>"${TMPDIR:-/tmp}/weedbot-setup-$(printf '%s' "$root" | sha256sum | cut -c1-16).lock"
+flock 9
+
 find_python() {
   local candidate
   for candidate in "${WEEDBOT_PYTHON:-}" python3.11 python3; do

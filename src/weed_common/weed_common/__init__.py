@@ -1,1 +1,1 @@
-"""Helpers shared by every weedbot node (QoS, diagnostics, parameters, CDR headers, main())."""
+"""Helpers shared by every weedbot node (QoS, diagnostics, parameters, CDR headers, stamp pairing, main())."""
