@@ -110,11 +110,11 @@ def sgbm_factory(num_disparities: int) -> Callable[[StereoSample], DisparityEsti
 
 def raft_factory(args: argparse.Namespace) -> Callable[[StereoSample], DisparityEstimator]:
     # Imported here so that SGBM evaluation never pays for (or needs) torch.
-    from stereo_depth.raft.estimator import RaftStereoEstimator
+    from stereo_depth.raft import RAFTStereoEstimator
 
     if not args.weights:
         raise ValueError('--backend raft needs --weights')
-    estimator = RaftStereoEstimator(args.weights, iters=args.iters, device=args.device)
+    estimator = RAFTStereoEstimator(args.weights, iters=args.iters, device=args.device, threads=args.threads)
     return lambda sample: estimator
 
 
@@ -129,6 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--weights', help='RAFT-Stereo checkpoint (ours or an official .pth)')
     parser.add_argument('--iters', type=int, default=32, help='RAFT-Stereo update iterations (default %(default)s)')
     parser.add_argument('--device', default='cpu', help='torch device for RAFT-Stereo (default %(default)s)')
+    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads for RAFT-Stereo (default %(default)s)')
     parser.add_argument('--num-disparities', type=int, default=0,
                         help='SGBM search range (px, multiple of 16); 0 = per scene from its data set (default)')
     parser.add_argument('--shared-data', type=Path, default=None,

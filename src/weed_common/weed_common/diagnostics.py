@@ -7,6 +7,7 @@ watching /diagnostics sees why a node is unhappy without reading its log.
 """
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter
@@ -25,6 +26,7 @@ class NodeDiagnostics:
         self._name = node.get_fully_qualified_name()
         self._hardware_id = hardware_id
         self._lock = threading.Lock()
+        self._last_logged: dict[str, float] = {}
         self._totals: Counter[str] = Counter()
         self._period_counts: Counter[str] = Counter()
         self._period_errors = 0
@@ -42,9 +44,13 @@ class NodeDiagnostics:
             self._period_counts[key] += n
 
     def error(self, key: str, text: str) -> None:
-        """Count an error under `key`, log it, and surface it in the next status."""
-        self._node.get_logger().error(text, throttle_duration_sec=1.0)
+        """Count an error under `key`, log it (at most once a second per key), surface it in the next status."""
+        now = time.monotonic()
         with self._lock:
+            # rclpy's own throttle is per call site, which would hide a second kind of error.
+            if now - self._last_logged.get(key, -math.inf) >= 1.0:
+                self._last_logged[key] = now
+                self._node.get_logger().error(text)
             self._totals[key] += 1
             self._period_counts[key] += 1
             self._period_errors += 1

@@ -1,0 +1,37 @@
+disparity:
+  ros__parameters:
+    # Disparity estimator: raft (RAFT-Stereo) or sgbm (OpenCV StereoSGBM).
+    backend: sgbm
+    # RAFT-Stereo weights: our checkpoint or an official .pth (raft backend).
+    weights: ''
+    # RAFT-Stereo update iterations per pair (the paper: 32; realtime weights: 7).
+    iterations: 32
+    # Torch device for RAFT-Stereo ('cpu', 'cuda', 'cuda:1').
+    device: cpu
+    # Torch CPU threads for RAFT-Stereo.
+    threads: 2
+    # Match at this fraction of the input resolution, then scale disparities back to input pixels.
+    processing_scale: 1.0
+    # Nearest depth to resolve (m); sets the SGBM search range when sgbm.num_disparities is 0.
+    min_depth_m: 0.2
+    # Largest stamp difference of a left/right pair (ms); 0 = exact time (hardware-synchronised cameras).
+    sync_tolerance_ms: 0.0
+    # Frames per side kept while waiting for a partner.
+    sync_queue_size: 4
+    sgbm:
+      # Smallest disparity searched (px).
+      min_disparity: 0
+      # Search range (px, multiple of 16); 0 = from min_depth_m, fx and the baseline.
+      num_disparities: 0
+      # Matched block side (odd px).
+      block_size: 5
+      # Margin (%) by which the best matching cost must beat the second best.
+      uniqueness_ratio: 10
+      # Largest connected blob (px) removed as a speckle; 0 = no filter.
+      speckle_window_size: 100
+      # Largest disparity step (px) inside one connected component.
+      speckle_range: 2
+      # 3way (fastest), sgbm, hh or hh4.
+      mode: 3way
+      # Drop pixels whose left and right disparities disagree.
+      lr_check: true

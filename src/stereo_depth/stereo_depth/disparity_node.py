@@ -1,0 +1,218 @@
+"""Disparity node: a rectified stereo pair in, stereo_msgs/DisparityImage out, with the left image's header.
+
+Subscribes `stereo/left/image_rect`, `stereo/right/image_rect` (sensor_msgs/Image, rgb8,
+bgr8 or mono8) and `stereo/{left,right}/camera_info` (rectified layout: the right
+`P[3] = -fx*B`); publishes `stereo/disparity`: 32FC1 left-view disparity in pixels of the
+input images, `d = x_l - x_r > 0`, `Z = f*T/d` with `f` and `T` filled; NaN where the
+backend has no valid estimate. Pairs are matched by stamp (exact, or within
+`sync_tolerance_ms`); a slow backend keeps only the newest frames (sensor-data QoS,
+depth 1), so stale frames are dropped, never queued. As image_pipeline's stereo nodes do,
+each image is paired with the camera_info of its own stamp (four inputs, one set).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import cv2
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+from stereo_msgs.msg import DisparityImage
+
+from stereo_depth.estimator import DisparityEstimator
+from stereo_depth.sgbm import SgbmConfig, SgbmEstimator
+from weed_common.diagnostics import NodeDiagnostics
+from weed_common.images import ImageError, numpy_to_image, to_rgb
+from weed_common.node_main import StartupError, main_for
+from weed_common.parameters import Parameter, declare_parameters
+from weed_common.qos import overridable, publisher_qos, sensor_qos
+from weed_common.sync import StampSynchronizer
+
+SGBM_QUANTUM_PX = 1 / 16  # OpenCV's fixed-point step; RAFT-Stereo's float output is reported with the same
+
+PARAMETERS = [
+    Parameter('backend', 'sgbm', 'Disparity estimator: raft (RAFT-Stereo) or sgbm (OpenCV StereoSGBM).',
+              choices=['raft', 'sgbm'], read_only=True),
+    Parameter('weights', '', 'RAFT-Stereo weights: our checkpoint or an official .pth (raft backend).',
+              read_only=True),
+    Parameter('iterations', 32, 'RAFT-Stereo update iterations per pair (the paper: 32; realtime weights: 7).',
+              minimum=1, maximum=64, read_only=True),
+    Parameter('device', 'cpu', "Torch device for RAFT-Stereo ('cpu', 'cuda', 'cuda:1').", read_only=True),
+    Parameter('threads', 2, 'Torch CPU threads for RAFT-Stereo.', minimum=1, maximum=64, read_only=True),
+    Parameter('processing_scale', 1.0, 'Match at this fraction of the input resolution, then scale the '
+              'disparities back up to input pixels (0.5 = a quarter of the pixels).', minimum=0.1, maximum=1.0,
+              read_only=True),
+    Parameter('min_depth_m', 0.2, 'Nearest depth to resolve (m); sets the SGBM search range from fx and the '
+              'baseline when sgbm.num_disparities is 0.', minimum=0.01, maximum=100.0, read_only=True),
+    Parameter('sync_tolerance_ms', 0.0, 'Largest stamp difference of a left/right pair (ms); 0 = exact time, '
+              'for hardware-synchronised cameras.', minimum=0.0, maximum=1000.0, read_only=True),
+    Parameter('sync_queue_size', 4, 'Frames per side kept while waiting for a partner.', minimum=1, maximum=100,
+              read_only=True),
+    Parameter('sgbm.min_disparity', SgbmConfig.min_disparity, 'SGBM: smallest disparity searched (px).',
+              minimum=0, maximum=1024, read_only=True),
+    Parameter('sgbm.num_disparities', 0, 'SGBM: search range (px, multiple of 16); 0 = from min_depth_m.',
+              minimum=0, maximum=1024, read_only=True,
+              check=lambda v: None if v % 16 == 0 else f'sgbm.num_disparities={v} is not a multiple of 16'),
+    Parameter('sgbm.block_size', SgbmConfig.block_size, 'SGBM: matched block side (odd px).', minimum=1,
+              maximum=31, read_only=True, check=lambda v: None if v % 2 else f'sgbm.block_size={v} is not odd'),
+    Parameter('sgbm.uniqueness_ratio', SgbmConfig.uniqueness_ratio, 'SGBM: margin (%) of the best cost.',
+              minimum=0, maximum=100, read_only=True),
+    Parameter('sgbm.speckle_window_size', SgbmConfig.speckle_window_size, 'SGBM: largest speckle removed (px).',
+              minimum=0, maximum=10000, read_only=True),
+    Parameter('sgbm.speckle_range', SgbmConfig.speckle_range, 'SGBM: disparity step inside a component (px).',
+              minimum=0, maximum=64, read_only=True),
+    Parameter('sgbm.mode', SgbmConfig.mode, 'SGBM: 3way, sgbm, hh or hh4.', choices=['3way', 'sgbm', 'hh', 'hh4'],
+              read_only=True),
+    Parameter('sgbm.lr_check', SgbmConfig.lr_check, 'SGBM: drop pixels failing the left-right check.',
+              read_only=True),
+]
+
+
+class CameraModel:
+    """What the node needs of a rectified pair's CameraInfo: size, fx and the baseline."""
+
+    def __init__(self, left: CameraInfo, right: CameraInfo) -> None:
+        self.width, self.height = left.width, left.height
+        if (right.width, right.height) != (self.width, self.height):
+            raise ValueError(f'left camera_info is {left.width}x{left.height}, right {right.width}x{right.height}')
+        self.fx = float(right.p[0])
+        if not self.fx > 0:
+            raise ValueError(f'right camera_info P[0] (fx) is {self.fx}')
+        self.baseline_m = -float(right.p[3]) / self.fx
+        if not self.baseline_m > 0:
+            raise ValueError(f'right camera_info P[3] = {right.p[3]} must be -fx*B < 0 (the ROS layout); '
+                             'a positive value usually means the left and right infos are swapped')
+
+
+class DisparityNode(Node):
+    def __init__(self) -> None:
+        super().__init__('disparity')
+        self.params = declare_parameters(self, PARAMETERS)
+        self.scale = self.params['processing_scale']
+        self.estimator: DisparityEstimator | None = None
+        if self.params['backend'] == 'raft':
+            self.estimator = self._raft()
+        self.model: CameraModel | None = None
+        self.model_source: tuple | None = None
+        self.sync = StampSynchronizer(4, round(self.params['sync_tolerance_ms'] * 1e6), self.params['sync_queue_size'])
+        self.reported_drops = 0
+        self.diagnostics = NodeDiagnostics(self)
+        self.diagnostics.set_value('backend', self.params['backend'])
+        self.publisher = self.create_publisher(DisparityImage, 'stereo/disparity', publisher_qos(),
+                                               qos_overriding_options=overridable())
+        inputs = [(Image, 'stereo/left/image_rect'), (Image, 'stereo/right/image_rect'),
+                  (CameraInfo, 'stereo/left/camera_info'), (CameraInfo, 'stereo/right/camera_info')]
+        for index, (kind, topic) in enumerate(inputs):
+            self.create_subscription(kind, topic, lambda msg, index=index: self.on_input(index, msg),
+                                     sensor_qos(depth=1), qos_overriding_options=overridable())
+        self.get_logger().info(f"{self.params['backend']} disparity at scale {self.scale:g}, waiting for images")
+
+    def _raft(self) -> DisparityEstimator:
+        from stereo_depth.raft import RAFTStereoEstimator  # torch only for this backend
+
+        if not self.params['weights']:
+            raise StartupError('backend raft needs weights: our RAFT-Stereo checkpoint or an official .pth')
+        try:
+            return RAFTStereoEstimator(self.params['weights'], iters=self.params['iterations'],
+                                       device=self.params['device'], threads=self.params['threads'])
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise StartupError(f"cannot load RAFT-Stereo weights '{self.params['weights']}': {exc}") from None
+
+    def _sgbm(self, model: CameraModel) -> SgbmEstimator:
+        """The SGBM matcher for this camera: its search range reaches min_depth_m at the processing scale."""
+        search = self.params['sgbm.num_disparities']
+        if search == 0:
+            nearest_px = model.fx * model.baseline_m / self.params['min_depth_m'] * self.scale
+            search = max(16, 16 * math.ceil(nearest_px / 16))
+        options = {name.removeprefix('sgbm.'): value for name, value in self.params.items()
+                   if name.startswith('sgbm.') and name != 'sgbm.num_disparities'}
+        estimator = SgbmEstimator(SgbmConfig(num_disparities=search, **options))
+        self.diagnostics.set_value('sgbm search (px)', str(search))
+        self.get_logger().info(f'SGBM search range {search} px at the processing scale '
+                               f'(fx {model.fx:.1f} px, baseline {model.baseline_m * 1000:.1f} mm)')
+        return estimator
+
+    def on_input(self, index: int, msg: Image | CameraInfo) -> None:
+        """Offer a left/right image (0, 1) or camera_info (2, 3) to the synchroniser."""
+        if index < 2:
+            self.diagnostics.count(('left', 'right')[index] + ' images in')
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        complete = self.sync.add(index, stamp_ns, msg)
+        counters = self.sync.counters
+        drops = counters.unpaired + counters.overflow + counters.out_of_order
+        if drops > self.reported_drops:
+            self.diagnostics.count('unpaired frames dropped', drops - self.reported_drops)
+            self.reported_drops = drops
+        if complete is not None:
+            left, right, left_info, right_info = complete[1]
+            if self._update_camera(left_info, right_info):
+                self.on_pair(left, right)
+
+    def _update_camera(self, left_info: CameraInfo, right_info: CameraInfo) -> bool:
+        """Adopt the pair's camera_info (once per calibration); False when it is unusable."""
+        source = (left_info.width, left_info.height, tuple(left_info.p), right_info.width, right_info.height,
+                  tuple(right_info.p))
+        if source == self.model_source:
+            return True
+        try:
+            self.model = CameraModel(left_info, right_info)
+        except ValueError as exc:
+            self.model = self.model_source = None
+            self.diagnostics.error('bad camera_info', f'dropped a pair: unusable camera_info: {exc}')
+            return False
+        self.model_source = source
+        if self.params['backend'] == 'sgbm':
+            self.estimator = self._sgbm(self.model)
+        return True
+
+    def on_pair(self, left_msg: Image, right_msg: Image) -> None:
+        try:
+            left, right = to_rgb(left_msg), to_rgb(right_msg)
+        except ImageError as exc:
+            self.diagnostics.error('bad images', f'dropped a pair: {exc}')
+            return
+        if left.shape != right.shape or left.shape[:2] != (self.model.height, self.model.width):
+            self.diagnostics.error('size mismatch', f'dropped a pair: left {left.shape[1]}x{left.shape[0]}, right '
+                                   f'{right.shape[1]}x{right.shape[0]}, camera_info '
+                                   f'{self.model.width}x{self.model.height}')
+            return
+        started = time.perf_counter()
+        try:
+            disparity = self._estimate(left, right)
+        except ValueError as exc:
+            self.diagnostics.error('bad images', f'dropped a pair: {exc}')
+            return
+        self.publisher.publish(self._message(disparity, left_msg))
+        self.diagnostics.count('disparities out')
+        self.diagnostics.latency(left_msg.header.stamp.sec * 1_000_000_000 + left_msg.header.stamp.nanosec)
+        self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
+
+    def _estimate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        """Full-resolution disparity in input pixels, matching at `processing_scale`."""
+        if self.scale == 1.0:
+            return self.estimator(left, right)
+        height, width = left.shape[:2]
+        size = (max(16, round(width * self.scale)), max(16, round(height * self.scale)))
+        small = self.estimator(*(cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in (left, right)))
+        factor = width / size[0]
+        # Nearest-neighbour: interpolating would smear NaN holes and blend across depth edges.
+        return cv2.resize(small, (width, height), interpolation=cv2.INTER_NEAREST) * np.float32(factor)
+
+    def _message(self, disparity: np.ndarray, left_msg: Image) -> DisparityImage:
+        model = self.model
+        msg = DisparityImage(header=left_msg.header, f=model.fx, t=model.baseline_m,
+                             image=numpy_to_image(disparity.astype(np.float32, copy=False), '32FC1',
+                                                  left_msg.header),
+                             delta_d=SGBM_QUANTUM_PX / self.scale)
+        if isinstance(self.estimator, SgbmEstimator):
+            config = self.estimator.config
+            msg.min_disparity = float(config.min_disparity) / self.scale
+            msg.max_disparity = float(config.min_disparity + config.num_disparities - 1) / self.scale
+        else:
+            msg.min_disparity, msg.max_disparity = 0.0, float(model.width)
+        msg.valid_window.width, msg.valid_window.height = model.width, model.height
+        return msg
+
+
+main = main_for(DisparityNode)

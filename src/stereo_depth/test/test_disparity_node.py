@@ -1,0 +1,133 @@
+"""The disparity node on a replayed bag (one disparity per stereo pair, the left stamp, close to
+the ground truth), and its refusals: unusable camera_info, mismatched pairs, missing weights."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rclpy
+import yaml
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import CameraInfo, Image
+from stereo_msgs.msg import DisparityImage
+
+from stereo_depth.disparity_node import PARAMETERS
+from weed_bringup.bag import BagReader
+from weed_bringup.graph.config import find_executable
+from weed_common.images import image_to_numpy, numpy_to_image
+from weed_common.qos import publisher_qos
+from weed_common.testing import Process
+
+BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'disparity.yaml'
+LOSSLESS = [f'qos_overrides./stereo/{side}/{topic}.subscription.{policy}' for side in ('left', 'right')
+            for topic in ('image_rect', 'camera_info') for policy in ('reliability:=reliable', 'depth:=10')]
+
+
+def start_node(env, *arguments: str) -> Process:
+    ros_args = [item for argument in arguments for item in ('-p', argument)]
+    return Process([find_executable('stereo_depth', 'disparity_node'), '--ros-args', *ros_args], env)
+
+
+def test_yaml_defaults_match_the_declared_parameters():
+    values = yaml.safe_load(CONFIG.read_text())['disparity']['ros__parameters']
+    flat = {**{k: v for k, v in values.items() if k != 'sgbm'}, **{f'sgbm.{k}': v for k, v in values['sgbm'].items()}}
+    assert flat == {spec.name: spec.default for spec in PARAMETERS}
+
+
+def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path):
+    node = start_node(env, *LOSSLESS)
+    node.wait_for_line('waiting for images')
+    bag = find_executable('weed_bringup', 'bag')
+    recorder = Process([bag, 'record', '/stereo/disparity', '-o', tmp_path / 'out', '--no-progress'], env)
+    recorder.wait_for_line('/stereo/disparity: publisher connected')
+    player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '/stereo/right/image_rect',
+                      '/stereo/left/camera_info', '/stereo/right/camera_info', '--rate', '0.5',
+                      '--wait-for-subscribers', '10', '--no-progress'], env)
+    assert player.wait(60) == 0, player.output
+    time.sleep(1.5)
+    assert recorder.stop() == 0
+    assert node.stop() == 0, node.output
+    lefts = [deserialize_message(m.data, Image) for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
+    truths = [deserialize_message(m.data, DisparityImage) for m in BagReader(BAG).messages(['/ground_truth/disparity'])]
+    right_info = deserialize_message(next(BagReader(BAG).messages(['/stereo/right/camera_info'])).data, CameraInfo)
+    outputs = [deserialize_message(m.data, DisparityImage) for m in BagReader(tmp_path / 'out').messages()]
+    assert len(outputs) == len(lefts) == 3
+    for left, truth, out in zip(lefts, truths, outputs):
+        assert out.header == left.header  # stamp and frame of the left image
+        assert out.f == pytest.approx(right_info.p[0]) and out.t == pytest.approx(-right_info.p[3] / right_info.p[0])
+        assert 0 <= out.min_disparity < out.max_disparity and out.delta_d == pytest.approx(1 / 16)
+        disparity, expected = image_to_numpy(out.image), image_to_numpy(truth.image)
+        assert disparity.shape == expected.shape == (200, 320)
+        known = (expected > 0) & np.isfinite(disparity)
+        # Measured on this bag (320x200, true disparities 12.4-15.7 px): density 0.889, median error 0.23 px.
+        assert known.sum() / (expected > 0).sum() > 0.8
+        assert np.median(np.abs(disparity[known] - expected[known])) < 0.4
+        assert np.all(disparity[np.isfinite(disparity)] > 0)
+
+
+def diagnostics_values(statuses, name: str) -> dict[str, str]:
+    return {v.key: v.value for s in statuses if s.name == name for v in s.values}
+
+
+def test_bad_input_is_counted_and_the_node_keeps_running(env, ros_domain_id):
+    node = start_node(env)
+    node.wait_for_line('waiting for images')
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        peer = rclpy.create_node('bad_camera', context=context)
+        images = {s: peer.create_publisher(Image, f'/stereo/{s}/image_rect', publisher_qos()) for s in ('left', 'right')}
+        infos = {s: peer.create_publisher(CameraInfo, f'/stereo/{s}/camera_info', publisher_qos())
+                 for s in ('left', 'right')}
+        statuses = []
+        peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(m.status), 10)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(peer)
+        swapped = CameraInfo(width=64, height=48, p=[100.0, 0, 32, 2.0, 0, 100, 24, 0, 0, 0, 1, 0])  # P[3] > 0
+        stamp = 0
+        for _ in range(300):
+            stamp += 1
+            for side in ('left', 'right'):
+                info = swapped if side == 'right' else CameraInfo(width=64, height=48)
+                info.header.stamp.nanosec = stamp
+                infos[side].publish(info)
+                image = numpy_to_image(np.zeros((48 if side == 'left' else 40, 64, 3), np.uint8), 'rgb8')
+                image.header.stamp.nanosec = stamp
+                images[side].publish(image)
+            executor.spin_once(timeout_sec=0.05)
+            counts = diagnostics_values(statuses, '/disparity')
+            if int(counts.get('bad camera_info total', 0)):
+                break
+        assert int(counts.get('bad camera_info total', 0)) >= 1, counts
+        assert counts.get('disparities out total', '0') == '0'
+        good = CameraInfo(width=64, height=48, p=[100.0, 0, 32, -2.0, 0, 100, 24, 0, 0, 0, 1, 0])
+        for _ in range(300):  # now a usable calibration, but the right image is 64x40: a size mismatch
+            stamp += 1
+            for side in ('left', 'right'):
+                info = good if side == 'right' else CameraInfo(width=64, height=48)
+                info.header.stamp.nanosec = stamp
+                infos[side].publish(info)
+                image = numpy_to_image(np.zeros((48 if side == 'left' else 40, 64, 3), np.uint8), 'rgb8')
+                image.header.stamp.nanosec = stamp
+                images[side].publish(image)
+            executor.spin_once(timeout_sec=0.05)
+            counts = diagnostics_values(statuses, '/disparity')
+            if int(counts.get('size mismatch total', 0)):
+                break
+        assert int(counts.get('size mismatch total', 0)) >= 1, counts
+        peer.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+    assert node.popen.poll() is None  # still running
+    assert 'must be -fx*B < 0' in node.output and 'dropped a pair: left 64x48, right 64x40' in node.output
+    assert node.stop() == 0
+
+
+def test_raft_without_weights_is_a_clear_start_error(env):
+    node = start_node(env, 'backend:=raft')
+    assert node.wait(30) == 2
+    assert 'backend raft needs weights' in node.output
