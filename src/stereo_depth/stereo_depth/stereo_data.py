@@ -86,10 +86,8 @@ def aloe(shared_data: Path) -> Iterator[StereoSample]:
 
 def motorcycle() -> Iterator[StereoSample]:
     """Middlebury 2014 Motorcycle, quarter size, from scikit-image (no network needed)."""
-    try:
-        from skimage.data import stereo_motorcycle
-    except ImportError:
-        raise ValueError('the motorcycle set needs scikit-image, which is not installed') from None
+    from skimage.data import stereo_motorcycle  # imported here: only this set needs scikit-image
+
     left, right, truth = stereo_motorcycle()
     yield StereoSample('motorcycle', np.ascontiguousarray(left), np.ascontiguousarray(right),
                        _unknown_to_nan(truth, np.inf))

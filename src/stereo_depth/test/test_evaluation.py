@@ -1,7 +1,6 @@
 """The stereo-eval command (SGBM backend) and the stereo data readers."""
 from __future__ import annotations
 
-import importlib.util
 import json
 
 import cv2
@@ -80,12 +79,6 @@ def test_bad_data_is_one_clear_error(tmp_path, capsys):
     (tmp_path / 'val').mkdir()
     assert evaluation_cli.main(['--backend', 'sgbm', '--data', str(tmp_path)]) == 2
     assert 'no *_left.png' in capsys.readouterr().err
-
-
-@pytest.mark.skipif(importlib.util.find_spec('skimage') is not None, reason='scikit-image is installed')
-def test_motorcycle_without_scikit_image_says_so(capsys):
-    assert evaluation_cli.main(['--backend', 'sgbm', '--data', 'motorcycle']) == 2
-    assert 'needs scikit-image' in capsys.readouterr().err
 
 
 def test_open_dataset_names(shared_data):

@@ -10,7 +10,7 @@ import yaml
 
 from stereo_depth.metrics import disparity_metrics
 from stereo_depth.sgbm import SgbmConfig, SgbmEstimator
-from stereo_depth.stereo_data import aloe, cones
+from stereo_depth.stereo_data import aloe, cones, motorcycle
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'sgbm.yaml'
 
@@ -94,3 +94,13 @@ def test_aloe_full_size(shared_data):
     assert metrics.bad2 < 0.028
     assert metrics.density > 0.66
     assert metrics.epe < 0.95
+
+
+def test_motorcycle_quarter_size():
+    sample = next(motorcycle())  # bundled in scikit-image's wheel: no shared data needed
+    search = sample.search_range()
+    metrics = disparity_metrics(SgbmEstimator(num_disparities=search)(sample.left, sample.right), sample.disparity)
+    # Measured (defaults, stereo-eval's search range): bad-2 5.08 %, density 84.3 %, EPE 0.855 px.
+    assert metrics.bad2 < 0.065
+    assert metrics.density > 0.80
+    assert metrics.epe < 1.0
