@@ -26,5 +26,6 @@ setup(
         'stereo-calibrate = stereo_depth.calibration_cli:entry_point',
         'stereo-eval = stereo_depth.evaluation_cli:entry_point',
         'raft-stereo = stereo_depth.raft.cli:entry_point',
+        'stereo-bench = stereo_depth.benchmark:entry_point',
     ]},
 )
