@@ -6,7 +6,14 @@ from pathlib import Path
 
 import pytest
 
-from weed_common.testing import reserved_domain_id, ros_env
+from weed_common.testing import kill_leftovers, reserved_domain_id, ros_env
+
+
+@pytest.fixture(autouse=True)
+def no_leftover_processes():
+    """Kill node processes a test started and did not stop (a failed assertion skips its stop())."""
+    yield
+    kill_leftovers()
 
 
 @pytest.fixture

@@ -58,7 +58,13 @@ def ros_env(domain_id: int, **extra: str) -> dict[str, str]:
 
 
 class Process:
-    """A child process whose combined output is collected line by line as it runs."""
+    """A child process whose combined output is collected line by line as it runs.
+
+    Every one started is remembered until `kill_leftovers` (the root conftest calls it
+    after each test), so a failing test never leaves a node running behind it.
+    """
+
+    started: list[Process] = []
 
     def __init__(self, command: Sequence[str | Path], env: dict[str, str], cwd: Path | None = None) -> None:
         self.command = [str(c) for c in command]
@@ -69,6 +75,7 @@ class Process:
             start_new_session=True)
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
+        Process.started.append(self)
 
     def _read(self) -> None:
         for raw in iter(self.popen.stdout.readline, b''):
@@ -118,6 +125,15 @@ class Process:
         if self.popen.poll() is None:
             os.killpg(self.popen.pid, signal.SIGKILL)
             self.popen.wait()
+
+
+def kill_leftovers() -> list[str]:
+    """Kill every Process still running; returns their commands (what a test left behind)."""
+    leftovers = [process.command[0] for process in Process.started if process.popen.poll() is None]
+    for process in Process.started:
+        process.kill()
+    Process.started.clear()
+    return leftovers
 
 
 def pid_alive(pid: int) -> bool:
