@@ -28,7 +28,7 @@ def check_pair(left: np.ndarray, right: np.ndarray) -> None:
         raise ValueError(f'left {left.shape} and right {right.shape} images differ in size')
     if left.ndim not in (2, 3) or (left.ndim == 3 and left.shape[2] not in (1, 3)):
         raise ValueError(f'images must be HxW or HxWx3, got {left.shape}')
-    if left.dtype != np.uint8:
-        raise ValueError(f'images must be uint8, got {left.dtype}')
+    if left.dtype != np.uint8 or right.dtype != np.uint8:
+        raise ValueError(f'images must be uint8, got {left.dtype} and {right.dtype}')
     if min(left.shape[:2]) < 16:
         raise ValueError(f'images of {left.shape[1]}x{left.shape[0]} are too small to match')

@@ -1,0 +1,73 @@
+"""RAFT-Stereo behind the disparity-backend contract of stereo_depth/estimator.py."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..estimator import check_pair
+from .checkpoint import load
+from .config import RAFTStereoConfig
+from .model import RAFTStereo, fold_batch_norm
+from .padding import Padding
+
+
+def _to_tensor(image: np.ndarray, device: torch.device) -> torch.Tensor:
+    if image.ndim == 2:
+        image = image[..., None]
+    if image.shape[2] == 1:  # grey: the network was trained on RGB, so replicate the channel
+        image = np.repeat(image, 3, axis=2)
+    return torch.tensor(image, device=device).permute(2, 0, 1)[None].float()  # a copy: inputs may be read-only
+
+
+class RAFTStereoEstimator:
+    """uint8 RGB (or grey) rectified pair in, HxW float32 positive disparity (px) out, full resolution.
+
+    model: a RAFTStereo, or a weights path (official .pth or ours; see checkpoint.load).
+    config: preset name or configuration for official files whose layout is ambiguous (else inferred).
+    iters: update iterations per pair (default the model config's: 32, realtime 7).
+    device: torch device; threads: torch CPU threads (None leaves torch's setting).
+    RAFT-Stereo gives a value everywhere, so the output has no NaN.
+    """
+
+    def __init__(self, model: RAFTStereo | str | Path, config: RAFTStereoConfig | str | None = None,
+                 iters: int | None = None, device: str = 'cpu', threads: int | None = None) -> None:
+        if threads is not None:
+            if threads < 1:
+                raise ValueError(f'threads must be at least 1, got {threads}')
+            torch.set_num_threads(threads)
+        self.device = torch.device(device)
+        if not isinstance(model, RAFTStereo):
+            model, _ = load(model, config)
+        # Folded BatchNorm and channels-last convolutions (oneDNN) are faster on CPU; results agree
+        # with the plain model to float32 round-off (test_raft_parity.py).
+        self.model = fold_batch_norm(model).to(self.device, memory_format=torch.channels_last)
+        self.iters = model.config.iters if iters is None else iters
+        if self.iters < 1:
+            raise ValueError(f'iters must be at least 1, got {self.iters}')
+        self.name = 'raft-realtime' if model.config.shared_backbone else 'raft-stereo'
+
+    def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        check_pair(left, right)
+        padding = Padding.for_size(*left.shape[:2], min_width=self.model.config.min_width)
+        images = padding.pad(torch.cat([_to_tensor(left, self.device), _to_tensor(right, self.device)]))
+        images = images.contiguous(memory_format=torch.channels_last)
+        with torch.inference_mode():
+            disparity = self.model(images[:1], images[1:], self.iters)
+        return padding.crop(disparity)[0, 0].float().cpu().numpy()
+
+
+def time_call(estimator: RAFTStereoEstimator, width: int, height: int, repeats: int = 3) -> float:
+    """Median wall-clock seconds of one estimator call on a random WxH RGB pair (after a warm-up call)."""
+    rng = np.random.default_rng(0)
+    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    right = np.roll(left, -8, axis=1)
+    estimator(left, right)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        estimator(left, right)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
