@@ -15,12 +15,12 @@ import argparse
 import json
 import multiprocessing
 import resource
-import statistics
 import sys
-import time
 
 import cv2
 import numpy as np
+
+from stereo_depth.estimator import median_seconds
 
 # (preset, width, iterations) -> seconds of the official RAFT-Stereo on this machine kind.
 OFFICIAL_SECONDS = {('realtime', 640, 7): 1.4, ('realtime', 640, 32): 3.7, ('realtime', 1280, 7): 5.5,
@@ -50,13 +50,7 @@ def _measure(job: dict, threads: int, repeats: int) -> dict:
         from stereo_depth.raft import RAFTStereoEstimator, build, preset  # torch only here: SGBM's memory is its own
 
         estimator = RAFTStereoEstimator(build(preset(job['preset'])).eval(), iters=job['iters'], threads=threads)
-    estimator(left, right)
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        estimator(left, right)
-        times.append(time.perf_counter() - started)
-    return {**job, 'seconds': statistics.median(times),
+    return {**job, 'seconds': median_seconds(estimator, left, right, repeats),
             'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 

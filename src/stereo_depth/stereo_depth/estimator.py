@@ -9,6 +9,8 @@ the negative x-flow; our backends return positive disparity.
 """
 from __future__ import annotations
 
+import statistics
+import time
 from typing import Protocol
 
 import numpy as np
@@ -32,3 +34,14 @@ def check_pair(left: np.ndarray, right: np.ndarray) -> None:
         raise ValueError(f'images must be uint8, got {left.dtype} and {right.dtype}')
     if min(left.shape[:2]) < 16:
         raise ValueError(f'images of {left.shape[1]}x{left.shape[0]} are too small to match')
+
+
+def median_seconds(estimator: DisparityEstimator, left: np.ndarray, right: np.ndarray, repeats: int = 3) -> float:
+    """Median wall-clock seconds of one call on the pair, after one untimed warm-up call."""
+    estimator(left, right)
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        estimator(left, right)
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)

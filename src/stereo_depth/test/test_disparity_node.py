@@ -73,53 +73,52 @@ def diagnostics_values(statuses, name: str) -> dict[str, str]:
     return {v.key: v.value for s in statuses if s.name == name for v in s.values}
 
 
+class BadCamera:
+    """Publishes 64x48 left / 64x40 right pairs (a size mismatch) with a chosen right camera_info."""
+
+    def __init__(self, context) -> None:
+        self.node = rclpy.create_node('bad_camera', context=context)
+        self.images = {s: self.node.create_publisher(Image, f'/stereo/{s}/image_rect', publisher_qos())
+                       for s in ('left', 'right')}
+        self.infos = {s: self.node.create_publisher(CameraInfo, f'/stereo/{s}/camera_info', publisher_qos())
+                      for s in ('left', 'right')}
+        self.statuses = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.statuses.extend(m.status), 10)
+        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.stamp = 0
+
+    def publish_until(self, right_info: CameraInfo, counter: str) -> dict[str, str]:
+        """Publish sets until the node's /diagnostics count `counter`; returns its last values."""
+        for _ in range(300):
+            self.stamp += 1
+            for side, height in (('left', 48), ('right', 40)):
+                info = right_info if side == 'right' else CameraInfo(width=64, height=48)
+                info.header.stamp.nanosec = self.stamp
+                self.infos[side].publish(info)
+                image = numpy_to_image(np.zeros((height, 64, 3), np.uint8), 'rgb8')
+                image.header.stamp.nanosec = self.stamp
+                self.images[side].publish(image)
+            self.executor.spin_once(timeout_sec=0.05)
+            counts = diagnostics_values(self.statuses, '/disparity')
+            if int(counts.get(f'{counter} total', 0)):
+                return counts
+        raise AssertionError(f'the node never counted {counter!r}: {counts}')
+
+
 def test_bad_input_is_counted_and_the_node_keeps_running(env, ros_domain_id):
     node = start_node(env)
     node.wait_for_line('waiting for images')
     context = rclpy.Context()
     rclpy.init(context=context)
     try:
-        peer = rclpy.create_node('bad_camera', context=context)
-        images = {s: peer.create_publisher(Image, f'/stereo/{s}/image_rect', publisher_qos()) for s in ('left', 'right')}
-        infos = {s: peer.create_publisher(CameraInfo, f'/stereo/{s}/camera_info', publisher_qos())
-                 for s in ('left', 'right')}
-        statuses = []
-        peer.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(m.status), 10)
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        executor.add_node(peer)
+        camera = BadCamera(context)
         swapped = CameraInfo(width=64, height=48, p=[100.0, 0, 32, 2.0, 0, 100, 24, 0, 0, 0, 1, 0])  # P[3] > 0
-        stamp = 0
-        for _ in range(300):
-            stamp += 1
-            for side in ('left', 'right'):
-                info = swapped if side == 'right' else CameraInfo(width=64, height=48)
-                info.header.stamp.nanosec = stamp
-                infos[side].publish(info)
-                image = numpy_to_image(np.zeros((48 if side == 'left' else 40, 64, 3), np.uint8), 'rgb8')
-                image.header.stamp.nanosec = stamp
-                images[side].publish(image)
-            executor.spin_once(timeout_sec=0.05)
-            counts = diagnostics_values(statuses, '/disparity')
-            if int(counts.get('bad camera_info total', 0)):
-                break
-        assert int(counts.get('bad camera_info total', 0)) >= 1, counts
+        counts = camera.publish_until(swapped, 'bad camera_info')
         assert counts.get('disparities out total', '0') == '0'
         good = CameraInfo(width=64, height=48, p=[100.0, 0, 32, -2.0, 0, 100, 24, 0, 0, 0, 1, 0])
-        for _ in range(300):  # now a usable calibration, but the right image is 64x40: a size mismatch
-            stamp += 1
-            for side in ('left', 'right'):
-                info = good if side == 'right' else CameraInfo(width=64, height=48)
-                info.header.stamp.nanosec = stamp
-                infos[side].publish(info)
-                image = numpy_to_image(np.zeros((48 if side == 'left' else 40, 64, 3), np.uint8), 'rgb8')
-                image.header.stamp.nanosec = stamp
-                images[side].publish(image)
-            executor.spin_once(timeout_sec=0.05)
-            counts = diagnostics_values(statuses, '/disparity')
-            if int(counts.get('size mismatch total', 0)):
-                break
-        assert int(counts.get('size mismatch total', 0)) >= 1, counts
-        peer.destroy_node()
+        camera.publish_until(good, 'size mismatch')  # a usable calibration now, but the right image is 64x40
+        camera.node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
     assert node.popen.poll() is None  # still running

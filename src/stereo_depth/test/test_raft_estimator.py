@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 import torch
 
-from stereo_depth.raft import RAFTStereoEstimator, save, time_call
+from stereo_depth.estimator import median_seconds
+from stereo_depth.raft import RAFTStereoEstimator, save
 from stereo_depth.raft.padding import Padding
 from stereo_depth.raft.testing import seeded_model, seeded_pair
 
@@ -58,5 +59,6 @@ def test_constructor_takes_a_weights_path_and_checks_arguments(tmp_path):
         RAFTStereoEstimator(tmp_path / 'w.pt', iters=0)
 
 
-def test_time_call_reports_seconds(estimate):
-    assert 0 < time_call(estimate, 64, 64, repeats=1) < 30
+def test_median_seconds_times_a_call(estimate):
+    pair = np.random.default_rng(0).integers(0, 256, (2, 64, 64, 3), dtype=np.uint8)
+    assert 0 < median_seconds(estimate, pair[0], pair[1], repeats=1) < 30

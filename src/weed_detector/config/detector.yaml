@@ -1,6 +1,6 @@
 detector:
   ros__parameters:
-    # Checkpoint file (weed-detector train output).
+    # Checkpoint file (weed-detector train output); '' = the shipped MCS-YOLOv8 trained on simulated scenes.
     weights: ''
     # Inference engine, torch or onnxruntime (runs the .onnx beside the weights, exported at start when missing).
     backend: torch

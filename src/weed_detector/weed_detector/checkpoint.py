@@ -8,6 +8,14 @@ import torch
 from weed_detector.models import Detector, DetectorConfig
 
 FORMAT = 'weedbot-detector/1'
+SHIPPED_WEIGHTS = 'mcs_yolov8_sim.pt'
+
+
+def shipped_weights() -> Path:
+    """The MCS-YOLOv8 checkpoint this package installs: trained on simulated scenes (weights/MODEL_CARD.md)."""
+    from ament_index_python.packages import get_package_share_directory  # only this lookup needs ROS paths
+
+    return Path(get_package_share_directory('weed_detector')) / 'weights' / SHIPPED_WEIGHTS
 
 
 def save(model: Detector, path: str | Path, **metadata) -> None:

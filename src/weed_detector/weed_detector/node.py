@@ -25,8 +25,8 @@ from weed_detector.inference import detect, draw
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
 PARAMETERS = [
-    Parameter('weights', '', 'Checkpoint file (weed-detector train output).', read_only=True,
-              check=lambda v: None if v else 'weights: a checkpoint path is required'),
+    Parameter('weights', '', "Checkpoint file (weed-detector train output); '' = the shipped MCS-YOLOv8, trained "
+              'on simulated scenes (share/weed_detector/weights/MODEL_CARD.md).', read_only=True),
     Parameter('backend', 'torch', 'Inference engine; onnxruntime runs WEIGHTS with .onnx beside the checkpoint '
               '(exported at start when missing).', choices=['torch', 'onnxruntime'], read_only=True),
     Parameter('device', 'cpu', "Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.", read_only=True),
@@ -47,14 +47,15 @@ class DetectorNode(Node):
         super().__init__('detector')
         self.params = declare_parameters(self, PARAMETERS)
         torch.set_num_threads(self.params['threads'])
+        weights = self.params['weights'] or str(checkpoint.shipped_weights())
         try:
-            self.model, self.metadata = checkpoint.load(self.params['weights'], self.params['device'])
+            self.model, self.metadata = checkpoint.load(weights, self.params['device'])
         except (OSError, ValueError, RuntimeError) as exc:
-            raise StartupError(f"cannot load weights '{self.params['weights']}': {exc}") from None
+            raise StartupError(f"cannot load weights '{weights}': {exc}") from None
         self.image_size = self.params['image_size'] or self.model.config.image_size
         self.forward = self.model
         if self.params['backend'] == 'onnxruntime':
-            onnx_path = Path(self.params['weights']).with_suffix('.onnx')
+            onnx_path = Path(weights).with_suffix('.onnx')
             if not onnx_path.is_file():
                 export_onnx(self.model, onnx_path, self.image_size)
             self.forward = OnnxDetector(onnx_path, self.params['threads'])
@@ -64,7 +65,7 @@ class DetectorNode(Node):
         detect(self.forward, np.zeros((self.image_size, self.image_size, 3), np.uint8), self.image_size,
                device=self._device())
         self.diagnostics = NodeDiagnostics(self)
-        self.diagnostics.set_value('model', f'{self.model.config.variant} ({self.params["weights"]})')
+        self.diagnostics.set_value('model', f'{self.model.config.variant} ({weights})')
         self.publisher = self.create_publisher(WeedDetectionArray, 'detections', publisher_qos(),
                                                qos_overriding_options=overridable())
         self.annotated = (self.create_publisher(Image, 'detections/image', publisher_qos(depth=2))

@@ -10,7 +10,6 @@ Public API:
     load(path, config=None)   official .pth (with/without 'module.') or ours -> (model, metadata)
     save(model, path, **metadata)   our format: fp16 weights + config + metadata in one file
     RAFTStereoEstimator   the stereo_depth.estimator contract (pads to 32, crops back)
-    time_call(estimator, width, height)   median seconds of one call, for benchmarks
 
 stereo_depth.raft.testing holds the seeded weights and inputs of the tests and the parity fixture.
 
@@ -19,8 +18,8 @@ positive disparity. Parity with the official code is tested (test_raft_parity.py
 """
 from .checkpoint import load, save
 from .config import PRESETS, RAFTStereoConfig, preset
-from .estimator import RAFTStereoEstimator, time_call
+from .estimator import RAFTStereoEstimator
 from .model import RAFTStereo, build, raft_stereo_middlebury, raft_stereo_realtime
 
 __all__ = ['PRESETS', 'RAFTStereo', 'RAFTStereoConfig', 'RAFTStereoEstimator', 'build', 'load', 'preset',
-           'raft_stereo_middlebury', 'raft_stereo_realtime', 'save', 'time_call']
+           'raft_stereo_middlebury', 'raft_stereo_realtime', 'save']

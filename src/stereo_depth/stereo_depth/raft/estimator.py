@@ -1,7 +1,6 @@
 """RAFT-Stereo behind the disparity-backend contract of stereo_depth/estimator.py."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -58,16 +57,3 @@ class RAFTStereoEstimator:
             disparity = self.model(images[:1], images[1:], self.iters)
         return padding.crop(disparity)[0, 0].float().cpu().numpy()
 
-
-def time_call(estimator: RAFTStereoEstimator, width: int, height: int, repeats: int = 3) -> float:
-    """Median wall-clock seconds of one estimator call on a random WxH RGB pair (after a warm-up call)."""
-    rng = np.random.default_rng(0)
-    left = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
-    right = np.roll(left, -8, axis=1)
-    estimator(left, right)
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        estimator(left, right)
-        times.append(time.perf_counter() - start)
-    return float(np.median(times))
