@@ -22,8 +22,9 @@ class DatasetError(ValueError):
     """A dataset that cannot be read as asked; the message names the file."""
 
 
-def read_data_yaml(path: str | Path) -> tuple[Path, dict[str, Path], tuple[str, ...]]:
-    """Root folder, split folders (train/val/test as present) and class names of a data.yaml."""
+def read_data_yaml(path: str | Path) -> tuple[Path, dict[str, Path], tuple[str, ...], str]:
+    """Root folder, split folders (train/val/test as present), class names and the optional
+    `source` line (where the images come from) of a data.yaml."""
     path = Path(path)
     try:
         spec = yaml.safe_load(path.read_text())
@@ -37,7 +38,7 @@ def read_data_yaml(path: str | Path) -> tuple[Path, dict[str, Path], tuple[str, 
     root = Path(spec.get('path') or '.')
     root = root if root.is_absolute() else (path.parent / root).resolve()
     splits = {split: root / spec[split] for split in ('train', 'val', 'test') if spec.get(split)}
-    return root, splits, tuple(str(n) for n in names)
+    return root, splits, tuple(str(n) for n in names), str(spec.get('source', ''))
 
 
 def label_path(image: Path) -> Path:
@@ -50,7 +51,7 @@ def label_path(image: Path) -> Path:
 
 def read_labels(path: Path, num_classes: int) -> np.ndarray:
     """(n, 5) class, cx, cy, w, h (normalised); no file means no objects."""
-    if not path.is_file():
+    if not path.is_file() or not path.read_text().strip():  # no file or an empty one: no objects
         return np.zeros((0, 5), np.float32)
     try:
         rows = np.loadtxt(path, dtype=np.float32, ndmin=2)
@@ -101,7 +102,7 @@ def _affine_boxes(boxes: np.ndarray, matrix: np.ndarray, size: int, min_keep: fl
 class YoloDataset(torch.utils.data.Dataset):
     def __init__(self, data_yaml: str | Path, split: str = 'train', image_size: int = 640,
                  augment: Augmentations | None = None, seed: int = 0) -> None:
-        self.root, splits, self.class_names = read_data_yaml(data_yaml)
+        self.root, splits, self.class_names, self.source = read_data_yaml(data_yaml)
         if split not in splits:
             raise DatasetError(f"{data_yaml}: no '{split}' split (it has {', '.join(splits) or 'none'})")
         folder = splits[split]

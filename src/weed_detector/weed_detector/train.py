@@ -228,7 +228,8 @@ class Trainer:
         record = {'epoch': epoch + 1, **losses, **{k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall')}}
         self.history.append(record)
         tqdm.write(json.dumps(record))
-        metadata = {'trained_on': str(self.options.data), 'epochs': epoch + 1, 'options': asdict(self.options),
+        metadata = {'trained_on': str(self.options.data), 'data_source': self.train_set.source,
+                    'epochs': epoch + 1, 'options': asdict(self.options),
                     'train_images': len(self.train_set), 'val_images': len(self.val_set),
                     'processes': self.job.world_size, 'train_seconds': round(train_seconds, 1),
                     'val': {k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall', 'per_class')}}
