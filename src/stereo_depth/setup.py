@@ -27,5 +27,6 @@ setup(
         'stereo-eval = stereo_depth.evaluation_cli:entry_point',
         'raft-stereo = stereo_depth.raft.cli:entry_point',
         'stereo-bench = stereo_depth.benchmark:entry_point',
+        'raft-stereo-train = stereo_depth.raft.train:entry_point',
     ]},
 )

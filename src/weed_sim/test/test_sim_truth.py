@@ -122,3 +122,15 @@ def test_conveyor_moves_plants_and_switches_targets(renderer):
     second = next(p for p in frames[1].truth.plants if p.instance == common).reference_camera
     # 0.1 m/s for 0.1 s along world +x, which is the camera's +x when looking straight down.
     assert second - first == pytest.approx([0.01, 0.0, 0.0], abs=1e-9)
+
+
+def test_one_renderer_serves_every_pose_of_a_dataset(renderer):
+    """Dataset scenes share one renderer but each has its own height: the soil's disparity follows it."""
+    base = renderer.camera
+    for height in (0.3, 0.6):
+        spec = static_sequence(7, base.at(height, 0.0), height, frames=1, kind='single')
+        frame = next(iter(render_sequence(spec, renderer=renderer)))
+        soil = frame.truth.disparity[frame.truth.instance < 0]
+        assert np.median(soil) == pytest.approx(base.fx * base.baseline / height, rel=0.05)
+    with pytest.raises(ValueError, match='this renderer draws'):
+        renderer.render(spec.scene, camera=base.scaled(0.5))

@@ -71,7 +71,8 @@ def _matrix(m: np.ndarray) -> bytes:
 
 
 class StereoRenderer:
-    """Renders scenes for one camera; keep one per camera size (it owns GPU buffers)."""
+    """Renders scenes for one camera size (it owns GPU buffers); `render` may take another
+    pose (height, tilt) of a camera of that size."""
 
     def __init__(self, camera: StereoCamera) -> None:
         self.camera = camera
@@ -129,8 +130,7 @@ class StereoRenderer:
         self._vao.render(moderngl.TRIANGLES)
         return light_view_projection
 
-    def _view(self, scene: Scene, right: bool) -> View:
-        camera = self.camera
+    def _view(self, scene: Scene, camera: StereoCamera, right: bool) -> View:
         self.framebuffer.use()
         self.framebuffer.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         self.program['u_view'].write(_matrix(camera.gl_view(right)))
@@ -148,7 +148,13 @@ class StereoRenderer:
         instance = np.frombuffer(self._instance.read(), np.int32).reshape(h, w)[::-1] - 1
         return View(np.ascontiguousarray(radiance), np.ascontiguousarray(depth), np.ascontiguousarray(instance))
 
-    def render(self, scene: Scene, *, offset=(0.0, 0.0, 0.0), hidden=()) -> StereoRender:
+    def render(self, scene: Scene, *, camera: StereoCamera | None = None, offset=(0.0, 0.0, 0.0),
+               hidden=()) -> StereoRender:
+        """Both views of `scene` seen by `camera` (default the renderer's), shifted by `offset` metres."""
+        camera = camera or self.camera
+        if (camera.width, camera.height_px) != (self.camera.width, self.camera.height_px):
+            raise ValueError(f'this renderer draws {self.camera.width}x{self.camera.height_px} images, '
+                             f'not {camera.width}x{camera.height_px}')
         self._upload(scene)
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)
@@ -169,4 +175,4 @@ class StereoRenderer:
         self._set('u_soil_colour', scene.soil_colour)
         self._set('u_soil', scene.soil)
         self._set('u_seed', scene.texture_seed)
-        return StereoRender(self._view(scene, right=False), self._view(scene, right=True))
+        return StereoRender(self._view(scene, camera, right=False), self._view(scene, camera, right=True))

@@ -60,7 +60,7 @@ def render_sequence(spec: SequenceSpec, *, sensor: Sensor = Sensor(), renderer: 
                 hidden.discard(placed)
                 hidden.add(removed)
         offset = np.asarray(spec.velocity) * index * FRAME_PERIOD_NS / 1e9
-        render = renderer.render(spec.scene, offset=offset, hidden=sorted(hidden))
+        render = renderer.render(spec.scene, camera=spec.camera, offset=offset, hidden=sorted(hidden))
         current = frame_truth(spec.scene, spec.camera, render, offset=offset, hidden=hidden)
         spot = None
         if laser is not None and command is not None:

@@ -6,6 +6,7 @@ disparity; `RAFTStereo.forward` here returns the positive disparity (x_right = x
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterator
 
 import torch
 import torch.nn.functional as F
@@ -62,13 +63,9 @@ class RAFTStereo(nn.Module):
             context.append((czr, cq))
         return net, context, fmap1.float(), fmap2.float()
 
-    def forward(self, image1: torch.Tensor, image2: torch.Tensor, iters: int | None = None) -> torch.Tensor:
-        """Bx1xHxW positive left-view disparity in input pixels.
-
-        image1, image2: Bx3xHxW left/right RGB as float 0..255 (normalised here, as official);
-        H and W multiples of 32 (pad as the official demo does; see padding.py).
-        iters: update iterations (default config.iters).
-        """
+    def _iterations(self, image1: torch.Tensor, image2: torch.Tensor, iters: int | None) -> Iterator[
+            tuple[torch.Tensor, torch.Tensor]]:
+        """After each update: the x-flow (negative disparity) at field resolution and the finest hidden state."""
         config = self.config
         iters = config.iters if iters is None else iters
         if iters < 1:
@@ -84,6 +81,8 @@ class RAFTStereo(nn.Module):
         # Tracked as the official x-flow (negative disparity) so the motion encoder sees its input.
         flow_x = torch.zeros_like(net[0][:, :1])
         for _ in range(iters):
+            # As official: no gradient flows through an earlier iteration's estimate (a no-op in inference).
+            flow_x = flow_x.detach()
             corr = corr_fn(flow_x)
             if config.slow_fast_gru and levels == 3:
                 update(net, context, iter08=False, iter16=False, iter32=True)
@@ -91,8 +90,31 @@ class RAFTStereo(nn.Module):
                 update(net, context, iter08=False, iter16=True, iter32=levels == 3)
             update(net, context, corr, flow_x, iter16=levels >= 2, iter32=levels == 3)
             flow_x = flow_x + update.flow_head(net[0])
+            yield flow_x, net[0]
+
+    def _upsampled(self, flow_x: torch.Tensor, net08: torch.Tensor) -> torch.Tensor:
+        """Positive disparity at input resolution from a field-resolution x-flow."""
+        return -convex_upsample(flow_x, self.update_block.upsample_mask(net08), self.config.downsample_factor)
+
+    def forward(self, image1: torch.Tensor, image2: torch.Tensor, iters: int | None = None) -> torch.Tensor:
+        """Bx1xHxW positive left-view disparity in input pixels.
+
+        image1, image2: Bx3xHxW left/right RGB as float 0..255 (normalised here, as official);
+        H and W multiples of 32 (pad as the official demo does; see padding.py).
+        iters: update iterations (default config.iters).
+        """
+        for flow_x, net08 in self._iterations(image1, image2, iters):
+            pass
         # The mask only matters for the output, so it is computed once, after the last update.
-        return -convex_upsample(flow_x, update.upsample_mask(net[0]), config.downsample_factor)
+        return self._upsampled(flow_x, net08)
+
+    def forward_sequence(self, image1: torch.Tensor, image2: torch.Tensor,
+                         iters: int | None = None) -> list[torch.Tensor]:
+        """Every iteration's Bx1xHxW positive disparity, first to last, for training's sequence loss.
+
+        Inputs as `forward`; the last element equals `forward`'s result.
+        """
+        return [self._upsampled(flow_x, net08) for flow_x, net08 in self._iterations(image1, image2, iters)]
 
 
 def build(config: RAFTStereoConfig | str | None = None) -> RAFTStereo:
