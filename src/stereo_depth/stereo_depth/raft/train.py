@@ -1,6 +1,6 @@
 """`raft-stereo-train`: train or fine-tune RAFT-Stereo on a simulator stereo export (official recipe).
 
-    python -m stereo_depth.raft.train --data /tmp/sim_stereo --preset realtime --output raft.pt \\
+    raft-stereo-train --data /tmp/sim_stereo --preset realtime --output raft.pt \\
         --batch_size 2 --image_size 192 320 --num_steps 2000 --train_iters 7 --spatial_scale -0.2 0.4
     ... --resume                      continue from raft.pt.resume (written with every checkpoint);
                                       a changed --num_steps re-plans the rest of the schedule
