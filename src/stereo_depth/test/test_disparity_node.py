@@ -38,8 +38,12 @@ def test_yaml_defaults_match_the_declared_parameters():
     assert flat == {spec.name: spec.default for spec in PARAMETERS}
 
 
-def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path):
-    node = start_node(env, *LOSSLESS)
+# Measured on this bag (320x200, true disparities 12.4-15.7 px): at scale 1 density 0.889 and median error
+# 0.23 px; at scale 0.5 (160x100 matched, disparities doubled back) 0.883 and 0.36 px.
+@pytest.mark.parametrize('scale, median_error_bound', [(1.0, 0.4), (0.5, 0.6)])
+def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, scale,
+                                                                           median_error_bound):
+    node = start_node(env, *LOSSLESS, f'processing_scale:={scale}')
     node.wait_for_line('waiting for images')
     bag = find_executable('weed_bringup', 'bag')
     recorder = Process([bag, 'record', '/stereo/disparity', '-o', tmp_path / 'out', '--no-progress'], env)
@@ -59,13 +63,12 @@ def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env,
     for left, truth, out in zip(lefts, truths, outputs):
         assert out.header == left.header  # stamp and frame of the left image
         assert out.f == pytest.approx(right_info.p[0]) and out.t == pytest.approx(-right_info.p[3] / right_info.p[0])
-        assert 0 <= out.min_disparity < out.max_disparity and out.delta_d == pytest.approx(1 / 16)
+        assert 0 <= out.min_disparity < out.max_disparity and out.delta_d == pytest.approx(1 / 16 / scale)
         disparity, expected = image_to_numpy(out.image), image_to_numpy(truth.image)
         assert disparity.shape == expected.shape == (200, 320)
         known = (expected > 0) & np.isfinite(disparity)
-        # Measured on this bag (320x200, true disparities 12.4-15.7 px): density 0.889, median error 0.23 px.
         assert known.sum() / (expected > 0).sum() > 0.8
-        assert np.median(np.abs(disparity[known] - expected[known])) < 0.4
+        assert np.median(np.abs(disparity[known] - expected[known])) < median_error_bound
         assert np.all(disparity[np.isfinite(disparity)] > 0)
 
 
