@@ -50,7 +50,7 @@ def test_it_finds_the_weeds_of_the_bundled_bag(shipped):
             overlaps = iou(boxes[:, None, :], detections[None, :, :4]) >= 0.5
             found += int(overlaps.any(1).sum())
             true_detections += int(overlaps.any(0).sum())
-    # Measured: 18 of 18 weeds found (3 frames of one scene, IoU 0.5, confidence 0.25); 18 of the 21 detections
+    # Measured: 18 of 18 weeds found (3 frames of one scene, IoU 0.5, confidence 0.25); 19 of the 22 detections
     # lie on a weed.
     assert total == 18 and found / total >= 0.8, f'{found} of {total} weeds found'
     assert true_detections / max(detected, 1) >= 0.8, f'{true_detections} of {detected} detections are weeds'
