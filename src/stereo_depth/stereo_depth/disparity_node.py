@@ -27,7 +27,7 @@ from weed_common.images import ImageError, numpy_to_image, to_rgb
 from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer
+from weed_common.sync import StampSynchronizer, stamp_ns
 
 SGBM_QUANTUM_PX = 1 / 16  # OpenCV's fixed-point step; RAFT-Stereo's float output is reported with the same
 
@@ -137,8 +137,7 @@ class DisparityNode(Node):
         """Offer a left/right image (0, 1) or camera_info (2, 3) to the synchroniser."""
         if index < 2:
             self.diagnostics.count(('left', 'right')[index] + ' images in')
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        complete = self.sync.add(index, stamp_ns, msg)
+        complete = self.sync.add(index, stamp_ns(msg.header), msg)
         counters = self.sync.counters
         drops = counters.unpaired + counters.overflow + counters.out_of_order
         if drops > self.reported_drops:
@@ -185,7 +184,7 @@ class DisparityNode(Node):
             return
         self.publisher.publish(self._message(disparity, left_msg))
         self.diagnostics.count('disparities out')
-        self.diagnostics.latency(left_msg.header.stamp.sec * 1_000_000_000 + left_msg.header.stamp.nanosec)
+        self.diagnostics.latency(stamp_ns(left_msg.header))
         self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
 
     def _estimate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:

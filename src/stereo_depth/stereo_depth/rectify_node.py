@@ -25,7 +25,7 @@ from weed_common.images import ImageError, image_to_numpy, numpy_to_image
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer
+from weed_common.sync import StampSynchronizer, stamp_ns
 
 SIDES = ('left', 'right')
 INTERPOLATIONS = {'nearest': cv2.INTER_NEAREST, 'linear': cv2.INTER_LINEAR, 'cubic': cv2.INTER_CUBIC}
@@ -51,10 +51,6 @@ def camera_info_msg(camera: CameraModel, header) -> CameraInfo:
                      distortion_model=fields['distortion_model'])
     msg.d, msg.k, msg.r, msg.p = fields['d'], fields['k'], fields['r'], fields['p']
     return msg
-
-
-def _stamp_ns(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
 class RectifyNode(Node):
@@ -88,7 +84,7 @@ class RectifyNode(Node):
     def _image_callback(self, index: int):
         def on_image(msg: Image) -> None:
             self.diagnostics.count(f'{SIDES[index]} images in')
-            paired = self.sync.add(index, _stamp_ns(msg), msg)
+            paired = self.sync.add(index, stamp_ns(msg.header), msg)
             self._report_drops()
             if paired is not None:
                 self.on_pair(*paired[1])
@@ -139,7 +135,7 @@ class RectifyNode(Node):
             self.image_publishers[side].publish(numpy_to_image(pixels, msg.encoding, msg.header))
             self.info_publishers[side].publish(camera_info_msg(camera, msg.header))
         self.diagnostics.count('pairs out')
-        self.diagnostics.latency(_stamp_ns(left))
+        self.diagnostics.latency(stamp_ns(left.header))
         self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
 
 

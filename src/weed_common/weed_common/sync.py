@@ -13,6 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 
+def stamp_ns(header) -> int:
+    """A std_msgs/Header's stamp as integer nanoseconds (the unit every stamp here is kept in)."""
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
 @dataclass
 class SyncCounters:
     """How many messages left the synchroniser without being part of a set, and why."""

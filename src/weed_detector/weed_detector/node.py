@@ -19,6 +19,7 @@ from weed_common.images import ImageError, numpy_to_image, to_rgb
 from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
+from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
 from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.inference import detect, draw
@@ -99,7 +100,7 @@ class DetectorNode(Node):
                                                 score=float(score), x_min=x0, y_min=y0, x_max=x1, y_max=y1))
         self.publisher.publish(out)
         self.diagnostics.count('detection arrays out')
-        self.diagnostics.latency(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
+        self.diagnostics.latency(stamp_ns(msg.header))
         self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
         if self.annotated is not None:
             self.annotated.publish(numpy_to_image(draw(rgb, kept, self.class_names), 'rgb8', msg.header))
