@@ -7,8 +7,15 @@
   <maintainer email="weedbot@example.com">weedbot developers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>stereo_msgs</exec_depend>
+  <exec_depend>weed_msgs</exec_depend>
+  <exec_depend>weed_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'wls_refiner'
@@ -9,6 +11,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
@@ -16,4 +19,8 @@ setup(
     maintainer_email='weedbot@example.com',
     description='Detection-guided adaptive WLS refinement of disparity maps.',
     license='Apache-2.0',
+    entry_points={'console_scripts': [
+        'wls_refiner_node = wls_refiner.node:main',
+        'wls-bench = wls_refiner.benchmark:entry_point',
+    ]},
 )

@@ -94,18 +94,28 @@ def test_weights_of_the_wrong_shape_are_refused():
         solvers.solve_fast(initial, data_weight, c_y, c_y)
 
 
-def test_tridiagonal_solver_matches_a_dense_solve():
+def dense_line_solve(data_weight: np.ndarray, edges: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(A + L) x = A b for one line, by a dense solve."""
+    system = np.diag(data_weight) + np.diag(-edges, 1) + np.diag(-edges, -1)
+    system += np.diag(np.concatenate([edges, [0.0]]) + np.concatenate([[0.0], edges]))
+    return np.linalg.solve(system, data_weight * values)
+
+
+def test_row_and_column_passes_match_dense_solves():
     rng = np.random.default_rng(3)
-    n, m, k = 9, 4, 2
-    off = -rng.uniform(0.0, 5.0, (n - 1, m))
-    diagonal = rng.uniform(0.01, 1.0, (n, m))
-    diagonal[:-1] -= off
-    diagonal[1:] -= off
-    rhs = rng.standard_normal((n, m, k))
-    result = solvers.solve_tridiagonal(diagonal, off, rhs.copy())
-    for j in range(m):
-        dense = np.diag(diagonal[:, j]) + np.diag(off[:, j], 1) + np.diag(off[:, j], -1)
-        np.testing.assert_allclose(result[:, j], np.linalg.solve(dense, rhs[:, j]), rtol=1e-10)
+    height, width = 7, 130   # more columns than one parallel block of the column pass
+    data_weight = rng.uniform(0.01, 1.0, (height, width))
+    channels = rng.standard_normal((2, height, width))
+    c_x, c_y = rng.uniform(0.0, 5.0, (height, width - 1)), rng.uniform(0.0, 5.0, (height - 1, width))
+    rows, columns = channels.copy(), channels.copy()
+    solvers.smooth_rows(data_weight, c_x, rows)
+    solvers.smooth_columns(data_weight, c_y, columns)
+    for k in range(2):
+        for r in range(height):
+            np.testing.assert_allclose(rows[k, r], dense_line_solve(data_weight[r], c_x[r], channels[k, r]), rtol=1e-10)
+        for c in range(width):
+            np.testing.assert_allclose(columns[k, :, c], dense_line_solve(data_weight[:, c], c_y[:, c], channels[k, :, c]),
+                                       rtol=1e-10)
 
 
 def test_schedule_decays_by_four_and_sums_to_one():

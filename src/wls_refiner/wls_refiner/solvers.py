@@ -10,6 +10,7 @@ never leaks into the result; pixels no valid data reaches are NaN.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
@@ -83,38 +84,63 @@ def fgs_schedule(iterations: int) -> np.ndarray:
     return 3.0 * 4.0 ** (iterations - t) / (4.0 ** iterations - 1.0)
 
 
-def solve_tridiagonal(diagonal: np.ndarray, off: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Thomas algorithm for many symmetric tridiagonal systems at once, along axis 0.
+@numba.njit(parallel=True, cache=True)
+def smooth_rows(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray) -> None:
+    """One 1D WLS pass along every row: channels[k] <- (A + L_row)^-1 A channels[k], in place.
 
-    diagonal (n, m), off (n - 1, m) the sub/super diagonal, rhs (n, m, k): m independent systems of
-    size n with k right-hand sides each; rhs is overwritten with the solution, which is returned.
-    Needs diagonal dominance (no pivoting). The loops run over the n positions; each step is one
-    in-place vector operation over all systems.
+    data_weight (H, W) > 0, edges (H, W - 1) >= 0 joining (r, c)-(r, c + 1), channels (K, H, W).
+    Each row is a symmetric, diagonally dominant tridiagonal system, solved by the Thomas
+    algorithm (no pivoting needed); rows run in parallel.
     """
-    n = diagonal.shape[0]
-    # LDL^T factorisation: pivot[i] = D_ii, ratio[i] = off[i] / pivot[i] = L_(i+1),i.
-    pivot = np.empty_like(diagonal)
-    ratio = np.empty_like(off)
-    pivot[0] = diagonal[0]
-    for i in range(1, n):
-        np.divide(off[i - 1], pivot[i - 1], out=ratio[i - 1])
-        pivot[i] = diagonal[i] - off[i - 1] * ratio[i - 1]
-    ratio_k = ratio[:, :, None]
-    result = rhs
-    for i in range(1, n):        # L y = rhs
-        result[i] -= ratio_k[i - 1] * result[i - 1]
-    result /= pivot[:, :, None]  # D z = y
-    for i in range(n - 2, -1, -1):   # L^T x = z
-        result[i] -= ratio_k[i] * result[i + 1]
-    return result
+    height, width = data_weight.shape
+    for r in numba.prange(height):
+        a, c = data_weight[r], edges[r]
+        pivot = np.empty(width)
+        pivot[0] = a[0] + (c[0] if width > 1 else 0.0)
+        for i in range(1, width):
+            ratio = c[i - 1] / pivot[i - 1]
+            pivot[i] = a[i] + c[i - 1] + (c[i] if i < width - 1 else 0.0) - ratio * c[i - 1]
+        for k in range(channels.shape[0]):
+            x = channels[k, r]
+            x[0] *= a[0]
+            for i in range(1, width):
+                x[i] = a[i] * x[i] + c[i - 1] / pivot[i - 1] * x[i - 1]
+            x[width - 1] /= pivot[width - 1]
+            for i in range(width - 2, -1, -1):
+                x[i] = (x[i] + c[i] * x[i + 1]) / pivot[i]
 
 
-def _smooth_lines(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray) -> np.ndarray:
-    """Solve (A + L_1D) x = A b along axis 0 for every column and channel: one 1D WLS pass."""
-    diagonal = data_weight.copy()
-    diagonal[:-1] += edges
-    diagonal[1:] += edges
-    return solve_tridiagonal(diagonal, -edges, data_weight[:, :, None] * channels)
+@numba.njit(parallel=True, cache=True)
+def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray) -> None:
+    """smooth_rows along every column; edges (H - 1, W) join (r, c)-(r + 1, c).
+
+    The sweeps walk the rows in order with the columns innermost, so memory is read
+    contiguously without a transpose; blocks of columns run in parallel.
+    """
+    height, width = data_weight.shape
+    block = 64
+    for b in numba.prange((width + block - 1) // block):
+        c0, c1 = b * block, min(width, (b + 1) * block)
+        pivot = np.empty((height, c1 - c0))
+        for j in range(c0, c1):
+            pivot[0, j - c0] = data_weight[0, j] + (edges[0, j] if height > 1 else 0.0)
+        for i in range(1, height):
+            for j in range(c0, c1):
+                below = edges[i, j] if i < height - 1 else 0.0
+                ratio = edges[i - 1, j] / pivot[i - 1, j - c0]
+                pivot[i, j - c0] = data_weight[i, j] + edges[i - 1, j] + below - ratio * edges[i - 1, j]
+        for k in range(channels.shape[0]):
+            x = channels[k]
+            for j in range(c0, c1):
+                x[0, j] *= data_weight[0, j]
+            for i in range(1, height):
+                for j in range(c0, c1):
+                    x[i, j] = data_weight[i, j] * x[i, j] + edges[i - 1, j] / pivot[i - 1, j - c0] * x[i - 1, j]
+            for j in range(c0, c1):
+                x[height - 1, j] /= pivot[height - 1, j - c0]
+            for i in range(height - 2, -1, -1):
+                for j in range(c0, c1):
+                    x[i, j] = (x[i, j] + edges[i, j] * x[i + 1, j]) / pivot[i, j - c0]
 
 
 def solve_fast(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_y: np.ndarray, *,
@@ -131,16 +157,11 @@ def solve_fast(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_
     weight = np.maximum(data_weight, DATA_WEIGHT_FLOOR)
     valid = data_weight > 0
     # Channel 0: f where valid, 0 elsewhere; channel 1: validity (1 everywhere stays 1: L 1 = 0).
-    channels = np.stack([np.where(valid, initial, 0.0), valid.astype(np.float64)], axis=-1)
-    # Rows are solved in the transposed layout so the Thomas loop walks contiguous memory.
-    weight_t, c_x_t = np.ascontiguousarray(weight.T), np.ascontiguousarray(c_x.T)
-    channels = np.ascontiguousarray(channels.transpose(1, 0, 2))
+    channels = np.stack([np.where(valid, initial, 0.0), valid.astype(np.float64)])
     for scale in fgs_schedule(iterations):
-        channels = _smooth_lines(weight_t, scale * c_x_t, channels)
-        channels = np.ascontiguousarray(channels.transpose(1, 0, 2))
-        channels = _smooth_lines(weight, scale * c_y, channels)
-        channels = np.ascontiguousarray(channels.transpose(1, 0, 2))
-    numerator, confidence = channels[..., 0].T, channels[..., 1].T
+        smooth_rows(weight, scale * c_x, channels)
+        smooth_columns(weight, scale * c_y, channels)
+    numerator, confidence = channels
     result = np.full(initial.shape, np.nan)
     np.divide(numerator, confidence, out=result, where=confidence > 0)
     return result

@@ -27,6 +27,14 @@ def identity_confidence(scores: np.ndarray) -> np.ndarray:
     return scores
 
 
+# Named choices of f for the node's `confidence_mapping` parameter.
+CONFIDENCE_MAPS: dict[str, ConfidenceMap] = {
+    'linear': identity_confidence,
+    'square': np.square,   # only confident detections relax the smoothing much
+    'sqrt': np.sqrt,       # even weak detections relax it
+}
+
+
 def check_detections(boxes: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4) float64 boxes and (N,) float64 scores in [0, 1]; ValueError naming the problem."""
     boxes = np.asarray(boxes, dtype=np.float64)

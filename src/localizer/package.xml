@@ -1,0 +1,28 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>localizer</name>
+  <version>0.1.0</version>
+  <description>3D localisation of detected weeds: representative depth from the refined disparity, base-centre aim point, hand-eye transform to the laser frame, tracking with velocity; publishes weed targets, poses and markers.</description>
+  <maintainer email="weedbot@example.com">weedbot developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>stereo_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>weed_msgs</exec_depend>
+  <exec_depend>weed_common</exec_depend>
+  <exec_depend>wls_refiner</exec_depend>
+  <exec_depend>stereo_depth</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

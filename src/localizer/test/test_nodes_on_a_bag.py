@@ -1,0 +1,170 @@
+"""The WLS refiner and localizer nodes together on replayed simulator bags: one refined disparity and
+one targets/poses/markers message per frame with the capture stamp, targets near the truth, stable
+track ids, the belt's velocity; and the refusal of a bad hand-eye file."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from geometry_msgs.msg import PoseArray
+from rclpy.serialization import deserialize_message, serialize_message
+from stereo_msgs.msg import DisparityImage
+from visualization_msgs.msg import Marker, MarkerArray
+
+from localizer.accuracy import camera_of, sgbm_for
+from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
+from localizer.node import default_hand_eye_file
+from localizer.hand_eye import HandEye
+from weed_bringup.bag import BagReader
+from weed_bringup.bag.writer import BagWriter
+from weed_bringup.graph.config import find_executable
+from weed_common.images import image_to_numpy, numpy_to_image
+from weed_common.testing import Process
+from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
+from weed_sim.bag_frames import read_frames
+from wls_refiner.node import PARAMETERS as WLS_PARAMETERS
+
+BAGS = Path(__file__).resolve().parents[3] / 'bags'
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+CROP_CLASS = 65535
+RELIABLE = [{'history': 1, 'depth': 10, 'reliability': 1, 'durability': 2, 'liveliness': 1}]
+OUTPUTS = ['/stereo/disparity_refined', '/weeds/targets', '/weeds/poses', '/weeds/markers']
+
+
+def flat_yaml(values: dict, prefix: str = '') -> dict:
+    flat = {}
+    for key, value in values.items():
+        if isinstance(value, dict):
+            flat.update(flat_yaml(value, f'{prefix}{key}.'))
+        else:
+            flat[prefix + key] = value
+    return flat
+
+
+@pytest.mark.parametrize('node, parameters, file', [('wls_refiner', WLS_PARAMETERS, 'wls_refiner.yaml'),
+                                                     ('localizer', LOCALIZER_PARAMETERS, 'localizer.yaml')])
+def test_yaml_defaults_match_the_declared_parameters(node, parameters, file):
+    values = yaml.safe_load((CONFIG.parents[1] / node / 'config' / file).read_text())[node]['ros__parameters']
+    assert flat_yaml(values) == {spec.name: spec.default for spec in parameters}
+
+
+def input_bag(source: Path, out: Path) -> list:
+    """A bag of what the two nodes consume: left image and camera_info from `source`, SGBM disparity
+    of each pair (as the disparity node computes it), and the true weeds as detections (score 0.9)."""
+    frames = list(read_frames(source))
+    estimator = sgbm_for(camera_of(frames[0]))
+    types = {'/stereo/left/image_rect': 'sensor_msgs/msg/Image', '/stereo/left/camera_info': 'sensor_msgs/msg/CameraInfo',
+             '/stereo/disparity': 'stereo_msgs/msg/DisparityImage', '/detections': 'weed_msgs/msg/WeedDetectionArray'}
+    with BagWriter(out) as bag:
+        for name, type_name in types.items():
+            bag.add_topic(name, type_name, RELIABLE)
+        for frame in frames:
+            left = frame.messages['/stereo/left/image_rect']
+            camera = camera_of(frame)
+            disparity = DisparityImage(header=left.header, f=camera.fx, t=camera.baseline_m, delta_d=1 / 16,
+                                       image=numpy_to_image(estimator(frame.left, frame.right), '32FC1', left.header),
+                                       min_disparity=0.0, max_disparity=float(estimator.config.num_disparities - 1))
+            detections = WeedDetectionArray(header=left.header, image_width=camera.width, image_height=camera.height)
+            for t in frame.messages['/ground_truth/targets'].targets:
+                if t.class_id != CROP_CLASS:
+                    detections.detections.append(WeedDetection(class_id=t.class_id, label=t.label, score=0.9,
+                                                               x_min=t.x_min, y_min=t.y_min, x_max=t.x_max, y_max=t.y_max))
+            for name, message in (('/stereo/left/image_rect', left),
+                                  ('/stereo/left/camera_info', frame.messages['/stereo/left/camera_info']),
+                                  ('/stereo/disparity', disparity), ('/detections', detections)):
+                bag.write(name, serialize_message(message), frame.stamp_ns)
+    return frames
+
+
+def run_graph(env, tmp_path: Path, bag: Path, *localizer_args: str) -> dict[str, list]:
+    """Both nodes, a recorder of their outputs, the player; returns the recorded messages by topic."""
+    lossless = [f'qos_overrides./{topic}.subscription.{policy}' for topic in
+                ('stereo/disparity', 'stereo/left/image_rect', 'stereo/left/camera_info', 'stereo/disparity_refined')
+                for policy in ('reliability:=reliable', 'depth:=10')]
+    ros_args = [item for argument in lossless for item in ('-p', argument)]
+    wls = Process([find_executable('wls_refiner', 'wls_refiner_node'), '--ros-args', *ros_args], env)
+    localizer = Process([find_executable('localizer', 'localizer_node'), '--ros-args', *ros_args,
+                         *[item for argument in localizer_args for item in ('-p', argument)]], env)
+    wls.wait_for_line('adaptive WLS ready')
+    localizer.wait_for_line('waiting for refined disparity')
+    tool = find_executable('weed_bringup', 'bag')
+    recorder = Process([tool, 'record', *OUTPUTS, '-o', tmp_path / 'out', '--no-progress'], env)
+    for topic in OUTPUTS:
+        recorder.wait_for_line(f'{topic}: publisher connected')
+    player = Process([tool, 'play', bag, '--rate', '0.5', '--wait-for-subscribers', '10', '--no-progress'], env)
+    assert player.wait(90) == 0, player.output
+    time.sleep(2.0)
+    assert recorder.stop() == 0
+    assert wls.stop() == 0, wls.output
+    assert localizer.stop() == 0, localizer.output
+    kinds = dict(zip(OUTPUTS, (DisparityImage, WeedTargetArray, PoseArray, MarkerArray)))
+    recorded = {topic: [] for topic in OUTPUTS}
+    for message in BagReader(tmp_path / 'out').messages():
+        recorded[message.topic].append(deserialize_message(message.data, kinds[message.topic]))
+    return recorded
+
+
+# Measured on sim_static_300mm (320x200, fx 190 px: 1 px of disparity is 24 mm of depth at 0.3 m):
+# 6 weeds a frame; aim point 3D error median 11.1 mm, 5 of 6 within 21 mm; the sixth, a barnyard grass
+# whose box spans half the image and holds other plants, is 50-86 mm off and changes id once.
+def test_static_bag_gives_one_output_per_frame_with_targets_near_the_truth(env, tmp_path):
+    frames = input_bag(BAGS / 'sim_static_300mm', tmp_path / 'in')
+    recorded = run_graph(env, tmp_path, tmp_path / 'in')
+    stamps = [f.messages['/stereo/left/image_rect'].header.stamp for f in frames]
+    for topic in OUTPUTS:
+        assert len(recorded[topic]) == len(frames) == 3, topic
+    for refined, stamp in zip(recorded['/stereo/disparity_refined'], stamps):
+        assert refined.header.stamp == stamp
+        values = image_to_numpy(refined.image)
+        assert values.shape == (200, 320) and np.isfinite(values).mean() > 0.99
+    hand_eye = HandEye.load(default_hand_eye_file())
+    errors, ids = [], []
+    for frame, targets, poses, markers in zip(frames, *(recorded[t] for t in OUTPUTS[1:])):
+        assert targets.header.stamp == poses.header.stamp == frame.messages['/stereo/left/image_rect'].header.stamp
+        assert targets.laser_frame_id == poses.header.frame_id == 'laser_link'
+        truth = {t.track_id: t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_CLASS}
+        assert len(targets.targets) == len(truth) == 6
+        ids.append(sorted(t.track_id for t in targets.targets))
+        for target, pose in zip(targets.targets, poses.poses):
+            assert (pose.position.x, pose.position.y, pose.position.z) == (
+                target.position_laser.x, target.position_laser.y, target.position_laser.z)
+            measured = np.array([target.position_camera.x, target.position_camera.y, target.position_camera.z])
+            np.testing.assert_allclose(hand_eye.to_laser(measured), [pose.position.x, pose.position.y, pose.position.z],
+                                       atol=1e-6)
+            nearest = min(truth.values(), key=lambda t: abs(t.x_min - target.x_min) + abs(t.y_min - target.y_min))
+            reference = np.array([nearest.position_camera.x, nearest.position_camera.y, nearest.position_camera.z])
+            errors.append(np.linalg.norm(measured - reference))
+            assert target.age.sec > 0 or target.age.nanosec > 0
+        assert markers.markers[0].action == Marker.DELETEALL and len(markers.markers) == 1 + 2 * len(targets.targets)
+    # A static scene keeps its track ids.
+    assert len(set(ids[0]) & set(ids[1]) & set(ids[2])) >= 5
+    assert np.median(errors) < 0.015 and np.sort(errors)[int(0.8 * len(errors))] < 0.025
+
+
+# Measured on sim_conveyor (belt at 50 mm/s along the camera's x): speed 50-55 mm/s across the belt plane and
+# |v_z| up to 16 mm/s on the four tracks seen 3+ times.
+def test_conveyor_tracks_get_the_belt_velocity(env, tmp_path):
+    input_bag(BAGS / 'sim_conveyor', tmp_path / 'in')
+    recorded = run_graph(env, tmp_path, tmp_path / 'in')
+    assert len(recorded['/weeds/targets']) == 6
+    seen = {}
+    for targets in recorded['/weeds/targets']:
+        for target in targets.targets:
+            seen.setdefault(target.track_id, []).append(target)
+    long_tracks = [history for history in seen.values() if len(history) >= 3]
+    assert long_tracks
+    for history in long_tracks:
+        velocity = history[-1].velocity
+        # Depth (z) is the noisy axis at this resolution: one disparity pixel is 24 mm.
+        assert abs(np.hypot(velocity.x, velocity.y) - 0.05) < 0.015 and abs(velocity.z) < 0.03
+
+
+def test_an_invalid_hand_eye_file_is_a_clear_start_error(env, tmp_path):
+    bad = tmp_path / 'hand_eye.yaml'
+    bad.write_text('matrix: [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n')
+    node = Process([find_executable('localizer', 'localizer_node'), '--ros-args', '-p', f'hand_eye_file:={bad}'], env)
+    assert node.wait(30) == 2
+    assert 'not orthonormal' in node.output

@@ -1,0 +1,49 @@
+"""Tracking: stable ids, velocity estimates, class gating, expiry."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from localizer.tracking import Measurement, Tracker, TrackerOptions
+
+PERIOD_NS = 100_000_000   # 10 Hz
+
+
+def test_targets_on_a_belt_keep_their_ids_and_get_the_belt_velocity():
+    tracker = Tracker()
+    velocity = np.array([0.05, 0.0, 0.0])   # 50 mm/s, 5 mm a frame
+    starts = [np.array([0.0, 0.0, 0.3]), np.array([0.012, 0.01, 0.3])]   # 15.6 mm apart
+    noise = np.random.default_rng(0)
+    ids = []
+    for frame in range(12):
+        measurements = [Measurement(3, p + velocity * frame * 0.1 + noise.normal(0, 0.0005, 3)) for p in starts]
+        tracks = tracker.update(frame * PERIOD_NS, measurements)
+        ids.append([t.track_id for t in tracks])
+    assert all(row == [1, 2] for row in ids)
+    for track in tracks:
+        np.testing.assert_allclose(track.velocity, velocity, atol=0.01)
+        # Predicted to a firing time 200 ms later: within 3 mm of where the plant will be.
+        true_later = starts[track.track_id - 1] + velocity * (11 * 0.1 + 0.2)
+        assert np.linalg.norm(track.predict(11 * PERIOD_NS + 200_000_000) - true_later) < 0.003
+
+
+def test_another_class_or_a_far_jump_starts_a_new_track():
+    tracker = Tracker(TrackerOptions(gate_m=0.02))
+    first = tracker.update(0, [Measurement(1, np.zeros(3))])[0]
+    other_class = tracker.update(PERIOD_NS, [Measurement(2, np.zeros(3))])[0]
+    assert other_class.track_id != first.track_id
+    far = tracker.update(2 * PERIOD_NS, [Measurement(1, np.array([0.05, 0, 0]))])[0]
+    assert far.track_id not in (first.track_id, other_class.track_id)
+
+
+def test_unseen_tracks_expire_and_ids_are_not_reused():
+    tracker = Tracker(TrackerOptions(max_unseen_s=0.25))
+    first = tracker.update(0, [Measurement(1, np.zeros(3))])[0].track_id
+    assert tracker.update(2 * PERIOD_NS, [Measurement(1, np.zeros(3))])[0].track_id == first
+    later = tracker.update(6 * PERIOD_NS, [Measurement(1, np.zeros(3))])[0].track_id   # 400 ms unseen
+    assert later != first and len(tracker.tracks) == 1
+
+
+def test_invalid_options_are_refused():
+    with pytest.raises(ValueError, match='tracker options'):
+        TrackerOptions(alpha=0.0)
