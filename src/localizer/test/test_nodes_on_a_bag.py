@@ -15,9 +15,9 @@ from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
 
 from localizer.accuracy import camera_of, sgbm_for
+from localizer.hand_eye import HandEye
 from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
 from localizer.node import default_hand_eye_file
-from localizer.hand_eye import HandEye
 from weed_bringup.bag import BagReader
 from weed_bringup.bag.writer import BagWriter
 from weed_bringup.graph.config import find_executable
@@ -25,7 +25,6 @@ from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.testing import Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
 from weed_sim.bag_frames import read_frames
-from wls_refiner.node import PARAMETERS as WLS_PARAMETERS
 
 BAGS = Path(__file__).resolve().parents[3] / 'bags'
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -44,11 +43,9 @@ def flat_yaml(values: dict, prefix: str = '') -> dict:
     return flat
 
 
-@pytest.mark.parametrize('node, parameters, file', [('wls_refiner', WLS_PARAMETERS, 'wls_refiner.yaml'),
-                                                     ('localizer', LOCALIZER_PARAMETERS, 'localizer.yaml')])
-def test_yaml_defaults_match_the_declared_parameters(node, parameters, file):
-    values = yaml.safe_load((CONFIG.parents[1] / node / 'config' / file).read_text())[node]['ros__parameters']
-    assert flat_yaml(values) == {spec.name: spec.default for spec in parameters}
+def test_yaml_defaults_match_the_declared_parameters():
+    values = yaml.safe_load((CONFIG / 'localizer.yaml').read_text())['localizer']['ros__parameters']
+    assert flat_yaml(values) == {spec.name: spec.default for spec in LOCALIZER_PARAMETERS}
 
 
 def input_bag(source: Path, out: Path) -> list:

@@ -146,3 +146,55 @@ def pid_alive(pid: int) -> bool:
         return Path(f'/proc/{pid}/stat').read_text().split()[2] != 'Z'
     except OSError:
         return False
+
+
+class DiagnosticsPeer:
+    """A test's own rclpy node (in its own context): publishers towards a node under test, and
+    that node's /diagnostics counters, for tests that feed bad input and check it was counted.
+
+        with DiagnosticsPeer() as peer:
+            publisher = peer.publisher(Image, '/stereo/left/image_rect')
+            values = peer.publish_until(lambda: publisher.publish(bad), '/disparity', 'bad images')
+    """
+
+    def __init__(self, name: str = 'test_peer') -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node(name, context=self.context)
+        self.statuses: list = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.statuses.extend(m.status), 10)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+
+    def __enter__(self) -> DiagnosticsPeer:
+        return self
+
+    def __exit__(self, *_exc) -> None:
+        import rclpy
+
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+
+    def publisher(self, kind, topic: str):
+        from weed_common.qos import publisher_qos
+
+        return self.node.create_publisher(kind, topic, publisher_qos())
+
+    def values(self, node_name: str) -> dict[str, str]:
+        """The newest value of each key the named node reported."""
+        return {v.key: v.value for s in self.statuses if s.name == node_name for v in s.values}
+
+    def publish_until(self, publish: Callable[[], None], node_name: str, counter: str,
+                      tries: int = 300, period_s: float = 0.05) -> dict[str, str]:
+        """Call `publish` until `node_name`'s /diagnostics has counted `counter`; its last values."""
+        for _ in range(tries):
+            publish()
+            self.executor.spin_once(timeout_sec=period_s)
+            values = self.values(node_name)
+            if int(values.get(f'{counter} total', 0)):
+                return values
+        raise AssertionError(f'{node_name} never counted {counter!r}: {self.values(node_name)}')

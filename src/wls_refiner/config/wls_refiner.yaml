@@ -13,7 +13,7 @@ wls_refiner:
     # fast (separable, linear time) or exact (sparse direct solve; slow, offline).
     solver: fast
     # Fast solver: row/column pass pairs.
-    iterations: 3
+    iterations: 2
     # Exponent of the edge weight w = exp(-|ΔI|^alpha / sigma), ΔI in [0, 1].
     edge_alpha: 2.0
     # Sigma of the edge weight (smaller = stronger edge stops).

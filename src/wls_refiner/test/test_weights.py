@@ -80,7 +80,7 @@ def test_edge_weights_follow_the_exponential_form():
     np.testing.assert_allclose(w_x, [[np.exp(-1.0), np.exp(-4.0)]] * 2)
     np.testing.assert_allclose(w_y, np.ones((1, 3)))
     w_x, _ = weights.edge_weights(np.array([[0.0, 1.0]]), alpha=1.0, sigma=1e-3)
-    assert w_x[0, 0] == weights.MIN_EDGE_WEIGHT   # exp(-1000) floored: the grid stays connected
+    assert w_x[0, 0] == pytest.approx(weights.MIN_EDGE_WEIGHT, rel=1e-6)   # exp(-1000) floored: still connected
     with pytest.raises(ValueError, match='positive'):
         weights.edge_weights(intensity, sigma=0.0)
 

@@ -28,6 +28,7 @@ from weed_common.sync import StampSynchronizer, stamp_ns
 from weed_msgs.msg import WeedDetectionArray
 from wls_refiner.refinement import (DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN,
                                     refine)
+from wls_refiner import solvers
 from wls_refiner.weights import CONFIDENCE_MAPS
 
 PARAMETERS = [
@@ -43,7 +44,7 @@ PARAMETERS = [
               minimum=0.0, maximum=1.0),
     Parameter('solver', 'fast', 'fast (separable, linear time) or exact (sparse direct solve; slow, offline).',
               choices=['fast', 'exact']),
-    Parameter('iterations', 3, 'Fast solver: row/column pass pairs.', minimum=1, maximum=10),
+    Parameter('iterations', solvers.DEFAULT_ITERATIONS, 'Fast solver: row/column pass pairs.', minimum=1, maximum=10),
     Parameter('edge_alpha', 2.0, 'Exponent of the edge weight w = exp(-|ΔI|^alpha / sigma), ΔI in [0, 1].',
               minimum=0.1, maximum=4.0),
     Parameter('edge_sigma', 0.01, 'Sigma of the edge weight (smaller = stronger edge stops).',

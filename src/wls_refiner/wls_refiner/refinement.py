@@ -29,7 +29,7 @@ def refine(initial: np.ndarray, guide: np.ndarray, boxes: np.ndarray, scores: np
            solver: Literal['fast', 'exact'] = 'fast',
            confidence_map: weights.ConfidenceMap = weights.identity_confidence,
            valid_range: tuple[float, float] | None = None,
-           iterations: int = 3,
+           iterations: int = solvers.DEFAULT_ITERATIONS,
            **edge_params: float) -> np.ndarray:
     """Minimise eq. 8 with Λ from eq. 9 and S from eq. 10; returns the refined (H, W) float32 map.
 

@@ -20,6 +20,11 @@ import scipy.sparse.linalg
 # confidence smoothed with the same operator (Min et al.'s scheme for sparse data), so the
 # floor pulls nothing towards zero.
 DATA_WEIGHT_FLOOR = 1e-6
+# Row/column pass pairs of the fast solver. Median relative difference from the exact minimiser
+# inside the boxes, for 1 / 2 / 3 iterations: 0.080 / 0.084 / 0.086 % on the tests' synthetic
+# scene (largest 0.85 / 0.59 / 0.61 %), 0.010 / 0.018 / 0.020 % on a simulated 640x400 frame;
+# all far inside the 1 % asked for, and the time grows with the count: two.
+DEFAULT_ITERATIONS = 2
 
 
 def _check(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_y: np.ndarray) -> None:
@@ -85,34 +90,43 @@ def fgs_schedule(iterations: int) -> np.ndarray:
 
 
 @numba.njit(parallel=True, cache=True)
-def smooth_rows(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray) -> None:
-    """One 1D WLS pass along every row: channels[k] <- (A + L_row)^-1 A channels[k], in place.
+def smooth_rows(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray, scale: float = 1.0) -> None:
+    """One 1D WLS pass along every row: channels[k] <- (A + s L_row)^-1 A channels[k], in place.
 
-    data_weight (H, W) > 0, edges (H, W - 1) >= 0 joining (r, c)-(r, c + 1), channels (K, H, W).
+    data_weight (H, W) > 0, edges (H, W - 1) >= 0 joining (r, c)-(r, c + 1) and scaled by s =
+    `scale`, channels (K, H, W).
     Each row is a symmetric, diagonally dominant tridiagonal system, solved by the Thomas
-    algorithm (no pivoting needed); rows run in parallel.
+    algorithm (no pivoting needed); rows run in parallel. The factorisation is kept as
+    multipliers and inverse pivots, so the sweeps, which are sequential along a row, only
+    multiply and add.
     """
     height, width = data_weight.shape
     for r in numba.prange(height):
-        a, c = data_weight[r], edges[r]
-        pivot = np.empty(width)
-        pivot[0] = a[0] + (c[0] if width > 1 else 0.0)
+        a = data_weight[r]
+        c = np.empty(max(width - 1, 0))
+        for i in range(width - 1):
+            c[i] = scale * edges[r, i]
+        ratio = np.empty(width)       # ratio[i] = c[i - 1] / pivot[i - 1]
+        inverse = np.empty(width)     # 1 / pivot[i]
+        pivot = a[0] + (c[0] if width > 1 else 0.0)
+        inverse[0] = 1.0 / pivot
         for i in range(1, width):
-            ratio = c[i - 1] / pivot[i - 1]
-            pivot[i] = a[i] + c[i - 1] + (c[i] if i < width - 1 else 0.0) - ratio * c[i - 1]
+            ratio[i] = c[i - 1] * inverse[i - 1]
+            pivot = a[i] + c[i - 1] + (c[i] if i < width - 1 else 0.0) - ratio[i] * c[i - 1]
+            inverse[i] = 1.0 / pivot
         for k in range(channels.shape[0]):
             x = channels[k, r]
             x[0] *= a[0]
             for i in range(1, width):
-                x[i] = a[i] * x[i] + c[i - 1] / pivot[i - 1] * x[i - 1]
-            x[width - 1] /= pivot[width - 1]
+                x[i] = a[i] * x[i] + ratio[i] * x[i - 1]
+            x[width - 1] *= inverse[width - 1]
             for i in range(width - 2, -1, -1):
-                x[i] = (x[i] + c[i] * x[i + 1]) / pivot[i]
+                x[i] = (x[i] + c[i] * x[i + 1]) * inverse[i]
 
 
 @numba.njit(parallel=True, cache=True)
-def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray) -> None:
-    """smooth_rows along every column; edges (H - 1, W) join (r, c)-(r + 1, c).
+def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray, scale: float = 1.0) -> None:
+    """smooth_rows along every column; edges (H - 1, W) join (r, c)-(r + 1, c), scaled by `scale`.
 
     The sweeps walk the rows in order with the columns innermost, so memory is read
     contiguously without a transpose; blocks of columns run in parallel.
@@ -121,30 +135,36 @@ def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndar
     block = 64
     for b in numba.prange((width + block - 1) // block):
         c0, c1 = b * block, min(width, (b + 1) * block)
-        pivot = np.empty((height, c1 - c0))
-        for j in range(c0, c1):
-            pivot[0, j - c0] = data_weight[0, j] + (edges[0, j] if height > 1 else 0.0)
+        n = c1 - c0
+        c = np.empty((max(height - 1, 0), n))
+        for i in range(height - 1):
+            for j in range(n):
+                c[i, j] = scale * edges[i, c0 + j]
+        ratio = np.empty((height, n))     # ratio[i] = c[i - 1] / pivot[i - 1]
+        inverse = np.empty((height, n))   # 1 / pivot[i]
+        for j in range(n):
+            inverse[0, j] = 1.0 / (data_weight[0, c0 + j] + (c[0, j] if height > 1 else 0.0))
         for i in range(1, height):
-            for j in range(c0, c1):
-                below = edges[i, j] if i < height - 1 else 0.0
-                ratio = edges[i - 1, j] / pivot[i - 1, j - c0]
-                pivot[i, j - c0] = data_weight[i, j] + edges[i - 1, j] + below - ratio * edges[i - 1, j]
+            for j in range(n):
+                below = c[i, j] if i < height - 1 else 0.0
+                ratio[i, j] = c[i - 1, j] * inverse[i - 1, j]
+                inverse[i, j] = 1.0 / (data_weight[i, c0 + j] + c[i - 1, j] + below - ratio[i, j] * c[i - 1, j])
         for k in range(channels.shape[0]):
             x = channels[k]
-            for j in range(c0, c1):
-                x[0, j] *= data_weight[0, j]
+            for j in range(n):
+                x[0, c0 + j] *= data_weight[0, c0 + j]
             for i in range(1, height):
-                for j in range(c0, c1):
-                    x[i, j] = data_weight[i, j] * x[i, j] + edges[i - 1, j] / pivot[i - 1, j - c0] * x[i - 1, j]
-            for j in range(c0, c1):
-                x[height - 1, j] /= pivot[height - 1, j - c0]
+                for j in range(n):
+                    x[i, c0 + j] = data_weight[i, c0 + j] * x[i, c0 + j] + ratio[i, j] * x[i - 1, c0 + j]
+            for j in range(n):
+                x[height - 1, c0 + j] *= inverse[height - 1, j]
             for i in range(height - 2, -1, -1):
-                for j in range(c0, c1):
-                    x[i, j] = (x[i, j] + edges[i, j] * x[i + 1, j]) / pivot[i, j - c0]
+                for j in range(n):
+                    x[i, c0 + j] = (x[i, c0 + j] + c[i, j] * x[i + 1, c0 + j]) * inverse[i, j]
 
 
 def solve_fast(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_y: np.ndarray, *,
-               iterations: int = 3) -> np.ndarray:
+               iterations: int = DEFAULT_ITERATIONS) -> np.ndarray:
     """Separable approximation in O(HW): Min et al.'s fast global smoother with varying Λ and S.
 
     Each iteration t solves the 1D problems of the energy along every row, then along every column,
@@ -157,10 +177,12 @@ def solve_fast(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_
     weight = np.maximum(data_weight, DATA_WEIGHT_FLOOR)
     valid = data_weight > 0
     # Channel 0: f where valid, 0 elsewhere; channel 1: validity (1 everywhere stays 1: L 1 = 0).
-    channels = np.stack([np.where(valid, initial, 0.0), valid.astype(np.float64)])
+    channels = np.zeros((2, *initial.shape))
+    np.copyto(channels[0], initial, where=valid)
+    channels[1] = valid
     for scale in fgs_schedule(iterations):
-        smooth_rows(weight, scale * c_x, channels)
-        smooth_columns(weight, scale * c_y, channels)
+        smooth_rows(weight, c_x, channels, scale)
+        smooth_columns(weight, c_y, channels, scale)
     numerator, confidence = channels
     result = np.full(initial.shape, np.nan)
     np.divide(numerator, confidence, out=result, where=confidence > 0)

@@ -15,8 +15,9 @@ import numpy as np
 
 ConfidenceMap = Callable[[np.ndarray], np.ndarray]
 
-# BT.601 luma, the usual grey of an RGB camera image.
-_LUMA = np.array([0.299, 0.587, 0.114])
+# BT.601 luma, the usual grey of an RGB camera image (float32: a uint8 image needs no more, and
+# the edge weights of a 1280x800 frame cost half the time).
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32) / np.float32(255.0)
 # Smallest edge weight: keeps the 4-neighbour grid connected (so the linear system is
 # nonsingular whenever one pixel has data) without changing any result measurably.
 MIN_EDGE_WEIGHT = 1e-8
@@ -79,14 +80,14 @@ def fidelity_map(shape: tuple[int, int], boxes: np.ndarray, scores: np.ndarray, 
 
 
 def grey(guide: np.ndarray) -> np.ndarray:
-    """(H, W) float64 intensity in [0, 1] of an HxW grey or HxWx3 RGB uint8 guide image."""
+    """(H, W) float32 intensity in [0, 1] of an HxW grey or HxWx3 RGB uint8 guide image."""
     guide = np.asarray(guide)
     if guide.dtype != np.uint8:
         raise ValueError(f'guide must be uint8, got {guide.dtype}')
     if guide.ndim == 3 and guide.shape[2] == 3:
-        return guide.astype(np.float64) @ _LUMA / 255.0
+        return guide.astype(np.float32) @ _LUMA
     if guide.ndim == 2:
-        return guide.astype(np.float64) / 255.0
+        return guide.astype(np.float32) / np.float32(255.0)
     raise ValueError(f'guide must be HxW or HxWx3, got shape {guide.shape}')
 
 
@@ -101,7 +102,10 @@ def edge_weights(intensity: np.ndarray, *, alpha: float = 2.0, sigma: float = 0.
         raise ValueError(f'edge parameters must be positive, got alpha={alpha}, sigma={sigma}')
 
     def weight(difference: np.ndarray) -> np.ndarray:
-        return np.maximum(np.exp(-np.abs(difference) ** alpha / sigma), MIN_EDGE_WEIGHT)
+        magnitude = np.abs(difference)
+        # alpha = 2 (the default) as a product: a general power costs several times more.
+        powered = magnitude * magnitude if alpha == 2.0 else magnitude ** np.float32(alpha)
+        return np.maximum(np.exp(powered * np.float32(-1.0 / sigma)), np.float32(MIN_EDGE_WEIGHT))
 
     return weight(np.diff(intensity, axis=1)), weight(np.diff(intensity, axis=0))
 
