@@ -11,6 +11,7 @@ import pytest
 import yaml
 from geometry_msgs.msg import PoseArray
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -22,7 +23,7 @@ from weed_bringup.bag import BagReader
 from weed_bringup.bag.writer import BagWriter
 from weed_bringup.graph.config import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
-from weed_common.testing import Process
+from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
 from weed_sim.bag_frames import read_frames
 
@@ -165,3 +166,31 @@ def test_an_invalid_hand_eye_file_is_a_clear_start_error(env, tmp_path):
     node = Process([find_executable('localizer', 'localizer_node'), '--ros-args', '-p', f'hand_eye_file:={bad}'], env)
     assert node.wait(30) == 2
     assert 'not orthonormal' in node.output
+
+
+def test_a_disparity_of_another_size_than_the_camera_is_counted_and_skipped(env, ros_domain_id):
+    node = Process([find_executable('localizer', 'localizer_node')], env)
+    node.wait_for_line('waiting for refined disparity')
+    with DiagnosticsPeer() as peer:
+        publishers = [peer.publisher(kind, topic) for kind, topic in (
+            (DisparityImage, '/stereo/disparity_refined'), (WeedDetectionArray, '/detections'),
+            (CameraInfo, '/stereo/left/camera_info'), (Image, '/stereo/left/image_rect'))]
+        stamp = [0]
+
+        def publish() -> None:
+            stamp[0] += 1
+            messages = [DisparityImage(image=numpy_to_image(np.full((48, 64), 10.0, np.float32), '32FC1'), f=100.0,
+                                       t=0.02),
+                        WeedDetectionArray(detections=[WeedDetection(score=0.8, x_min=10.0, y_min=10.0, x_max=30.0,
+                                                                     y_max=30.0)]),
+                        CameraInfo(width=64, height=40, p=[100.0, 0, 32, 0, 0, 100, 20, 0, 0, 0, 1, 0]),
+                        numpy_to_image(np.zeros((48, 64, 3), np.uint8), 'rgb8')]
+            for publisher, message in zip(publishers, messages):
+                message.header.stamp.nanosec = stamp[0]
+                publisher.publish(message)
+
+        counts = peer.publish_until(publish, '/localizer', 'size mismatch')
+        assert counts.get('frames out total', '0') == '0'
+    assert node.popen.poll() is None
+    assert 'dropped a frame: disparity is 64x48, camera_info 64x40' in node.output
+    assert node.stop() == 0

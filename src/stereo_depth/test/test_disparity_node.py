@@ -7,9 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import rclpy
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
@@ -18,8 +16,7 @@ from stereo_depth.disparity_node import PARAMETERS
 from weed_bringup.bag import BagReader
 from weed_bringup.graph.config import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
-from weed_common.qos import publisher_qos
-from weed_common.testing import Process
+from weed_common.testing import DiagnosticsPeer, Process
 
 BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'disparity.yaml'
@@ -72,58 +69,40 @@ def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env,
         assert np.all(disparity[np.isfinite(disparity)] > 0)
 
 
-def diagnostics_values(statuses, name: str) -> dict[str, str]:
-    return {v.key: v.value for s in statuses if s.name == name for v in s.values}
-
-
 class BadCamera:
     """Publishes 64x48 left / 64x40 right pairs (a size mismatch) with a chosen right camera_info."""
 
-    def __init__(self, context) -> None:
-        self.node = rclpy.create_node('bad_camera', context=context)
-        self.images = {s: self.node.create_publisher(Image, f'/stereo/{s}/image_rect', publisher_qos())
-                       for s in ('left', 'right')}
-        self.infos = {s: self.node.create_publisher(CameraInfo, f'/stereo/{s}/camera_info', publisher_qos())
-                      for s in ('left', 'right')}
-        self.statuses = []
-        self.node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: self.statuses.extend(m.status), 10)
-        self.executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        self.executor.add_node(self.node)
+    def __init__(self, peer: DiagnosticsPeer) -> None:
+        self.peer = peer
+        self.images = {s: peer.publisher(Image, f'/stereo/{s}/image_rect') for s in ('left', 'right')}
+        self.infos = {s: peer.publisher(CameraInfo, f'/stereo/{s}/camera_info') for s in ('left', 'right')}
         self.stamp = 0
+
+    def publish(self, right_info: CameraInfo) -> None:
+        self.stamp += 1
+        for side, height in (('left', 48), ('right', 40)):
+            info = right_info if side == 'right' else CameraInfo(width=64, height=48)
+            info.header.stamp.nanosec = self.stamp
+            self.infos[side].publish(info)
+            image = numpy_to_image(np.zeros((height, 64, 3), np.uint8), 'rgb8')
+            image.header.stamp.nanosec = self.stamp
+            self.images[side].publish(image)
 
     def publish_until(self, right_info: CameraInfo, counter: str) -> dict[str, str]:
         """Publish sets until the node's /diagnostics count `counter`; returns its last values."""
-        for _ in range(300):
-            self.stamp += 1
-            for side, height in (('left', 48), ('right', 40)):
-                info = right_info if side == 'right' else CameraInfo(width=64, height=48)
-                info.header.stamp.nanosec = self.stamp
-                self.infos[side].publish(info)
-                image = numpy_to_image(np.zeros((height, 64, 3), np.uint8), 'rgb8')
-                image.header.stamp.nanosec = self.stamp
-                self.images[side].publish(image)
-            self.executor.spin_once(timeout_sec=0.05)
-            counts = diagnostics_values(self.statuses, '/disparity')
-            if int(counts.get(f'{counter} total', 0)):
-                return counts
-        raise AssertionError(f'the node never counted {counter!r}: {counts}')
+        return self.peer.publish_until(lambda: self.publish(right_info), '/disparity', counter)
 
 
 def test_bad_input_is_counted_and_the_node_keeps_running(env, ros_domain_id):
     node = start_node(env)
     node.wait_for_line('waiting for images')
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        camera = BadCamera(context)
+    with DiagnosticsPeer('bad_camera') as peer:
+        camera = BadCamera(peer)
         swapped = CameraInfo(width=64, height=48, p=[100.0, 0, 32, 2.0, 0, 100, 24, 0, 0, 0, 1, 0])  # P[3] > 0
         counts = camera.publish_until(swapped, 'bad camera_info')
         assert counts.get('disparities out total', '0') == '0'
         good = CameraInfo(width=64, height=48, p=[100.0, 0, 32, -2.0, 0, 100, 24, 0, 0, 0, 1, 0])
         camera.publish_until(good, 'size mismatch')  # a usable calibration now, but the right image is 64x40
-        camera.node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
     assert node.popen.poll() is None  # still running
     assert 'must be -fx*B < 0' in node.output and 'dropped a pair: left 64x48, right 64x40' in node.output
     assert node.stop() == 0

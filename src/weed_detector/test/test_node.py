@@ -5,15 +5,12 @@ import time
 from pathlib import Path
 
 import pytest
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 
 from weed_bringup.bag import BagReader
 from weed_bringup.graph.config import find_executable
-from weed_common.qos import publisher_qos
-from weed_common.testing import Process
+from weed_common.testing import DiagnosticsPeer, Process
 from weed_detector import checkpoint
 from weed_detector.models import Detector, ablation_config
 from weed_msgs.msg import WeedDetectionArray
@@ -70,26 +67,10 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_p
 def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):
     detector = start_detector(env, weights)
     detector.wait_for_line('mcs-yolov8 on torch/cpu')
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node('bad_camera', context=context)
-        publisher = node.create_publisher(Image, '/stereo/left/image_rect', publisher_qos())
-        statuses = []
-        node.create_subscription(DiagnosticArray, '/diagnostics', lambda m: statuses.extend(m.status), 10)
-        executor = rclpy.executors.SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        bad = Image(height=10, width=10, encoding='rgb8', step=30, data=bytes(100))  # needs 300 bytes
-        for _ in range(200):
-            publisher.publish(bad)
-            executor.spin_once(timeout_sec=0.05)
-            counts = {v.key: v.value for s in statuses if s.name == '/detector' for v in s.values}
-            if counts.get('bad images total') not in (None, '0'):
-                break
-        assert int(counts.get('bad images total', 0)) >= 1, statuses
-        node.destroy_node()
-    finally:
-        rclpy.shutdown(context=context)
+    bad = Image(height=10, width=10, encoding='rgb8', step=30, data=bytes(100))  # needs 300 bytes
+    with DiagnosticsPeer('bad_camera') as peer:
+        publisher = peer.publisher(Image, '/stereo/left/image_rect')
+        peer.publish_until(lambda: publisher.publish(bad), '/detector', 'bad images')
     assert detector.popen.poll() is None  # still running
     assert 'data holds 100 bytes' in detector.output
     assert detector.stop() == 0
