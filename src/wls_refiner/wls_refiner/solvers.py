@@ -90,49 +90,19 @@ def fgs_schedule(iterations: int) -> np.ndarray:
 
 
 @numba.njit(parallel=True, cache=True)
-def smooth_rows(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray, scale: float = 1.0) -> None:
-    """One 1D WLS pass along every row: channels[k] <- (A + s L_row)^-1 A channels[k], in place.
-
-    data_weight (H, W) > 0, edges (H, W - 1) >= 0 joining (r, c)-(r, c + 1) and scaled by s =
-    `scale`, channels (K, H, W).
-    Each row is a symmetric, diagonally dominant tridiagonal system, solved by the Thomas
-    algorithm (no pivoting needed); rows run in parallel. The factorisation is kept as
-    multipliers and inverse pivots, so the sweeps, which are sequential along a row, only
-    multiply and add.
-    """
-    height, width = data_weight.shape
-    for r in numba.prange(height):
-        a = data_weight[r]
-        c = np.empty(max(width - 1, 0))
-        for i in range(width - 1):
-            c[i] = scale * edges[r, i]
-        ratio = np.empty(width)       # ratio[i] = c[i - 1] / pivot[i - 1]
-        inverse = np.empty(width)     # 1 / pivot[i]
-        pivot = a[0] + (c[0] if width > 1 else 0.0)
-        inverse[0] = 1.0 / pivot
-        for i in range(1, width):
-            ratio[i] = c[i - 1] * inverse[i - 1]
-            pivot = a[i] + c[i - 1] + (c[i] if i < width - 1 else 0.0) - ratio[i] * c[i - 1]
-            inverse[i] = 1.0 / pivot
-        for k in range(channels.shape[0]):
-            x = channels[k, r]
-            x[0] *= a[0]
-            for i in range(1, width):
-                x[i] = a[i] * x[i] + ratio[i] * x[i - 1]
-            x[width - 1] *= inverse[width - 1]
-            for i in range(width - 2, -1, -1):
-                x[i] = (x[i] + c[i] * x[i + 1]) * inverse[i]
-
-
-@numba.njit(parallel=True, cache=True)
 def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray, scale: float = 1.0) -> None:
-    """smooth_rows along every column; edges (H - 1, W) join (r, c)-(r + 1, c), scaled by `scale`.
+    """One 1D WLS pass down every column: channels[k] <- (A + s L_col)^-1 A channels[k], in place.
 
-    The sweeps walk the rows in order with the columns innermost, so memory is read
-    contiguously without a transpose; blocks of columns run in parallel.
+    data_weight (H, W) > 0, edges (H - 1, W) >= 0 joining (r, c)-(r + 1, c) and scaled by s =
+    `scale`, channels (K, H, W). Each column is a symmetric, diagonally dominant tridiagonal
+    system, solved by the Thomas algorithm (no pivoting needed), its factorisation kept as
+    multipliers and inverse pivots. The sweeps are sequential along a column, so a block of
+    columns is swept together, innermost: their independent recurrences overlap in the CPU
+    instead of each waiting on its own previous step (a division in the factorisation); blocks
+    run in parallel.
     """
     height, width = data_weight.shape
-    block = 64
+    block = 16   # columns swept together: of 8, 16, 32 and 64, 16 was fastest at 1280x800 (rows too)
     for b in numba.prange((width + block - 1) // block):
         c0, c1 = b * block, min(width, (b + 1) * block)
         n = c1 - c0
@@ -161,6 +131,15 @@ def smooth_columns(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndar
             for i in range(height - 2, -1, -1):
                 for j in range(n):
                     x[i, c0 + j] = (x[i, c0 + j] + c[i, j] * x[i + 1, c0 + j]) * inverse[i, j]
+
+
+def smooth_rows(data_weight: np.ndarray, edges: np.ndarray, channels: np.ndarray, scale: float = 1.0) -> None:
+    """smooth_columns along every row (edges (H, W - 1) join (r, c)-(r, c + 1)), on transposed views.
+
+    Measured at 1280x800, one thread: 11.7 ms a pass this way against 16.6 ms for a kernel walking
+    each row on its own with contiguous reads, whose single recurrence cannot overlap.
+    """
+    smooth_columns(data_weight.T, edges.T, channels.transpose(0, 2, 1), scale)
 
 
 def solve_fast(initial: np.ndarray, data_weight: np.ndarray, c_x: np.ndarray, c_y: np.ndarray, *,
