@@ -17,6 +17,8 @@
   <exec_depend>weed_common</exec_depend>
   <exec_depend>wls_refiner</exec_depend>
   <exec_depend>stereo_depth</exec_depend>
+  <exec_depend>weed_sim</exec_depend>
+  <exec_depend>weed_detector</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

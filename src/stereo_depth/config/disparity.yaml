@@ -2,7 +2,8 @@ disparity:
   ros__parameters:
     # Disparity estimator: raft (RAFT-Stereo) or sgbm (OpenCV StereoSGBM).
     backend: sgbm
-    # RAFT-Stereo weights: our checkpoint or an official .pth (raft backend).
+    # RAFT-Stereo weights: our checkpoint or an official .pth (raft backend); empty = the shipped
+    # realtime weights trained on simulated scenes (weights/MODEL_CARD.md).
     weights: ''
     # RAFT-Stereo update iterations per pair (the paper: 32; realtime weights: 7).
     iterations: 32

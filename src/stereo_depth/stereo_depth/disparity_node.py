@@ -34,8 +34,8 @@ SGBM_QUANTUM_PX = 1 / 16  # OpenCV's fixed-point step; RAFT-Stereo's float outpu
 PARAMETERS = [
     Parameter('backend', 'sgbm', 'Disparity estimator: raft (RAFT-Stereo) or sgbm (OpenCV StereoSGBM).',
               choices=['raft', 'sgbm'], read_only=True),
-    Parameter('weights', '', 'RAFT-Stereo weights: our checkpoint or an official .pth (raft backend).',
-              read_only=True),
+    Parameter('weights', '', 'RAFT-Stereo weights: our checkpoint or an official .pth (raft backend); empty = '
+              'the shipped realtime weights trained on simulated scenes (weights/MODEL_CARD.md).', read_only=True),
     Parameter('iterations', 32, 'RAFT-Stereo update iterations per pair (the paper: 32; realtime weights: 7).',
               minimum=1, maximum=64, read_only=True),
     Parameter('device', 'cpu', "Torch device for RAFT-Stereo ('cpu', 'cuda', 'cuda:1').", read_only=True),
@@ -111,13 +111,14 @@ class DisparityNode(Node):
     def _raft(self) -> DisparityEstimator:
         from stereo_depth.raft import RAFTStereoEstimator  # torch only for this backend
 
-        if not self.params['weights']:
-            raise StartupError('backend raft needs weights: our RAFT-Stereo checkpoint or an official .pth')
+        from stereo_depth.raft.checkpoint import shipped_weights
+
+        weights = self.params['weights'] or shipped_weights()
         try:
-            return RAFTStereoEstimator(self.params['weights'], iters=self.params['iterations'],
+            return RAFTStereoEstimator(weights, iters=self.params['iterations'],
                                        device=self.params['device'], threads=self.params['threads'])
         except (OSError, ValueError, RuntimeError) as exc:
-            raise StartupError(f"cannot load RAFT-Stereo weights '{self.params['weights']}': {exc}") from None
+            raise StartupError(f"cannot load RAFT-Stereo weights '{weights}': {exc}") from None
 
     def _sgbm(self, model: CameraModel) -> SgbmEstimator:
         """The SGBM matcher for this camera: its search range reaches min_depth_m at the processing scale."""

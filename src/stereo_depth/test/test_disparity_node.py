@@ -108,7 +108,7 @@ def test_bad_input_is_counted_and_the_node_keeps_running(env, ros_domain_id):
     assert node.stop() == 0
 
 
-def test_raft_without_weights_is_a_clear_start_error(env):
-    node = start_node(env, 'backend:=raft')
+def test_raft_with_missing_weights_is_a_clear_start_error(env, tmp_path):
+    node = start_node(env, 'backend:=raft', f'weights:={tmp_path / "absent.pth"}')
     assert node.wait(30) == 2
-    assert 'backend raft needs weights' in node.output
+    assert 'cannot load RAFT-Stereo weights' in node.output and 'absent.pth' in node.output

@@ -14,7 +14,16 @@ from .config import PRESETS, RAFTStereoConfig, preset
 from .model import RAFTStereo
 
 FORMAT = 'weedbot-raft-stereo/1'
+SHIPPED_WEIGHTS = 'raft_stereo_realtime_sim.pt'
 _PREFIX = 'module.'
+
+
+def shipped_weights() -> Path:
+    """The RAFT-Stereo checkpoint this package installs: realtime preset trained on simulated scenes
+    (weights/MODEL_CARD.md says on what and how well)."""
+    from ament_index_python.packages import get_package_share_directory  # only this lookup needs ROS paths
+
+    return Path(get_package_share_directory('stereo_depth')) / 'weights' / SHIPPED_WEIGHTS
 
 
 def _layout(state: dict[str, torch.Tensor]) -> dict[str, tuple[int, ...]]:

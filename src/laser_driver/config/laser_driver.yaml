@@ -1,0 +1,34 @@
+laser_driver:
+  ros__parameters:
+    # Serial device of the laser unit (a symlink such as /dev/serial/by-id/... survives re-plugging).
+    port: /dev/ttyACM0
+    # Serial speed (bit/s).
+    baudrate: 115200
+    # Wait for each reply before a retry (s).
+    request_timeout_s: 0.2
+    # Heartbeat and status poll period (s); must be well under the device's heartbeat timeout.
+    heartbeat_period_s: 0.1
+    # Lifecycle state to reach at start without a manager: unconfigured, inactive or active.
+    start_state: unconfigured
+    # Pointing unit: pan_tilt (two servos) or galvo (two mirrors).
+    geometry: pan_tilt
+    # Pan angle of the mechanical zero in the laser frame (rad).
+    pan_offset: 0.0
+    # Tilt angle of the mechanical zero in the laser frame (rad).
+    tilt_offset: 0.0
+    # pan_tilt: distance from the pan axis to the tilt axis along the beam (m).
+    tilt_axis_offset_m: 0.0
+    # galvo: distance between the two mirrors (m).
+    mirror_separation_m: 0.01
+    # Which target next: highest_score, nearest (least slew) or shortest_path (least total slew).
+    policy: shortest_path
+    # Laser on-time per target (s); the device caps it at its own maximum.
+    dwell_s: 0.2
+    # Aim a moving target where it will be when the shot starts.
+    predict: true
+    # Give up a target whose axes have not settled in this time (s).
+    settle_timeout_s: 0.5
+    # Target data older than this disarms the laser (s).
+    stale_after_s: 0.5
+    # Longest wait between reconnection attempts (s).
+    reconnect_max_s: 4.0

@@ -1,0 +1,100 @@
+"""Laser-camera calibration: the camera-to-laser transform from laser spots seen by the stereo camera.
+
+Aim the unit at a grid of commanded angles; at each, find the spot in the rectified left and
+right images (against a laser-off frame), triangulate it (the pair's disparity), and fit the
+rigid transform laser_from_camera and the unit's tilt offset so that every spot lies on the
+beam the unit's geometry predicts for its angles (nonlinear least squares on the spots'
+distances from their beams, soft-L1 so a wrongly found spot does not drag the fit).
+
+Why no pan offset: pan turns about the laser frame's y axis, so a pan offset and a rotation of
+the whole unit about that axis move every beam identically; the fit cannot tell them apart and
+the rotation absorbs it (the laser frame is defined at the commanded zero). A tilt offset is not
+a rigid rotation (the tilt axis turns with the pan) and is fitted.
+
+The spots should lie at more than one depth (a board at two heights, or relief): beams through
+coplanar points constrain the unit's position along its axis only through the angles.
+"""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial.transform import Rotation
+
+from laser_driver.geometry import PanTiltGeometry
+
+SPOT_MIN_CONTRAST = 20.0   # red-excess (8-bit levels) the spot must reach over the laser-off frame
+
+
+@dataclass(frozen=True)
+class SpotObservation:
+    pan: float                    # commanded, rad
+    tilt: float
+    point_camera: np.ndarray      # triangulated spot, left optical frame, m
+
+
+@dataclass(frozen=True)
+class LaserCalibration:
+    matrix: np.ndarray            # (4, 4) laser_from_camera
+    tilt_offset: float            # rad, for the driver's tilt_offset parameter
+    rms_m: float                  # spots' rms distance from their beams after the fit
+    spots: int
+
+
+def find_spot(laser_on: np.ndarray, laser_off: np.ndarray) -> tuple[float, float] | None:
+    """Sub-pixel (u, v) of the laser spot in an RGB image, from its red excess over the laser-off image.
+
+    The centroid of the pixels above half the peak, weighted by their excess; None without a spot
+    (peak under SPOT_MIN_CONTRAST).
+    """
+    difference = laser_on.astype(np.float32) - laser_off.astype(np.float32)
+    red_excess = difference[..., 0] - 0.5 * (difference[..., 1] + difference[..., 2])
+    peak = float(red_excess.max())
+    if peak < SPOT_MIN_CONTRAST:
+        return None
+    rows, cols = np.nonzero(red_excess >= 0.5 * peak)
+    weights = red_excess[rows, cols]
+    return float(np.sum(cols * weights) / weights.sum()), float(np.sum(rows * weights) / weights.sum())
+
+
+def triangulate(left_uv: tuple[float, float], right_uv: tuple[float, float], fx: float, fy: float,
+                cx: float, cy: float, baseline_m: float) -> np.ndarray | None:
+    """The 3D point (left optical frame, m) of a rectified correspondence; None unless in front."""
+    disparity = left_uv[0] - right_uv[0]
+    if disparity <= 0 or abs(left_uv[1] - right_uv[1]) > 2.0:
+        return None
+    z = fx * baseline_m / disparity
+    return np.array([(left_uv[0] - cx) / fx * z, (left_uv[1] - cy) / fy * z, z])
+
+
+def _beam_residuals(params: np.ndarray, observations: Sequence[SpotObservation]) -> np.ndarray:
+    rotation = Rotation.from_rotvec(params[:3]).as_matrix()
+    translation, tilt_offset = params[3:6], params[6]
+    geometry = PanTiltGeometry(tilt_offset=float(tilt_offset))
+    residuals = []
+    for observation in observations:
+        point = rotation @ observation.point_camera + translation
+        origin, direction = geometry.ray(observation.pan, observation.tilt)
+        offset = point - origin
+        residuals.append(offset - (offset @ direction) * direction)
+    return np.concatenate(residuals)
+
+
+def fit(observations: Sequence[SpotObservation], initial: np.ndarray | None = None) -> LaserCalibration:
+    """laser_from_camera and the tilt offset from at least 6 spots (7 unknowns, 2 equations each)."""
+    if len(observations) < 6:
+        raise ValueError(f'need at least 6 spots to calibrate, got {len(observations)}')
+    start = np.zeros(7) if initial is None else np.asarray(initial, dtype=np.float64)
+    result = least_squares(_beam_residuals, start, args=(observations,), loss='soft_l1', f_scale=0.002)
+    matrix = np.eye(4)
+    matrix[:3, :3] = Rotation.from_rotvec(result.x[:3]).as_matrix()
+    matrix[:3, 3] = result.x[3:6]
+    distances = np.linalg.norm(_beam_residuals(result.x, observations).reshape(-1, 3), axis=1)
+    return LaserCalibration(matrix, float(result.x[6]), float(np.sqrt(np.mean(distances ** 2))), len(observations))
+
+
+def angle_grid(pan_range: tuple[float, float], tilt_range: tuple[float, float], steps: int) -> list[tuple[float, float]]:
+    """steps x steps commanded angles spanning the ranges, row by row."""
+    return [(float(p), float(t)) for t in np.linspace(*tilt_range, steps) for p in np.linspace(*pan_range, steps)]

@@ -1,0 +1,157 @@
+"""The laser driver node against the device simulator over a real pseudo-terminal: lifecycle
+and arming, one shot per target at the right angles, and the laser going off on every way the
+node can stop or lose its inputs (SIGINT, SIGTERM, kill -9, e-stop, stale targets, lost port)."""
+from __future__ import annotations
+
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from std_msgs.msg import Bool
+
+from laser_driver.geometry import PanTiltGeometry
+from laser_driver.node import PARAMETERS
+from laser_driver.simulator import DeviceSimulator
+from weed_bringup.graph.config import find_executable
+from weed_common.testing import DiagnosticsPeer, Process
+from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'laser_driver.yaml'
+HEARTBEAT_TIMEOUT_S = 0.5   # the device's default
+TARGETS = {7: (0.05, -0.02, 0.30), 9: (-0.04, 0.03, 0.32)}   # track id: aim point in the laser frame, m
+
+
+def test_yaml_defaults_match_the_declared_parameters():
+    values = yaml.safe_load(CONFIG.read_text())['laser_driver']['ros__parameters']
+    assert values == {spec.name: spec.default for spec in PARAMETERS}
+
+
+@pytest.fixture
+def device(tmp_path):
+    with DeviceSimulator(link=tmp_path / 'laser0', heartbeat_timeout_s=HEARTBEAT_TIMEOUT_S, max_on_time_s=3.0,
+                         slew_rate_rad_s=3.0) as simulator:
+        yield simulator
+
+
+def start_driver(env, device: DeviceSimulator, *arguments: str) -> Process:
+    parameters = [f'port:={device.link}', 'start_state:=active', *arguments]
+    node = Process([find_executable('laser_driver', 'laser_driver_node'), '--ros-args',
+                    *[item for argument in parameters for item in ('-p', argument)]], env)
+    return node
+
+
+def targets_message(peer: DiagnosticsPeer, ids=TARGETS) -> WeedTargetArray:
+    msg = WeedTargetArray(laser_frame_id='laser_link')
+    msg.header.stamp = peer.node.get_clock().now().to_msg()
+    for track_id in ids:
+        target = WeedTarget(track_id=track_id, score=0.8, label='crabgrass')
+        target.position_laser.x, target.position_laser.y, target.position_laser.z = TARGETS[track_id]
+        msg.targets.append(target)
+    return msg
+
+
+def spin_until(peer: DiagnosticsPeer, done, timeout: float = 10.0, each=None, node: Process | None = None) -> None:
+    deadline = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < deadline, f'timed out; node output:\n{node.output if node else ""}'
+        if each is not None:
+            each()
+        peer.executor.spin_once(timeout_sec=0.05)
+
+
+def test_each_target_is_shot_once_at_its_angles(env, ros_domain_id, device):
+    node = start_driver(env, device, 'dwell_s:=0.15', 'policy:=highest_score')
+    node.wait_for_line('armed')
+    geometry = PanTiltGeometry(pan_limits=(-0.6, 0.6), tilt_limits=(-0.6, 0.6))
+    with DiagnosticsPeer() as peer:
+        publisher = peer.publisher(WeedTargetArray, '/weeds/targets')
+        states = []
+        peer.node.create_subscription(LaserState, '/laser/state', states.append, 10)
+
+        def publish_and_watch() -> None:
+            publisher.publish(targets_message(peer))
+        spin_until(peer, lambda: len([e for e in device.laser_log if e.on]) >= 2, each=publish_and_watch)
+        finished = time.monotonic()
+        spin_until(peer, lambda: time.monotonic() > finished + 1.0, each=publish_and_watch)
+    shots = [e for e in device.laser_log if e.on]
+    assert len(shots) == 2   # no target shot twice while it stays in view
+    pointing = [(s.pan, s.tilt) for s in states if s.firing]   # where the device reported its axes while firing
+    assert pointing
+    expected = [geometry.angles_for(TARGETS[i]) for i in TARGETS]
+    for angles in pointing:
+        assert min(np.hypot(angles[0] - e[0], angles[1] - e[1]) for e in expected) < 2e-3
+    assert {min(range(2), key=lambda k: np.hypot(a[0] - expected[k][0], a[1] - expected[k][1])) for a in pointing} == {0, 1}
+    assert any(s.armed and s.lifecycle_state == 3 for s in states) and any(s.firing for s in states)
+    assert node.stop() == 0
+    assert not device.laser_on and not device.armed
+
+
+@pytest.mark.parametrize('how', ['SIGINT', 'SIGTERM', 'SIGKILL'])
+def test_the_laser_goes_off_however_the_node_ends(env, ros_domain_id, device, how):
+    node = start_driver(env, device, 'dwell_s:=2.5')
+    node.wait_for_line('armed')
+    with DiagnosticsPeer() as peer:
+        publisher = peer.publisher(WeedTargetArray, '/weeds/targets')
+        spin_until(peer, lambda: device.laser_on, each=lambda: publisher.publish(targets_message(peer, [7])), node=node)
+    signalled = time.monotonic()
+    node.popen.send_signal(getattr(signal, how))
+    node.wait(10)
+    while device.laser_on and time.monotonic() < signalled + 2.0:
+        time.sleep(0.01)
+    off = device.laser_log[-1]
+    assert not off.on
+    if how == 'SIGKILL':
+        # Only the device's watchdog is left: measured 0.486-0.488 s after the kill.
+        assert off.reason == 'watchdog' and off.stamp - signalled < HEARTBEAT_TIMEOUT_S + 0.2
+    else:
+        # The node switches it off itself as it stops: measured 0.000-0.001 s.
+        assert off.reason in ('stop', 'disarm') and off.stamp - signalled < 0.5
+    assert not device.armed
+
+
+def test_estop_and_stale_targets_disarm(env, ros_domain_id, device):
+    node = start_driver(env, device, 'dwell_s:=0.05', 'stale_after_s:=0.4')
+    node.wait_for_line('armed')
+    with DiagnosticsPeer() as peer:
+        targets = peer.publisher(WeedTargetArray, '/weeds/targets')
+        estop = peer.publisher(Bool, '/estop')
+        spin_until(peer, lambda: any(e.on for e in device.laser_log), each=lambda: targets.publish(targets_message(peer)))
+        spin_until(peer, lambda: not device.armed, timeout=3.0)    # no targets for 0.4 s: disarmed
+        assert 'target data stale' in node.output
+        node.wait_for_line('laser off and disarmed: target data stale')
+    assert node.stop() == 0
+
+    node = start_driver(env, device)
+    node.wait_for_line('armed', start=0)
+    with DiagnosticsPeer() as peer:
+        estop = peer.publisher(Bool, '/estop')
+        spin_until(peer, lambda: not device.armed, each=lambda: estop.publish(Bool(data=True)))
+    node.wait_for_line('laser off and disarmed: e-stop pressed')
+    assert node.stop() == 0
+
+
+def test_activation_is_refused_while_the_interlock_is_open(env, device):
+    device.set_interlock(False)
+    node = start_driver(env, device)
+    assert node.wait(30) == 2
+    assert 'interlock is open' in node.output
+    assert not device.armed
+
+
+def test_a_vanished_port_is_reported_and_the_driver_reconnects_disarmed(env, ros_domain_id, device):
+    node = start_driver(env, device, 'reconnect_max_s:=0.5')
+    node.wait_for_line('armed')
+    with DiagnosticsPeer() as peer:
+        states = []
+        peer.node.create_subscription(LaserState, '/laser/state', states.append, 10)
+        device.disconnect()
+        spin_until(peer, lambda: any(s.fault_code == LaserState.FAULT_LINK_LOST for s in states))
+        device.reconnect()
+        node.wait_for_line('laser unit reconnected')
+        states.clear()
+        spin_until(peer, lambda: len(states) >= 3)
+    assert all(not s.armed and not s.firing for s in states)
+    assert node.stop() == 0
