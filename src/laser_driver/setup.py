@@ -24,5 +24,6 @@ setup(
         'laser_driver_node = laser_driver.node:main',
         'laser-device-sim = laser_driver.simulator:main',
         'laser-calibrate = laser_driver.calibration_cli:entry_point',
+        'laser-verify = laser_driver.verification:entry_point',
     ]},
 )

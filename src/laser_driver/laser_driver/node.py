@@ -27,7 +27,7 @@ from std_srvs.srv import SetBool
 from laser_driver.device import (DeviceError, DeviceProtocolError, DeviceRefused, DeviceStatus, DeviceTimeout,
                                  LaserDevice, LinkLost)
 from laser_driver.geometry import GalvoGeometry, OutOfReach, PanTiltGeometry
-from laser_driver.targeting import POLICIES, Candidate, choose, predict
+from laser_driver.targeting import POLICIES, Candidate, choose, predict, shot_middle_ns
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
@@ -249,13 +249,13 @@ class LaserDriverNode(LifecycleNode):
             self.diagnostics.count('targets aimed')
 
     def _candidate(self, target, position, velocity, stamp, now_ns: int, pointing) -> Candidate:
-        """A target with the angles of where it will be when the shot starts (predicted) or was seen."""
+        """A target with the angles of where it will be in the middle of the shot (predicted) or was seen."""
         angles = self.geometry.angles_for(position)
         if self.params['predict'] and np.any(velocity):
-            # Slew at the device's rate, then half the dwell: aim at the middle of the shot.
-            slew_s = max(abs(angles[0] - pointing[0]), abs(angles[1] - pointing[1])) / self.slew_rate
-            fire_ns = now_ns + int((slew_s + self.params['heartbeat_period_s'] + self.params['dwell_s'] / 2) * 1e9)
-            angles = self.geometry.angles_for(predict(position, velocity, stamp, fire_ns))
+            # Overhead: one heartbeat period until the driver sees the axes settled and fires.
+            middle_ns = shot_middle_ns(now_ns, pointing, angles, self.slew_rate, self.params['heartbeat_period_s'],
+                                       self.params['dwell_s'])
+            angles = self.geometry.angles_for(predict(position, velocity, stamp, middle_ns))
         return Candidate(target.track_id, target.score, position, velocity, stamp, angles)
 
     # --- device handling -------------------------------------------------------------------

@@ -182,12 +182,12 @@ def sgbm_for(frames_camera: RectifiedCamera, min_depth_m: float = 0.2) -> Dispar
 
 
 def shipped_detector(confidence: float = 0.25):
+    """rgb -> (K, 6) x1 y1 x2 y2 score class, by the detector the weed_detector package ships."""
     from weed_detector import checkpoint
     from weed_detector.inference import detect
 
-    model, metadata = checkpoint.load(checkpoint.shipped_weights())
-    image_size = int(metadata.get('image_size', 320))
-    return lambda rgb: detect(model, rgb, image_size, confidence=confidence).numpy()
+    model, _ = checkpoint.load(checkpoint.shipped_weights())
+    return lambda rgb: detect(model, rgb, model.config.image_size, confidence=confidence).numpy()
 
 
 def format_table9(rows: dict[int, dict[str, dict]]) -> str:
