@@ -26,6 +26,7 @@ setup(
             'graph = weed_bringup.graph.cli:entry_point',
             'relay = weed_bringup.relay:main',
             'topic_monitor = weed_bringup.topic_monitor:main',
+            'weeds_report = weed_bringup.weeds_report:main',
             'main = weed_bringup.main:entry_point',
         ],
     },

@@ -20,6 +20,7 @@ import time
 
 import numpy as np
 from lifecycle_msgs.msg import State as StateMsg
+from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
@@ -94,11 +95,14 @@ class LaserDriverNode(LifecycleNode):
         self.create_subscription(WeedTargetArray, 'weeds/targets', self.on_targets, publisher_qos())
         self.create_subscription(Bool, 'estop', self.on_estop, publisher_qos())
         self.create_service(SetBool, '~/arm', self.on_arm)
-        self.timer = self.create_timer(p['heartbeat_period_s'], self.tick)
+        # The heartbeat runs on the steady clock: under a replay's /clock (use_sim_time) the ROS
+        # clock can stand still, and the device's watchdog must never see the link go quiet for it.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.timer = self.create_timer(p['heartbeat_period_s'], self.tick, clock=steady)
         self.get_logger().info(f"laser driver for {p['port']}, {p['geometry']} geometry, policy {p['policy']}")
         # Reached from the first executor turn, not here: once armed, the heartbeat timer must
         # already be spinning, or the device's watchdog may trip before the node's first tick.
-        self.start_timer = self.create_timer(0.0, self._reach_start_state)
+        self.start_timer = self.create_timer(0.0, self._reach_start_state, clock=steady)
 
     def _reach_start_state(self) -> None:
         self.start_timer.cancel()

@@ -517,7 +517,10 @@ def _print_event(event: LaserEvent) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parse_args(argv)
+    from weed_common.node_main import split_ros_args
+
+    # Started by the graph runner, it gets ROS arguments too; it is no ROS node, so it ignores them.
+    args = _parse_args(split_ros_args(sys.argv if argv is None else [sys.argv[0], *argv])[0])
     try:
         simulator = DeviceSimulator(
             heartbeat_timeout_s=args.heartbeat_timeout, max_on_time_s=args.max_on_time,

@@ -1,15 +1,62 @@
-# The main job's graph: replay a bag, watch its topics, record everything.
-# `./ws main` fills WEEDBOT_BAG and WEEDBOT_OUTPUT; run it by hand with
-#   WEEDBOT_BAG=bags/cones_stereo WEEDBOT_OUTPUT=/tmp/out ./ws graph $(./ws python -c \
+# The main job's graph: replay a bag through the whole pipeline, print and draw the weed
+# targets, point the (simulated) laser unit at them, record everything.
+# `./ws main` fills WEEDBOT_BAG, WEEDBOT_OUTPUT and WEEDBOT_RATE; by hand:
+#   WEEDBOT_BAG=bags/sim_static_300mm WEEDBOT_OUTPUT=/tmp/out ./ws graph $(./ws python -c \
 #     "from ament_index_python import get_package_share_directory as s; print(s('weed_bringup'))")/config/replay.graph.yaml
+# A replay shows every frame: the image subscribers are made lossless here (reliable, 10 deep),
+# where on the robot they keep only the newest frame and drop the stale ones.
 shutdown_timeout: 10.0
+# Every node runs on the replay's clock (the player's /clock): ages since capture and the laser's
+# prediction of moving targets then refer to the bag's stamps, not to today's date. The player
+# (which makes that clock) and the recorder (which stamps what it receives) keep the wall clock.
+parameters: [{use_sim_time: true}]
 nodes:
   - name: bag_player
     package: weed_bringup
     executable: bag
-    arguments: [play, $(env WEEDBOT_BAG), --wait-for-subscribers, '10', --rate, $(env WEEDBOT_RATE 1.0), --no-progress]
-    on_exit: shutdown          # the graph ends when the bag does
-    shutdown_order: 0
+    # Waits for the slowest starters (the detector loads its model): the left image's consumers are
+    # the detector, disparity, WLS, localizer, report and recorder; the right image's the disparity
+    # node and the recorder. Then 1.5 s more for the nodes' connections among themselves (the
+    # detector's first detections must find the WLS node already matched).
+    arguments: [play, $(env WEEDBOT_BAG), --wait-for-subscribers, '60', --expect-subscribers,
+                '/stereo/left/image_rect:=6', '/stereo/right/image_rect:=2', --delay, '1.5', --hold, '3',
+                --clock, '50',
+                --rate, $(env WEEDBOT_RATE 1.0), --no-progress]
+    parameters: [{use_sim_time: false}]
+    on_exit: shutdown          # the graph ends when the bag (and its hold) does
+    shutdown_order: 10
+  - name: detector
+    package: weed_detector
+    executable: detector_node
+    remappings: {image: /stereo/left/image_rect}
+    parameters: [lossless.yaml]
+  - name: disparity
+    package: stereo_depth
+    executable: disparity_node
+    parameters: [lossless.yaml]
+  - name: wls_refiner
+    package: wls_refiner
+    executable: wls_refiner_node
+    parameters: [lossless.yaml]
+  - name: localizer
+    package: localizer
+    executable: localizer_node
+    parameters: [lossless.yaml]
+  - name: laser_device
+    package: laser_driver
+    executable: laser-device-sim
+    arguments: [--link, $(env WEEDBOT_OUTPUT)/laser0]
+    shutdown_order: 90         # after the driver, which switches the laser off on its way out
+  - name: laser_driver
+    package: laser_driver
+    executable: laser_driver_node
+    # A replay on a 2-core CPU takes about a second a frame: targets are stale only after 3 s here.
+    parameters: [{port: $(env WEEDBOT_OUTPUT)/laser0, start_state: active, stale_after_s: 3.0}]
+    shutdown_order: 0          # the laser goes first
+  - name: weeds_report
+    package: weed_bringup
+    executable: weeds_report
+    parameters: [lossless.yaml, {output_dir: $(env WEEDBOT_OUTPUT)/annotated}]
   - name: topic_monitor
     package: weed_bringup
     executable: topic_monitor
@@ -19,4 +66,5 @@ nodes:
     package: weed_bringup
     executable: bag
     arguments: [record, --all, --output, $(env WEEDBOT_OUTPUT)/bag, --no-progress]
+    parameters: [{use_sim_time: false}]
     shutdown_order: 100        # last, so it records what the others publish while stopping

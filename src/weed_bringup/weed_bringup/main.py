@@ -26,6 +26,28 @@ def workspace_root() -> Path:
     return Path(os.environ.get('WEEDBOT_ROOT', Path.cwd()))
 
 
+def weed_lines(recorded: BagReader, annotated: Path) -> list[str]:
+    """What the pipeline found and did: target arrays, targets, laser shots, pictures."""
+    from rclpy.serialization import deserialize_message
+
+    from weed_msgs.msg import LaserState, WeedTargetArray
+
+    arrays = [deserialize_message(m.data, WeedTargetArray) for m in recorded.messages(['/weeds/targets'])] \
+        if '/weeds/targets' in recorded.topics else []
+    states = [deserialize_message(m.data, LaserState) for m in recorded.messages(['/laser/state'])] \
+        if '/laser/state' in recorded.topics else []
+    shots = sum(1 for before, after in zip(states, states[1:]) if after.firing and not before.firing)
+    tracks = {t.track_id for a in arrays for t in a.targets}
+    pictures = sorted(annotated.glob('*.png')) if annotated.is_dir() else []
+    return [
+        f'- weed target arrays: {len(arrays)} (targets per frame: '
+        f"{', '.join(str(len(a.targets)) for a in arrays) or 'none'}; {len(tracks)} tracks)",
+        f'- laser: {shots} shot(s) seen on /laser/state; laser '
+        f"{'on' if states and states[-1].firing else 'off'} at the end",
+        f'- annotated images: {len(pictures)} in `{annotated}`',
+    ]
+
+
 def summarise(input_bag: BagReader, output_bag: Path, elapsed_s: float) -> str:
     recorded = BagReader(output_bag)
     lines = [
@@ -35,6 +57,7 @@ def summarise(input_bag: BagReader, output_bag: Path, elapsed_s: float) -> str:
         f'{input_bag.metadata.duration_ns / 1e9:.2f} s)',
         f'- output bag: `{output_bag}` ({recorded.metadata.message_count} messages)',
         f'- wall time: {elapsed_s:.1f} s',
+        *weed_lines(recorded, output_bag.parent / 'annotated'),
         '',
         '| topic | type | played | recorded |',
         '| --- | --- | ---: | ---: |',

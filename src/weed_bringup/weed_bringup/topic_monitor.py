@@ -31,7 +31,7 @@ def _valid_regex(value: str) -> str | None:
 MAX_MEANINGFUL_AGE_MS = 60_000.0
 
 PARAMETERS = [
-    Parameter('topic_regex', '^/(stereo|weedbot|ground_truth)/',
+    Parameter('topic_regex', '^/(stereo|weeds|detections|laser|ground_truth)',
               'Monitor the topics whose names match this regular expression.', check=_valid_regex),
     Parameter('report_period', 2.0, 'Seconds between printed reports.', minimum=0.1, maximum=3600.0),
 ]

@@ -18,14 +18,21 @@ from weed_bringup.bag.writer import COMPRESSIONS
 from weed_common.node_main import split_ros_args
 
 
-def _remap(pairs: list[str]) -> dict[str, str]:
+def _pairs(pairs: list[str], option: str = '--remap', form: str = 'FROM:=TO') -> dict[str, str]:
     result = {}
     for pair in pairs:
         source, sep, target = pair.partition(':=')
         if not sep or not source or not target:
-            raise BagError(f"--remap takes FROM:=TO, got '{pair}'")
+            raise BagError(f"{option} takes {form}, got '{pair}'")
         result[source] = target
     return result
+
+
+def _expected(pairs: list[str]) -> dict[str, int]:
+    counts = _pairs(pairs, '--expect-subscribers', 'TOPIC:=N')
+    if not all(count.isdigit() for count in counts.values()):
+        raise BagError(f'--expect-subscribers takes TOPIC:=N with N a whole number, got {pairs}')
+    return {topic: int(count) for topic, count in counts.items()}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,7 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('--clock', type=float, default=0.0, metavar='HZ', help='publish /clock at this rate')
     play.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SECONDS',
                       help='wait up to this long until every topic has a subscriber (and no more join for 0.5 s)')
+    play.add_argument('--expect-subscribers', nargs='+', default=[], metavar='TOPIC:=N',
+                      help='with --wait-for-subscribers: wait for N subscribers on TOPIC (default 1)')
     play.add_argument('--delay', type=float, default=0.0, help='sleep this many seconds before playing')
+    play.add_argument('--hold', type=float, default=0.0, help='stay this many seconds after the last message '
+                      '(when the graph ends with the player, its last frames get through)')
     play.add_argument('--no-progress', action='store_true', help='no progress display')
 
     info = commands.add_parser('info', help='summarise a bag')
@@ -114,9 +125,10 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = BagPlayer(PlayOptions(
                 bag=args.bag, rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
-                duration_s=args.duration, topics=args.topics, remap=_remap(args.remap),
+                duration_s=args.duration, topics=args.topics, remap=_pairs(args.remap),
                 start_paused=args.start_paused, clock_hz=args.clock,
                 wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
+                expect_subscribers=_expected(args.expect_subscribers), hold_s=args.hold,
                 progress=not args.no_progress))
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: node.request_stop())

@@ -31,7 +31,9 @@ class PlayOptions:
     start_paused: bool = False
     clock_hz: float = 0.0
     wait_for_subscribers_s: float = 0.0
+    expect_subscribers: dict[str, int] = field(default_factory=dict)   # topic: subscribers to wait for
     delay_s: float = 0.0
+    hold_s: float = 0.0          # stay this long after the last message (the graph finishes its work)
     progress: bool = True
 
 
@@ -61,6 +63,10 @@ class BagPlayer(Node):
         if not options.start_paused:
             self._resumed.set()
         self._bag_time_ns = 0
+        # Wall time (monotonic) at which the bag's time `_clock_start_ns` would have been played:
+        # /clock runs on from it at `rate`, between messages and through --hold, until a pause.
+        self._clock_start_ns = 0
+        self._wall_origin: float | None = None
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
         self.create_service(Trigger, '~/toggle_paused', self._on_toggle)
@@ -83,10 +89,16 @@ class BagPlayer(Node):
         return (self._on_pause if self._resumed.is_set() else self._on_resume)(request, response)
 
     def _publish_clock(self) -> None:
-        if self._bag_time_ns:
-            msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = divmod(self._bag_time_ns, 1_000_000_000)
-            self._clock_publisher.publish(msg)
+        """Bag time as the replay goes: continuous while playing, frozen while paused."""
+        if not self._bag_time_ns:
+            return
+        now_ns = self._bag_time_ns
+        if self._wall_origin is not None and self._resumed.is_set():
+            elapsed_ns = int((time.monotonic() - self._wall_origin) * self._options.rate * 1e9)
+            now_ns = max(now_ns, self._clock_start_ns + elapsed_ns)
+        msg = Clock()
+        msg.clock.sec, msg.clock.nanosec = divmod(now_ns, 1_000_000_000)
+        self._clock_publisher.publish(msg)
 
     # --- playing ------------------------------------------------------------------
     def request_stop(self) -> None:
@@ -97,20 +109,29 @@ class BagPlayer(Node):
         return self.context.ok() and not self._stop.is_set()
 
     def _wait_for_subscribers(self) -> None:
-        """Wait until every topic has a subscriber and the counts have settled.
+        """Wait until every topic has a subscriber (or its `expect_subscribers` count) and the counts have settled.
 
         A graph often has several consumers per topic (a monitor and a recorder); the
         first to connect must not start the replay while the others are still matching.
+        A consumer that takes seconds to start (a detector loading its model) is waited for
+        by naming how many subscribers its topic will have.
         """
         deadline = time.monotonic() + self._options.wait_for_subscribers_s
+        wanted = [self._options.expect_subscribers.get(topic, 1) for topic in self._topic_publishers]
         counts, stable_since = None, time.monotonic()
         while self._running() and time.monotonic() < deadline:
             now_counts = [p.get_subscription_count() for p in self._topic_publishers.values()]
             if now_counts != counts:
                 counts, stable_since = now_counts, time.monotonic()
-            if min(counts) > 0 and time.monotonic() - stable_since >= SUBSCRIBERS_SETTLE_S:
+            if (all(c >= w for c, w in zip(counts, wanted))
+                    and time.monotonic() - stable_since >= SUBSCRIBERS_SETTLE_S):
                 return
             time.sleep(0.02)
+        short = [f'{t} ({p.get_subscription_count()} of {self._options.expect_subscribers[t]})'
+                 for t, p in self._topic_publishers.items()
+                 if p.get_subscription_count() < self._options.expect_subscribers.get(t, 0)]
+        if short:
+            self.get_logger().warn(f'playing with fewer subscribers than expected on {", ".join(short)}')
         lonely = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]
         if lonely:
             self.get_logger().warn(f'playing although nobody subscribes to {", ".join(lonely)}')
@@ -138,9 +159,11 @@ class BagPlayer(Node):
                         pass
                     if wall_origin is not None:
                         wall_origin += time.monotonic() - paused_at
+                        self._wall_origin = wall_origin
                 offset_s = (message.log_time_ns - start_ns) / 1e9 / opts.rate
                 if wall_origin is None:
                     wall_origin = time.monotonic() - offset_s
+                    self._clock_start_ns, self._wall_origin = start_ns, wall_origin
                 delay = wall_origin + offset_s - time.monotonic()
                 while delay > 0 and self._running():
                     time.sleep(min(delay, 0.1))
@@ -160,6 +183,9 @@ class BagPlayer(Node):
         if self._running():  # let reliable subscribers take the last messages before exiting
             for publisher in self._topic_publishers.values():
                 publisher.wait_for_all_acked(Duration(seconds=5))
+        held_until = time.monotonic() + opts.hold_s
+        while self._running() and time.monotonic() < held_until:
+            time.sleep(0.05)
         return published
 
 

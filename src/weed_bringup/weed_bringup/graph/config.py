@@ -18,7 +18,8 @@
         restart_delay_max: 8.0
         shutdown_order: 0          # lower stops first (default 50); the laser goes first
 
-Strings may use `$(find-pkg-share PKG)` and `$(env NAME)` / `$(env NAME default)`;
+Strings (arguments, env, parameter files and string parameter values) may use
+`$(find-pkg-share PKG)` and `$(env NAME)` / `$(env NAME default)`;
 relative parameter file paths are relative to the graph file.
 """
 from __future__ import annotations
@@ -150,7 +151,11 @@ def _parameters(value: Any, where: str, base: Path, problems: _Problems) -> tupl
         value = [value]
     for index, entry in enumerate(value):
         if isinstance(entry, dict):
-            inline.update(entry)
+            for key, item in entry.items():
+                try:
+                    inline[key] = substitute(item) if isinstance(item, str) else item
+                except GraphConfigError as exc:
+                    problems.add(f'{where}[{index}].{key}', str(exc))
         elif isinstance(entry, str):
             try:
                 path = Path(substitute(entry))
