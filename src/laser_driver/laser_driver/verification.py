@@ -39,6 +39,7 @@ HIT_RADIUS_M = 0.02
 REACH_RAD = 0.9                # the simulated unit's pan and tilt limits: the whole 300 mm view
 DWELL_S = 0.2
 POLL_S = 0.005                 # the loop's status poll while the axes settle
+CONVEYOR_FRAMES = 5            # frames the tracker sees before the shot: its velocity settles over them
 CONDITIONS = ('static', 'switching', 'conveyor')
 PAPER = {'static': None, 'switching': (96.7, 6.8, 11.5, 185), 'conveyor': (93.3, 9.4, 16.8, 236)}
 
@@ -172,7 +173,7 @@ class ClosedLoop:
         from weed_sim.sequences import SequenceSpec, conveyor_sequence, render_sequence, static_sequence
 
         if condition == 'conveyor':
-            spec = conveyor_sequence(seed, self.sim_camera, speed=0.05, frames=3)
+            spec = conveyor_sequence(seed, self.sim_camera, speed=0.05, frames=CONVEYOR_FRAMES)
         else:
             spec = static_sequence(seed, self.sim_camera, 0.30, frames=2 if condition == 'switching' else 1)
             weeds = [p.instance for p in spec.scene.plants if p.is_weed]
