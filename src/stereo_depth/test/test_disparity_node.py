@@ -35,13 +35,12 @@ def test_yaml_defaults_match_the_declared_parameters():
     assert flat == {spec.name: spec.default for spec in PARAMETERS}
 
 
-# Measured on this bag (320x200, true disparities 12.4-15.7 px): at scale 1 density 0.889 and median error
-# 0.23 px; at scale 0.5 (160x100 matched, disparities doubled back) 0.883 and 0.36 px.
-@pytest.mark.parametrize('scale, median_error_bound', [(1.0, 0.4), (0.5, 0.6)])
-def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, scale,
-                                                                           median_error_bound):
-    node = start_node(env, *LOSSLESS, f'processing_scale:={scale}')
-    node.wait_for_line('waiting for images')
+def replay(env, tmp_path, *arguments: str, settle_s: float = 1.5) -> tuple[list, list, list]:
+    """The bundled bag through a disparity node: its left images, true and output disparities.
+
+    settle_s: time after the last pair for the node to finish (its queue is lossless here)."""
+    node = start_node(env, *LOSSLESS, *arguments)
+    node.wait_for_line('waiting for images', timeout=60)
     bag = find_executable('weed_bringup', 'bag')
     recorder = Process([bag, 'record', '/stereo/disparity', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/stereo/disparity: publisher connected')
@@ -49,13 +48,22 @@ def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env,
                       '/stereo/left/camera_info', '/stereo/right/camera_info', '--rate', '0.5',
                       '--wait-for-subscribers', '10', '--no-progress'], env)
     assert player.wait(60) == 0, player.output
-    time.sleep(1.5)
+    time.sleep(settle_s)
     assert recorder.stop() == 0
     assert node.stop() == 0, node.output
     lefts = [deserialize_message(m.data, Image) for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
     truths = [deserialize_message(m.data, DisparityImage) for m in BagReader(BAG).messages(['/ground_truth/disparity'])]
-    right_info = deserialize_message(next(BagReader(BAG).messages(['/stereo/right/camera_info'])).data, CameraInfo)
     outputs = [deserialize_message(m.data, DisparityImage) for m in BagReader(tmp_path / 'out').messages()]
+    return lefts, truths, outputs
+
+
+# Measured on this bag (320x200, true disparities 12.4-15.7 px): at scale 1 density 0.889 and median error
+# 0.23 px; at scale 0.5 (160x100 matched, disparities doubled back) 0.883 and 0.36 px.
+@pytest.mark.parametrize('scale, median_error_bound', [(1.0, 0.4), (0.5, 0.6)])
+def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, scale,
+                                                                           median_error_bound):
+    lefts, truths, outputs = replay(env, tmp_path, f'processing_scale:={scale}')
+    right_info = deserialize_message(next(BagReader(BAG).messages(['/stereo/right/camera_info'])).data, CameraInfo)
     assert len(outputs) == len(lefts) == 3
     for left, truth, out in zip(lefts, truths, outputs):
         assert out.header == left.header  # stamp and frame of the left image
@@ -67,6 +75,18 @@ def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env,
         assert known.sum() / (expected > 0).sum() > 0.8
         assert np.median(np.abs(disparity[known] - expected[known])) < median_error_bound
         assert np.all(disparity[np.isfinite(disparity)] > 0)
+
+
+def test_raft_with_the_shipped_weights_on_a_replayed_bag(env, tmp_path):
+    lefts, truths, outputs = replay(env, tmp_path, 'backend:=raft', 'iterations:=7', settle_s=6.0)
+    assert len(outputs) == len(lefts) == 3
+    for left, truth, out in zip(lefts, truths, outputs):
+        assert out.header == left.header
+        disparity, expected = image_to_numpy(out.image), image_to_numpy(truth.image)
+        known = expected > 0
+        assert np.all(np.isfinite(disparity))   # RAFT-Stereo predicts every pixel
+        # Measured: median error 0.239-0.254 px on the three frames (SGBM: 0.23 px on 88.9 % of the pixels).
+        assert np.median(np.abs(disparity[known] - expected[known])) < 0.35
 
 
 class BadCamera:
