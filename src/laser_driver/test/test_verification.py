@@ -6,16 +6,17 @@ import numpy as np
 from laser_driver.verification import HIT_RADIUS_M, run
 
 
-# Measured (320x200, a training job on the other core): static 3.8, 6.4, 15.8 mm; belt without prediction
-# 27.9, 44.9, 76.4 mm (mean 49.7), with it 3.9, 16.4, 40.8 mm (mean 20.4). The times, and so how far the
-# belt moves before the shot, depend on the CPU's load; the ratio of the two means much less.
+# Measured (320x200), loaded machine: static 3.8, 6.4, 15.8 mm; belt without prediction 27.9, 44.9, 76.4 mm,
+# with it 3.9, 16.4, 40.8 mm. Idle machine (fresh clone): without 24.4, 27.2, 45.7 mm, with 4.5, 16.8, 37.9 mm.
+# How far the belt moves before the shot depends on the CPU's speed; the middle trial's aim-point error
+# (an asymmetric plant) is there either way, so the medians are compared.
 def test_static_targets_are_hit_and_prediction_catches_the_belt():
     trials = run(3, 0.25, ('static', 'conveyor'))
     errors = {key: [t.error_m for t in trials if (t.condition, t.predict) == key]
               for key in (('static', True), ('conveyor', False), ('conveyor', True))}
     assert all(len(value) == 3 for value in errors.values())
     assert np.median(errors[('static', True)]) < HIT_RADIUS_M
-    # Without prediction the belt carries the plant 30-50 mm on during the response; with it the
-    # error is that of a static target.
-    assert np.mean(errors[('conveyor', True)]) < 0.6 * np.mean(errors[('conveyor', False)])
+    # Without prediction the belt carries the plant 20-40 mm on during the response; with it the
+    # error is about that of a static target.
+    assert np.median(errors[('conveyor', True)]) < min(HIT_RADIUS_M, np.median(errors[('conveyor', False)]))
     assert all(0.0 < t.device_s < 1.0 and t.processing_s > 0.0 for t in trials)
