@@ -65,10 +65,13 @@ def test_handshake_reports_the_device_limits(sim):
 
 
 def test_aim_moves_at_the_slew_rate_then_settles(device):
+    started = time.monotonic()   # before the AIM: the axes start moving when the device receives it
     assert device.aim(0.3, -0.15) == pytest.approx(0.1)          # 0.3 rad at 3 rad/s
     assert device.status().moving
-    settle_s = wait_until(lambda: not device.status().moving)
+    wait_until(lambda: not device.status().moving)
+    settle_s = time.monotonic() - started
     # 0.3 rad at 3 rad/s is 0.1 s (less 1 mrad of tolerance), seen by 2 ms polls; measured 100.3-102.0 ms.
+    # (Timed from after the AIM's reply instead, a loaded machine once measured 94.3 ms.)
     assert 0.095 <= settle_s <= 0.1 + LATE_S
     status = device.status()
     assert status.pan == pytest.approx(0.3, abs=1e-3) and status.tilt == pytest.approx(-0.15, abs=1e-3)  # settled
