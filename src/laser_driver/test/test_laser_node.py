@@ -53,15 +53,6 @@ def targets_message(peer: DiagnosticsPeer, ids=TARGETS) -> WeedTargetArray:
     return msg
 
 
-def spin_until(peer: DiagnosticsPeer, done, timeout: float = 10.0, each=None, node: Process | None = None) -> None:
-    deadline = time.monotonic() + timeout
-    while not done():
-        assert time.monotonic() < deadline, f'timed out; node output:\n{node.output if node else ""}'
-        if each is not None:
-            each()
-        peer.executor.spin_once(timeout_sec=0.05)
-
-
 def test_each_target_is_shot_once_at_its_angles(env, ros_domain_id, device):
     node = start_driver(env, device, 'dwell_s:=0.15', 'policy:=highest_score')
     node.wait_for_line('armed')
@@ -73,9 +64,9 @@ def test_each_target_is_shot_once_at_its_angles(env, ros_domain_id, device):
 
         def publish_and_watch() -> None:
             publisher.publish(targets_message(peer))
-        spin_until(peer, lambda: len([e for e in device.laser_log if e.on]) >= 2, each=publish_and_watch)
+        peer.spin_until(lambda: len([e for e in device.laser_log if e.on]) >= 2, each=publish_and_watch)
         finished = time.monotonic()
-        spin_until(peer, lambda: time.monotonic() > finished + 1.0, each=publish_and_watch)
+        peer.spin_until(lambda: time.monotonic() > finished + 1.0, each=publish_and_watch)
     shots = [e for e in device.laser_log if e.on]
     assert len(shots) == 2   # no target shot twice while it stays in view
     pointing = [(s.pan, s.tilt) for s in states if s.firing]   # where the device reported its axes while firing
@@ -95,7 +86,8 @@ def test_the_laser_goes_off_however_the_node_ends(env, ros_domain_id, device, ho
     node.wait_for_line('armed')
     with DiagnosticsPeer() as peer:
         publisher = peer.publisher(WeedTargetArray, '/weeds/targets')
-        spin_until(peer, lambda: device.laser_on, each=lambda: publisher.publish(targets_message(peer, [7])), node=node)
+        peer.spin_until(lambda: device.laser_on, each=lambda: publisher.publish(targets_message(peer, [7])),
+                        explain=lambda: node.output)
     signalled = time.monotonic()
     node.popen.send_signal(getattr(signal, how))
     node.wait(10)
@@ -117,10 +109,8 @@ def test_estop_and_stale_targets_disarm(env, ros_domain_id, device):
     node.wait_for_line('armed')
     with DiagnosticsPeer() as peer:
         targets = peer.publisher(WeedTargetArray, '/weeds/targets')
-        estop = peer.publisher(Bool, '/estop')
-        spin_until(peer, lambda: any(e.on for e in device.laser_log), each=lambda: targets.publish(targets_message(peer)))
-        spin_until(peer, lambda: not device.armed, timeout=3.0)    # no targets for 0.4 s: disarmed
-        assert 'target data stale' in node.output
+        peer.spin_until(lambda: any(e.on for e in device.laser_log), each=lambda: targets.publish(targets_message(peer)))
+        peer.spin_until(lambda: not device.armed, timeout=3.0)    # no targets for 0.4 s: disarmed
         node.wait_for_line('laser off and disarmed: target data stale')
     assert node.stop() == 0
 
@@ -128,7 +118,7 @@ def test_estop_and_stale_targets_disarm(env, ros_domain_id, device):
     node.wait_for_line('armed', start=0)
     with DiagnosticsPeer() as peer:
         estop = peer.publisher(Bool, '/estop')
-        spin_until(peer, lambda: not device.armed, each=lambda: estop.publish(Bool(data=True)))
+        peer.spin_until(lambda: not device.armed, each=lambda: estop.publish(Bool(data=True)))
     node.wait_for_line('laser off and disarmed: e-stop pressed')
     assert node.stop() == 0
 
@@ -148,10 +138,10 @@ def test_a_vanished_port_is_reported_and_the_driver_reconnects_disarmed(env, ros
         states = []
         peer.node.create_subscription(LaserState, '/laser/state', states.append, 10)
         device.disconnect()
-        spin_until(peer, lambda: any(s.fault_code == LaserState.FAULT_LINK_LOST for s in states))
+        peer.spin_until(lambda: any(s.fault_code == LaserState.FAULT_LINK_LOST for s in states))
         device.reconnect()
         node.wait_for_line('laser unit reconnected')
         states.clear()
-        spin_until(peer, lambda: len(states) >= 3)
+        peer.spin_until(lambda: len(states) >= 3)
     assert all(not s.armed and not s.firing for s in states)
     assert node.stop() == 0

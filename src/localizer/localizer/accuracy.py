@@ -105,8 +105,8 @@ class Evaluation:
         self.seconds['disparity'].append(time.perf_counter() - started)
         return initial
 
-    def _targets(self, frame) -> list[tuple[tuple, float, int]]:
-        """(box, score, truth instance) of each scored weed; the number of missed weeds is returned too."""
+    def _targets(self, frame) -> tuple[list[tuple[tuple, float, int]], int]:
+        """(box, score, truth instance) of each scored weed, and the number of weeds no detection matched."""
         weeds = [t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_CLASS]
         truth_boxes = [(t.x_min, t.y_min, t.x_max, t.y_max) for t in weeds]
         if self.boxes == 'truth':
@@ -175,10 +175,10 @@ class Evaluation:
 
 def sgbm_for(frames_camera: RectifiedCamera, min_depth_m: float = 0.2) -> DisparityEstimator:
     """SGBM with the disparity node's defaults: search range reaching min_depth_m."""
-    from stereo_depth.sgbm import SgbmConfig, SgbmEstimator
+    from stereo_depth.sgbm import SgbmConfig, SgbmEstimator, search_range
 
-    nearest_px = frames_camera.fx * frames_camera.baseline_m / min_depth_m
-    return SgbmEstimator(SgbmConfig(num_disparities=max(16, 16 * int(np.ceil(nearest_px / 16)))))
+    return SgbmEstimator(SgbmConfig(num_disparities=search_range(frames_camera.fx, frames_camera.baseline_m,
+                                                                 min_depth_m)))
 
 
 def shipped_detector(confidence: float = 0.25):

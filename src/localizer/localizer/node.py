@@ -94,7 +94,6 @@ class LocalizerNode(Node):
                                   match_class=p['tracking.match_class'])
         self.localizer = Localizer(hand_eye, depth, tracking)
         self.sync = StampSynchronizer(4, 0, p['sync_queue_size'])
-        self.reported_drops = 0
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('laser frame', hand_eye.parent_frame)
         self.targets_pub = self.create_publisher(WeedTargetArray, 'weeds/targets', publisher_qos(),
@@ -116,11 +115,9 @@ class LocalizerNode(Node):
     def on_input(self, index: int, msg) -> None:
         self.diagnostics.count(('disparities', 'detections', 'camera_infos', 'images')[index] + ' in')
         complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        counters = self.sync.counters
-        drops = counters.unpaired + counters.overflow + counters.out_of_order
-        if drops > self.reported_drops:
-            self.diagnostics.count('unpaired inputs dropped', drops - self.reported_drops)
-            self.reported_drops = drops
+        drops = self.sync.take_drops()
+        if drops:
+            self.diagnostics.count('unpaired inputs dropped', drops)
         if complete is not None:
             self.on_frame(*complete[1])
 

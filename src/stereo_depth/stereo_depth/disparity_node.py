@@ -11,7 +11,6 @@ each image is paired with the camera_info of its own stamp (four inputs, one set
 """
 from __future__ import annotations
 
-import math
 import time
 
 import cv2
@@ -21,7 +20,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.estimator import DisparityEstimator
-from stereo_depth.sgbm import SgbmConfig, SgbmEstimator
+from stereo_depth.sgbm import SgbmConfig, SgbmEstimator, search_range
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import ImageError, numpy_to_image, to_rgb
 from weed_common.node_main import StartupError, main_for
@@ -96,7 +95,6 @@ class DisparityNode(Node):
         self.model: CameraModel | None = None
         self.model_source: tuple | None = None
         self.sync = StampSynchronizer(4, round(self.params['sync_tolerance_ms'] * 1e6), self.params['sync_queue_size'])
-        self.reported_drops = 0
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('backend', self.params['backend'])
         self.publisher = self.create_publisher(DisparityImage, 'stereo/disparity', publisher_qos(),
@@ -124,8 +122,7 @@ class DisparityNode(Node):
         """The SGBM matcher for this camera: its search range reaches min_depth_m at the processing scale."""
         search = self.params['sgbm.num_disparities']
         if search == 0:
-            nearest_px = model.fx * model.baseline_m / self.params['min_depth_m'] * self.scale
-            search = max(16, 16 * math.ceil(nearest_px / 16))
+            search = search_range(model.fx, model.baseline_m, self.params['min_depth_m'], self.scale)
         options = {name.removeprefix('sgbm.'): value for name, value in self.params.items()
                    if name.startswith('sgbm.') and name != 'sgbm.num_disparities'}
         estimator = SgbmEstimator(SgbmConfig(num_disparities=search, **options))
@@ -139,11 +136,9 @@ class DisparityNode(Node):
         if index < 2:
             self.diagnostics.count(('left', 'right')[index] + ' images in')
         complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        counters = self.sync.counters
-        drops = counters.unpaired + counters.overflow + counters.out_of_order
-        if drops > self.reported_drops:
-            self.diagnostics.count('unpaired frames dropped', drops - self.reported_drops)
-            self.reported_drops = drops
+        drops = self.sync.take_drops()
+        if drops:
+            self.diagnostics.count('unpaired frames dropped', drops)
         if complete is not None:
             left, right, left_info, right_info = complete[1]
             if self._update_camera(left_info, right_info):

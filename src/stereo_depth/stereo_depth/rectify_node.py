@@ -58,7 +58,6 @@ class RectifyNode(Node):
         super().__init__('rectify')
         self.params = declare_parameters(self, PARAMETERS)
         self.sync = StampSynchronizer(2, int(self.params['sync_tolerance_s'] * 1e9), self.params['queue_size'])
-        self.reported_drops = 0
         self.infos: dict[str, CameraInfo | None] = {side: None for side in SIDES}
         self.rectifier: StereoRectifier | None = None
         self.rectifier_key: tuple | None = None
@@ -91,12 +90,10 @@ class RectifyNode(Node):
         return on_image
 
     def _report_drops(self) -> None:
-        counters = self.sync.counters
-        dropped = counters.unpaired + counters.overflow + counters.out_of_order
-        if dropped > self.reported_drops:
-            self.diagnostics.error('unpaired frames dropped', f'dropped {dropped - self.reported_drops} frame(s) '
-                                   f'without a partner of matching stamp ({dropped} so far)')
-            self.reported_drops = dropped
+        new = self.sync.take_drops()
+        if new:
+            self.diagnostics.error('unpaired frames dropped', f'dropped {new} frame(s) without a partner of '
+                                   f'matching stamp ({self.sync.counters.dropped} so far)')
 
     def _rectifier(self) -> StereoRectifier | None:
         missing = [side for side in SIDES if self.infos[side] is None]

@@ -58,3 +58,13 @@ def test_bad_arguments_are_refused():
         StampSynchronizer(1)
     with pytest.raises(ValueError):
         StampSynchronizer(2, tolerance_ns=-1)
+
+
+def test_take_drops_reports_each_dropped_message_once():
+    sync = StampSynchronizer(2, queue_size=1)
+    sync.add(0, 10, 'a')
+    sync.add(0, 20, 'b')        # pushes 'a' out of the full queue
+    assert sync.take_drops() == 1 and sync.take_drops() == 0
+    sync.add(1, 20, 'B')        # completes (20); nothing dropped
+    sync.add(1, 5, 'late')      # older than the last set
+    assert sync.take_drops() == 1 and sync.counters.dropped == 2

@@ -26,6 +26,10 @@ class SyncCounters:
     overflow: int = 0       # pushed out of a full queue before a partner came
     out_of_order: int = 0   # stamp not newer than the last completed set's
 
+    @property
+    def dropped(self) -> int:
+        return self.unpaired + self.overflow + self.out_of_order
+
 
 @dataclass
 class StampSynchronizer:
@@ -43,6 +47,7 @@ class StampSynchronizer:
             raise ValueError('tolerance_ns must be >= 0 and queue_size >= 1')
         self._queues: list[deque[tuple[int, Any]]] = [deque() for _ in range(self.inputs)]
         self._last_set_ns: int | None = None
+        self._drops_taken = 0
 
     def add(self, index: int, stamp_ns: int, message: Any) -> tuple[int, list[Any]] | None:
         """Offer input `index`'s message; returns (stamp of input 0, messages in input order) when a set completes."""
@@ -55,6 +60,12 @@ class StampSynchronizer:
             queue.popleft()
             self.counters.overflow += 1
         return self._match()
+
+    def take_drops(self) -> int:
+        """Messages dropped since the last call: what a node adds to its /diagnostics count."""
+        new = self.counters.dropped - self._drops_taken
+        self._drops_taken = self.counters.dropped
+        return new
 
     def _match(self) -> tuple[int, list[Any]] | None:
         for entry in list(self._queues[0]):

@@ -188,6 +188,16 @@ class DiagnosticsPeer:
         """The newest value of each key the named node reported."""
         return {v.key: v.value for s in self.statuses if s.name == node_name for v in s.values}
 
+    def spin_until(self, done: Callable[[], bool], timeout: float = 10.0, each: Callable[[], None] | None = None,
+                   explain: Callable[[], str] | None = None) -> None:
+        """Spin (calling `each` every turn) until `done()`; AssertionError with `explain()` on timeout."""
+        deadline = time.monotonic() + timeout
+        while not done():
+            assert time.monotonic() < deadline, f'timed out{": " + explain() if explain else ""}'
+            if each is not None:
+                each()
+            self.executor.spin_once(timeout_sec=0.05)
+
     def publish_until(self, publish: Callable[[], None], node_name: str, counter: str,
                       tries: int = 300, period_s: float = 0.05) -> dict[str, str]:
         """Call `publish` until `node_name`'s /diagnostics has counted `counter`; its last values."""

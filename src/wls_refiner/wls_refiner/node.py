@@ -79,7 +79,6 @@ class WlsRefinerNode(Node):
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._adopt)
         self.sync = StampSynchronizer(3, 0, self.params['sync_queue_size'])
-        self.reported_drops = 0
         self.diagnostics = NodeDiagnostics(self)
         self.publisher = self.create_publisher(DisparityImage, 'stereo/disparity_refined', publisher_qos(),
                                                qos_overriding_options=overridable())
@@ -105,11 +104,9 @@ class WlsRefinerNode(Node):
     def on_input(self, index: int, msg) -> None:
         self.diagnostics.count(('disparities', 'detections', 'images')[index] + ' in')
         complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        counters = self.sync.counters
-        drops = counters.unpaired + counters.overflow + counters.out_of_order
-        if drops > self.reported_drops:
-            self.diagnostics.count('unpaired inputs dropped', drops - self.reported_drops)
-            self.reported_drops = drops
+        drops = self.sync.take_drops()
+        if drops:
+            self.diagnostics.count('unpaired inputs dropped', drops)
         if complete is not None:
             self.on_frame(*complete[1])
 
