@@ -16,7 +16,7 @@ Conditions: `static` (one frame, camera 300 mm above the ground), `switching` (a
 removed and a new one placed: the response runs from the frame where it appears), `conveyor`
 (plants on a belt at 50 mm/s; three frames so the tracker has a velocity; with and without
 prediction). The hand-eye transform is the simulated unit's true one (calibration error is
-measured on its own by laser-calibrate). Prints the table beside the paper's, writes trials.json.
+measured on its own by laser-calibrate). Prints the table beside the paper's, writes trials.json, table12.md and pointing_errors.png.
 """
 from __future__ import annotations
 
@@ -224,6 +224,42 @@ def format_table(rows: list[dict]) -> str:
     return '\n'.join(lines)
 
 
+def table_markdown(rows: list[dict], scale: float) -> str:
+    """Table 12 as a markdown fragment, with what it was measured on."""
+    return '\n'.join([
+        '### Table 12: dynamic pointing (closed loop on the simulator)', '',
+        f'Rendered scenes at {scale:g} x 1280x800; perception as the nodes run it on this CPU, the laser unit '
+        'simulated behind a real pseudo-terminal; a hit is within 20 mm of the true base centre at the middle '
+        "of the shot, as the paper's criterion. Response = this CPU's processing + the simulated unit's slew, "
+        "settle and fire. The paper's figures (real unit, real plants) are in the last column.", '',
+        format_table(rows), '', '![pointing errors](pointing_errors.png)', '',
+    ])
+
+
+def plot_errors(trials: list[Trial], path: Path) -> None:
+    """Each trial's pointing error per condition, with the 20 mm hit radius."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    groups = [(f"{c}{' + prediction' if p and c == 'conveyor' else ''}",
+               [t.error_m * 1000 for t in trials if t.condition == c and t.predict == p])
+              for c in CONDITIONS for p in (False, True)]
+    groups = [(name, errors) for name, errors in groups if errors]
+    figure, axes = plt.subplots(figsize=(7, 4))
+    for k, (name, errors) in enumerate(groups):
+        jitter = np.random.default_rng(k).uniform(-0.15, 0.15, len(errors))
+        axes.scatter(np.full(len(errors), k) + jitter, errors, s=14, alpha=0.7)
+    axes.axhline(HIT_RADIUS_M * 1000, color='red', linestyle='--', label='hit radius (20 mm)')
+    axes.set_xticks(range(len(groups)), [name for name, _ in groups])
+    axes.set_ylabel('pointing error (mm)')
+    axes.set_title('Pointing error per trial (simulated unit)')
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
 def run(trials: int, scale: float, conditions=CONDITIONS, first_seed: int = 2000) -> list[Trial]:
     loop = ClosedLoop(scale)
     results: list[Trial] = []
@@ -261,7 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     (args.output / 'trials.json').write_text(json.dumps(
         {'summary': rows, 'trials': [{**asdict(t), 'response_s': t.response_s} for t in trials],
          'options': {k: str(v) for k, v in vars(args).items()}}, indent=2))
-    print(f"\nwrote {args.output / 'trials.json'}")
+    (args.output / 'table12.md').write_text(table_markdown(rows, args.scale))
+    plot_errors(trials, args.output / 'pointing_errors.png')
+    print(f"\nwrote {args.output / 'trials.json'}, {args.output / 'table12.md'} and {args.output / 'pointing_errors.png'}")
     return 0
 
 

@@ -14,7 +14,8 @@ come from the shipped detector (`--boxes detector`, matched to the truth at IoU 
 unmatched are counted, not scored) or from the ground truth (`--boxes truth`, score
 `--truth_score`). Table 11: each board target dot in a box of twice its diameter, located
 as a flat target after adaptive WLS, errors per axis in the laser frame of the hand-eye file.
-Prints both tables, writes metrics.json and depth_mae.png (the paper's Figure 14).
+Prints both tables beside the paper's, writes metrics.json, tables.md (a markdown fragment) and
+depth_mae.png (the paper's Figure 14).
 """
 from __future__ import annotations
 
@@ -35,6 +36,14 @@ from stereo_depth.estimator import DisparityEstimator
 from wls_refiner import refine
 
 METHODS = ('before', 'box median', 'fixed WLS', 'adaptive WLS')
+# The paper's Table 9 (MAE, RMSE, Std, Max in mm; RAFT-Stereo, 10 real pairs a distance) and Table 11
+# (mean absolute error per axis and the 3D error's mean and max over its five points, mm).
+PAPER_TABLE9 = {
+    300: {'before': (12, 12.6, 3.8, 18), 'adaptive WLS': (3, 3.4, 1.6, 6)},
+    500: {'before': (25, 26.2, 7.8, 38), 'adaptive WLS': (5, 5.7, 2.4, 9)},
+    800: {'before': (50, 52.5, 15.5, 76), 'adaptive WLS': (8, 8.9, 3.8, 14)},
+}
+PAPER_TABLE11 = {'x': (2.2, None), 'y': (2.6, None), 'z': (3.2, None), '3d': (4.7, 5.8)}
 STATIC_BAGS = {300: 'sim_static_300mm', 500: 'sim_static_500mm', 800: 'sim_static_800mm'}
 BOARD_BAG = 'sim_board_300mm'
 CROP_CLASS = 65535
@@ -191,20 +200,46 @@ def shipped_detector(confidence: float = 0.25):
 
 
 def format_table9(rows: dict[int, dict[str, dict]]) -> str:
-    lines = ['| distance | method | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) |', '| --- | --- | ---: | ---: | ---: | ---: | ---: |']
+    lines = ['| distance | method | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) | paper MAE / RMSE / Std / Max (mm) |',
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |']
     for distance, methods in rows.items():
         for name in METHODS:
             s = methods[name]
-            lines.append(f"| {distance} mm | {name} | {s['n']} | {s['mae']:.1f} | {s['rmse']:.1f} | {s['std']:.1f} | {s['max']:.1f} |")
+            paper = PAPER_TABLE9.get(distance, {}).get(name)
+            paper_text = ' / '.join(f'{v:g}' for v in paper) if paper else ''
+            lines.append(f"| {distance} mm | {name} | {s['n']} | {s['mae']:.1f} | {s['rmse']:.1f} | {s['std']:.1f} | "
+                         f"{s['max']:.1f} | {paper_text} |")
     return '\n'.join(lines)
 
 
 def format_table11(board: dict[str, dict[str, dict]]) -> str:
-    lines = ['| method | axis | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) |', '| --- | --- | ---: | ---: | ---: | ---: | ---: |']
+    lines = ['| method | axis | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) | paper MAE / Max (mm) |',
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |']
     for name, axes in board.items():
         for axis, s in axes.items():
-            lines.append(f"| {name} | {axis} | {s['n']} | {s['mae']:.1f} | {s['rmse']:.1f} | {s['std']:.1f} | {s['max']:.1f} |")
+            paper = PAPER_TABLE11[axis] if name == 'adaptive WLS' else None
+            paper_text = ' / '.join('' if v is None else f'{v:g}' for v in paper) if paper else ''
+            lines.append(f"| {name} | {axis} | {s['n']} | {s['mae']:.1f} | {s['rmse']:.1f} | {s['std']:.1f} | "
+                         f"{s['max']:.1f} | {paper_text} |")
     return '\n'.join(lines)
+
+
+def tables_markdown(table9: dict, details: dict, table11: dict, backend: str, boxes: str, laser_frame: str,
+                    camera: RectifiedCamera) -> str:
+    """Tables 9 and 11 as a markdown fragment, with what they were measured on."""
+    detail_lines = [f'- {d} mm: weeds the detector missed {detail["missed weeds"]}, without a depth '
+                    f'{detail["no depth"]}' for d, detail in details.items()]
+    return '\n'.join([
+        f'### Table 9: target depth error before and after WLS ({backend} initial disparity, {boxes} boxes)', '',
+        f'Per plant and frame of the simulated {camera.width}x{camera.height} static bags, the representative depth against the median '
+        "true depth of the plant's visible pixels. The paper's figures (RAFT-Stereo on 10 real pairs a distance) "
+        "are beside ours: its 'Before WLS' row beside `before`, 'After WLS' beside `adaptive WLS`.", '',
+        format_table9(table9), '', *detail_lines, '', '![depth MAE](depth_mae.png)', '',
+        f'### Table 11: static target 3D error (simulated board, laser frame `{laser_frame}`)', '',
+        "Each board dot located as a flat target; signed errors per axis and the 3D error. The paper's five real "
+        'points: mean absolute error per axis, and the mean and max of the 3D error.', '',
+        format_table11(table11), '',
+    ])
 
 
 def plot_mae(rows: dict[int, dict[str, dict]], path: Path) -> None:
@@ -293,7 +328,9 @@ def main(argv: list[str] | None = None) -> int:
         {'table9': table9, 'table9_details': details, 'table11': table11, 'median_ms': timing,
          'options': {k: str(v) for k, v in vars(args).items()}}, indent=2))
     plot_mae(table9, args.output / 'depth_mae.png')
-    print(f'\nwrote {args.output / "metrics.json"} and {args.output / "depth_mae.png"}')
+    (args.output / 'tables.md').write_text(tables_markdown(table9, details, table11, args.backend, args.boxes,
+                                                           hand_eye.parent_frame, camera))
+    print(f'\nwrote {args.output / "metrics.json"}, {args.output / "tables.md"} and {args.output / "depth_mae.png"}')
     return 0
 
 

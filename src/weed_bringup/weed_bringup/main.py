@@ -1,8 +1,9 @@
 """The main job: replay a bag through the weedbot graph and show what came out.
 
-With no arguments it replays the bundled bag. Each node runs in its own process under
-the graph runner; the output folder gets the recorded bag of every topic and a
-summary.
+With no arguments it replays the bundled bag; `--live` runs the same graph on the
+OAK-D-SR camera instead (until Ctrl-C). Each node runs in its own process under the
+graph runner; the output folder gets the recorded bag of every topic, annotated images
+and a summary.
 """
 from __future__ import annotations
 
@@ -12,12 +13,11 @@ import sys
 import time
 from pathlib import Path
 
-from ament_index_python.packages import get_package_share_directory
-
 from weed_bringup.bag.errors import BagError
 from weed_bringup.bag.reader import BagReader
-from weed_bringup.graph.config import GraphConfigError, load_graph
+from weed_bringup.graph.config import GraphConfigError
 from weed_bringup.graph.supervisor import GraphRunner
+from weed_bringup.pipeline import PipelineOptions, pipeline_graph
 
 DEFAULT_BAG = 'bags/sim_static_300mm'
 
@@ -48,13 +48,14 @@ def weed_lines(recorded: BagReader, annotated: Path) -> list[str]:
     ]
 
 
-def summarise(input_bag: BagReader, output_bag: Path, elapsed_s: float) -> str:
+def summarise(input_bag: BagReader | None, output_bag: Path, elapsed_s: float) -> str:
     recorded = BagReader(output_bag)
+    source = (f'- input bag: `{input_bag.path}` ({input_bag.metadata.message_count} messages, '
+              f'{input_bag.metadata.duration_ns / 1e9:.2f} s)') if input_bag else '- input: the live camera'
     lines = [
-        '# weedbot replay summary',
+        '# weedbot replay summary' if input_bag else '# weedbot live run summary',
         '',
-        f'- input bag: `{input_bag.path}` ({input_bag.metadata.message_count} messages, '
-        f'{input_bag.metadata.duration_ns / 1e9:.2f} s)',
+        source,
         f'- output bag: `{output_bag}` ({recorded.metadata.message_count} messages)',
         f'- wall time: {elapsed_s:.1f} s',
         *weed_lines(recorded, output_bag.parent / 'annotated'),
@@ -62,40 +63,50 @@ def summarise(input_bag: BagReader, output_bag: Path, elapsed_s: float) -> str:
         '| topic | type | played | recorded |',
         '| --- | --- | ---: | ---: |',
     ]
-    for name in sorted(set(input_bag.topics) | set(recorded.topics)):
-        played = input_bag.topics[name].message_count if name in input_bag.topics else 0
+    played_topics = input_bag.topics if input_bag else {}
+    for name in sorted(set(played_topics) | set(recorded.topics)):
+        played = played_topics[name].message_count if name in played_topics else 0
         out = recorded.topics.get(name)
-        type_name = (out or input_bag.topics.get(name)).type
+        type_name = (out or played_topics.get(name)).type
         lines.append(f'| {name} | {type_name} | {played} | {out.message_count if out else 0} |')
     return '\n'.join(lines) + '\n'
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog='main', description=__doc__)
-    parser.add_argument('--bag', default=None, help=f'bag to replay (default: the bundled {DEFAULT_BAG})')
-    parser.add_argument('--output', default=None, help='output folder (default: output/replay-<time>)')
+    source = parser.add_mutually_exclusive_group()
+    source.add_argument('--bag', default=None, help=f'bag to replay (default: the bundled {DEFAULT_BAG})')
+    source.add_argument('--live', action='store_true',
+                        help='the OAK-D-SR camera instead of a bag, until Ctrl-C (stamps on the wall clock, '
+                             'image subscribers keep only the newest frame)')
+    parser.add_argument('--output', default=None, help='output folder (default: output/<replay|live>-<time>)')
     parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
+    parser.add_argument('--backend', choices=('sgbm', 'raft'), default='sgbm', help='disparity backend')
     args = parser.parse_args(argv)
 
     root = workspace_root()
-    bag = Path(args.bag) if args.bag else root / DEFAULT_BAG
-    output = Path(args.output) if args.output else root / 'output' / time.strftime('replay-%Y%m%d-%H%M%S')
-    try:
-        input_bag = BagReader(bag)
-    except BagError as exc:
-        print(f'main: error: {exc}', file=sys.stderr)
-        return 1
+    kind = 'live' if args.live else 'replay'
+    output = Path(args.output) if args.output else root / 'output' / time.strftime(f'{kind}-%Y%m%d-%H%M%S')
+    input_bag = None
+    if not args.live:
+        try:
+            input_bag = BagReader(Path(args.bag) if args.bag else root / DEFAULT_BAG)
+        except BagError as exc:
+            print(f'main: error: {exc}', file=sys.stderr)
+            return 1
     output.mkdir(parents=True, exist_ok=True)
-    os.environ.update(WEEDBOT_BAG=str(bag.resolve()), WEEDBOT_OUTPUT=str(output.resolve()),
-                      WEEDBOT_RATE=str(args.rate))
-    graph_file = Path(get_package_share_directory('weed_bringup')) / 'config' / 'replay.graph.yaml'
+    options = PipelineOptions(output=output, bag=input_bag.path if input_bag else None, rate=args.rate,
+                              backend=args.backend, lossless=not args.live)
     try:
-        graph = load_graph(graph_file)
+        graph = pipeline_graph(options)
     except GraphConfigError as exc:
         print(f'main: error: {exc}', file=sys.stderr)
         return 2
     started = time.monotonic()
     status = GraphRunner(graph).run()
+    if not (output / 'bag' / 'metadata.yaml').is_file():
+        print(f'main: nothing was recorded (graph status {status})', file=sys.stderr)
+        return status or 1
     summary = summarise(input_bag, output / 'bag', time.monotonic() - started)
     (output / 'summary.md').write_text(summary)
     print(summary)

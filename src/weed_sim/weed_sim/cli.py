@@ -39,17 +39,22 @@ def bundled_bags(scale: float) -> dict[str, SequenceSpec]:
     }
 
 
-def full_bags() -> dict[str, SequenceSpec]:
-    """Table 9, 11 and 12 sequences at 1280x800: regenerate with `sim bags --large`."""
-    camera = StereoCamera()
-    specs = {f'sim_static_{mm}mm': static_sequence(400 + mm, camera, mm / 1000, frames=10) for mm in (300, 500, 800)}
-    specs['sim_board_300mm'] = board_sequence(500, camera, 0.30, frames=10)
+def full_bags(scale: float = 1.0, static_frames: int = 10) -> dict[str, SequenceSpec]:
+    """Table 9, 11 and 12 sequences, 1280x800 at scale 1: regenerate with `sim bags --large`.
+
+    A smaller scale and fewer static frames make a quick set of the same scenes (for smoke runs
+    of the evaluation report); the conveyor keeps its 30 frames, its motion needs them.
+    """
+    camera = StereoCamera().scaled(scale)
+    specs = {f'sim_static_{mm}mm': static_sequence(400 + mm, camera, mm / 1000, frames=static_frames)
+             for mm in (300, 500, 800)}
+    specs['sim_board_300mm'] = board_sequence(500, camera, 0.30, frames=static_frames)
     specs['sim_conveyor_50mm_s'] = conveyor_sequence(501, camera, speed=0.05, frames=30, switch_frame=15)
     return specs
 
 
 def command_bags(args: argparse.Namespace) -> None:
-    specs = full_bags() if args.large else bundled_bags(args.scale)
+    specs = full_bags(args.scale or 1.0, args.frames) if args.large else bundled_bags(args.scale or 0.25)
     for name, spec in specs.items():
         if (args.out / name / 'metadata.yaml').is_file():  # regenerating: replace the old bag
             shutil.rmtree(args.out / name)
@@ -133,7 +138,9 @@ def main(argv: list[str] | None = None) -> int:
     bags = commands.add_parser('bags', help='render the bundled bags (or --large: the full-size set)')
     bags.add_argument('--out', type=Path, default=Path('bags'))
     bags.add_argument('--large', action='store_true', help='1280x800, 10-30 frames per sequence (hundreds of MB)')
-    bags.add_argument('--scale', type=float, default=0.25, help='resolution factor of the bundled bags')
+    bags.add_argument('--scale', type=float, default=None,
+                      help='resolution factor (default: 0.25 for the bundled bags, 1 with --large)')
+    bags.add_argument('--frames', type=int, default=10, help='frames of each static sequence with --large')
     for name in ('yolo', 'stereo'):
         dataset = commands.add_parser(name, help=f'render a {name} dataset')
         dataset.add_argument('--scenes', type=int, required=True)

@@ -1,0 +1,76 @@
+"""The weedbot pipeline as a graph: the replay graph file, adapted to a run's options.
+
+`config/replay.graph.yaml` is the one description of the node graph (bag player →
+detector → disparity → WLS → localizer → laser driver, with the report, monitor and
+recorder). The main command, the pipeline benchmark and the evaluation report start it
+through `pipeline_graph`, which changes only what a run asks for: the camera node in
+place of the player (`live`), the disparity backend, the robot's keep-newest QoS instead
+of the replay's lossless one, and per-node parameter overrides.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ament_index_python.packages import get_package_share_directory
+
+from weed_bringup.graph.config import GraphConfig, NodeSpec, find_executable, load_graph
+
+PLAYER = 'bag_player'
+CAMERA = 'camera'
+BACKENDS = ('sgbm', 'raft')
+
+
+def replay_graph_file() -> Path:
+    return Path(get_package_share_directory('weed_bringup')) / 'config' / 'replay.graph.yaml'
+
+
+@dataclass(frozen=True)
+class PipelineOptions:
+    """What one run of the pipeline graph needs."""
+
+    output: Path
+    bag: Path | None = None            # None: the live OAK-D-SR camera instead of a bag
+    rate: float = 1.0                  # playback speed factor of the bag
+    backend: str = 'sgbm'              # the disparity node's backend
+    # A replay shows every frame (reliable, 10 deep); on the robot, and in the benchmark, each
+    # image subscriber keeps only the newest frame, so a slow stage drops frames instead of
+    # queueing them.
+    lossless: bool = True
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)   # node name -> parameters
+
+    @property
+    def live(self) -> bool:
+        return self.bag is None
+
+
+def pipeline_graph(options: PipelineOptions) -> GraphConfig:
+    """The replay graph with `options` applied; raises GraphConfigError for a bad graph file."""
+    if options.backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {options.backend!r}")
+    os.environ.update(WEEDBOT_BAG=str(options.bag.resolve()) if options.bag else '',
+                      WEEDBOT_OUTPUT=str(options.output.resolve()), WEEDBOT_RATE=str(options.rate))
+    graph = load_graph(replay_graph_file())
+    if options.live:
+        graph.nodes = [camera_node(graph.node(PLAYER)) if n.name == PLAYER else n for n in graph.nodes]
+        for node in graph.nodes:
+            node.parameters['use_sim_time'] = False   # stamps come from the camera's clock
+    if not options.lossless:
+        for node in graph.nodes:
+            node.parameter_files = [f for f in node.parameter_files if f.name != 'lossless.yaml']
+    graph.node('disparity').parameters['backend'] = options.backend
+    for name, parameters in options.overrides.items():
+        graph.node(name).parameters.update(parameters)
+    return graph
+
+
+def camera_node(player: NodeSpec) -> NodeSpec:
+    """The OAK-D-SR camera node in the player's place: it publishes the same topics.
+
+    Without a device it exits with a message saying so, and the graph stops with it.
+    """
+    return NodeSpec(name=CAMERA, package='stereo_depth', executable='camera_node',
+                    path=find_executable('stereo_depth', 'camera_node'), on_exit='shutdown',
+                    max_restarts=0, shutdown_order=player.shutdown_order)
