@@ -82,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--output', default=None, help='output folder (default: output/<replay|live>-<time>)')
     parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
     parser.add_argument('--backend', choices=('sgbm', 'raft'), default='sgbm', help='disparity backend')
+    parser.add_argument('--laser-port', default=None,
+                        help='serial port of a real laser unit (default: the simulated unit); its driver starts '
+                             'inactive: activate and arm it yourself (see the laser driver section of the README)')
     args = parser.parse_args(argv)
 
     root = workspace_root()
@@ -96,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     output.mkdir(parents=True, exist_ok=True)
     options = PipelineOptions(output=output, bag=input_bag.path if input_bag else None, rate=args.rate,
-                              backend=args.backend, lossless=not args.live)
+                              backend=args.backend, lossless=not args.live, laser_port=args.laser_port)
     try:
         graph = pipeline_graph(options)
     except GraphConfigError as exc:

@@ -4,8 +4,9 @@
 detector → disparity → WLS → localizer → laser driver, with the report, monitor and
 recorder). The main command, the pipeline benchmark and the evaluation report start it
 through `pipeline_graph`, which changes only what a run asks for: the camera node in
-place of the player (`live`), the disparity backend, the robot's keep-newest QoS instead
-of the replay's lossless one, and per-node parameter overrides.
+place of the player (`live`), a real laser unit in place of its simulator, the disparity
+backend, the robot's keep-newest QoS instead of the replay's lossless one, and per-node
+parameter overrides.
 """
 from __future__ import annotations
 
@@ -20,6 +21,8 @@ from weed_bringup.graph.config import GraphConfig, NodeSpec, find_executable, lo
 
 PLAYER = 'bag_player'
 CAMERA = 'camera'
+LASER_SIMULATOR = 'laser_device'
+LASER_DRIVER = 'laser_driver'
 BACKENDS = ('sgbm', 'raft')
 
 
@@ -39,6 +42,9 @@ class PipelineOptions:
     # image subscriber keeps only the newest frame, so a slow stage drops frames instead of
     # queueing them.
     lossless: bool = True
+    # A real laser unit's serial port instead of the simulated unit. Its driver then starts
+    # configured but inactive: someone activates and arms it on purpose, never a replay.
+    laser_port: str | None = None
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)   # node name -> parameters
 
     @property
@@ -57,6 +63,11 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
         graph.nodes = [camera_node(graph.node(PLAYER)) if n.name == PLAYER else n for n in graph.nodes]
         for node in graph.nodes:
             node.parameters['use_sim_time'] = False   # stamps come from the camera's clock
+    if options.laser_port:
+        graph.nodes = [n for n in graph.nodes if n.name != LASER_SIMULATOR]
+        driver = graph.node(LASER_DRIVER)
+        driver.parameters.pop('stale_after_s', None)   # the node's own default, meant for the camera's rate
+        driver.parameters.update(port=options.laser_port, start_state='inactive')
     if not options.lossless:
         for node in graph.nodes:
             node.parameter_files = [f for f in node.parameter_files if f.name != 'lossless.yaml']
