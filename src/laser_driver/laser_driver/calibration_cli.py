@@ -77,7 +77,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--scale', type=float, default=0.5, help='sim: camera resolution factor (1 = 1280x800; '
                    'measured no more accurate than 0.5, at 4x the time)')
     p.add_argument('--parent_frame', default='laser_link')
-    p.add_argument('--child_frame', default='oakd_left_camera_optical_frame')
+    p.add_argument('--child_frame', default='oak_left_camera_optical_frame')
     return p
 
 

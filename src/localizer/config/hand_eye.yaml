@@ -5,7 +5,7 @@
 # the ground, axes parallel): replace it with your robot's calibration (laser_driver's
 # laser-camera calibration writes this layout).
 parent_frame: laser_link
-child_frame: oakd_left_camera_optical_frame
+child_frame: oak_left_camera_optical_frame
 matrix:
   - [1.0, 0.0, 0.0, -0.04]
   - [0.0, 1.0, 0.0, 0.0]

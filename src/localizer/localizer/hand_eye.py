@@ -3,7 +3,7 @@
 YAML layout (config/hand_eye.yaml):
 
     parent_frame: laser_link                          # frame the transform maps into
-    child_frame: oakd_left_camera_optical_frame       # frame of the camera points
+    child_frame: oak_left_camera_optical_frame       # frame of the camera points
     matrix:                                           # p_laser = matrix @ [p_camera; 1]
       - [1.0, 0.0, 0.0, 0.0]
       ...

@@ -13,6 +13,7 @@ The hand-eye transform (camera optical frame -> laser frame) is read from `hand_
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 from ament_index_python.packages import get_package_share_directory
@@ -123,6 +124,12 @@ class LocalizerNode(Node):
 
     def on_frame(self, disparity_msg: DisparityImage, detections_msg: WeedDetectionArray, info: CameraInfo,
                  image: Image) -> None:
+        camera_frame = self.localizer.hand_eye.child_frame
+        if disparity_msg.header.frame_id != camera_frame:
+            # The hand-eye transform is for another camera frame: its aim points would be wrong.
+            self.diagnostics.error('wrong frame', f"dropped a frame: it is in '{disparity_msg.header.frame_id}', "
+                                                  f"the hand-eye transform is from '{camera_frame}'")
+            return
         try:
             disparity = image_to_numpy(disparity_msg.image)
             guide = to_rgb(image) if image.encoding != 'mono8' else None
@@ -133,11 +140,14 @@ class LocalizerNode(Node):
         detections = [Detection(d.class_id, d.label, d.score, (d.x_min, d.y_min, d.x_max, d.y_max))
                       for d in detections_msg.detections if d.score >= self.params['min_score']]
         stamp = stamp_ns(disparity_msg.header)
+        started = time.perf_counter()
         try:
             result = self.localizer.process(stamp, disparity, camera, detections, guide)
         except ValueError as exc:
             self.diagnostics.error('size mismatch', f'dropped a frame: {exc}')
             return
+        # The paper's "Calc": representative depth, 3D point, hand-eye and tracking, without conversions.
+        self.diagnostics.duration('localize', (time.perf_counter() - started) * 1000)
         if result.unmeasured:
             self.diagnostics.count('targets without depth', len(result.unmeasured))
         self.publish(disparity_msg, result)

@@ -168,7 +168,13 @@ def test_an_invalid_hand_eye_file_is_a_clear_start_error(env, tmp_path):
     assert 'not orthonormal' in node.output
 
 
-def test_a_disparity_of_another_size_than_the_camera_is_counted_and_skipped(env, ros_domain_id):
+@pytest.mark.parametrize('frame_id, disparity_height, error, logged', [
+    ('oak_left_camera_optical_frame', 48, 'size mismatch', 'dropped a frame: disparity is 64x48, camera_info 64x40'),
+    ('some_other_camera', 40, 'wrong frame', "dropped a frame: it is in 'some_other_camera', the hand-eye "
+                                             "transform is from 'oak_left_camera_optical_frame'"),
+])
+def test_a_frame_the_localizer_cannot_use_is_counted_and_skipped(env, ros_domain_id, frame_id, disparity_height,
+                                                                 error, logged):
     node = Process([find_executable('localizer', 'localizer_node')], env)
     node.wait_for_line('waiting for refined disparity')
     with DiagnosticsPeer() as peer:
@@ -179,18 +185,19 @@ def test_a_disparity_of_another_size_than_the_camera_is_counted_and_skipped(env,
 
         def publish() -> None:
             stamp[0] += 1
-            messages = [DisparityImage(image=numpy_to_image(np.full((48, 64), 10.0, np.float32), '32FC1'), f=100.0,
-                                       t=0.02),
+            messages = [DisparityImage(image=numpy_to_image(np.full((disparity_height, 64), 10.0, np.float32), '32FC1'),
+                                       f=100.0, t=0.02),
                         WeedDetectionArray(detections=[WeedDetection(score=0.8, x_min=10.0, y_min=10.0, x_max=30.0,
                                                                      y_max=30.0)]),
                         CameraInfo(width=64, height=40, p=[100.0, 0, 32, 0, 0, 100, 20, 0, 0, 0, 1, 0]),
-                        numpy_to_image(np.zeros((48, 64, 3), np.uint8), 'rgb8')]
+                        numpy_to_image(np.zeros((40, 64, 3), np.uint8), 'rgb8')]
             for publisher, message in zip(publishers, messages):
                 message.header.stamp.nanosec = stamp[0]
+                message.header.frame_id = frame_id
                 publisher.publish(message)
 
-        counts = peer.publish_until(publish, '/localizer', 'size mismatch')
+        counts = peer.publish_until(publish, '/localizer', error)
         assert counts.get('frames out total', '0') == '0'
     assert node.popen.poll() is None
-    assert 'dropped a frame: disparity is 64x48, camera_info 64x40' in node.output
+    assert logged in node.output
     assert node.stop() == 0

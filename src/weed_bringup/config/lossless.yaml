@@ -1,7 +1,11 @@
 # Replay QoS for the pipeline's subscribers: every frame is processed (reliable, 10 deep)
 # instead of only the newest (the robot's sensor-data default, which drops stale frames).
+# The nodes that pair inputs by stamp (WLS refiner, localizer) keep more of each while they
+# wait: SGBM finishes a short bag's frames long before the detector does, and a queue of 4
+# would push out disparities whose detections are still coming.
 /**:
   ros__parameters:
+    sync_queue_size: 100
     qos_overrides:
       /stereo/left/image_rect:
         subscription: {reliability: reliable, depth: 10}

@@ -17,9 +17,12 @@ nodes:
     # Waits for the slowest starters (the detector loads its model): the left image's consumers are
     # the detector, disparity, WLS, localizer, report and recorder; the right image's the disparity
     # node and the recorder. Then 1.5 s more for the nodes' connections among themselves (the
-    # detector's first detections must find the WLS node already matched).
+    # detector's first detections must find the WLS node already matched). After the last
+    # frame it stays until the localizer has published that frame's targets (at most 60 s),
+    # then 2 s more for the laser to shoot them.
     arguments: [play, $(env WEEDBOT_BAG), --wait-for-subscribers, '60', --expect-subscribers,
-                '/stereo/left/image_rect:=6', '/stereo/right/image_rect:=2', --delay, '1.5', --hold, '3',
+                '/stereo/left/image_rect:=6', '/stereo/right/image_rect:=2', --delay, '1.5',
+                --hold, '60', --hold-until, '/weeds/targets:=/stereo/left/image_rect', --hold-grace, '2',
                 --clock, '50',
                 --rate, $(env WEEDBOT_RATE 1.0), --no-progress]
     parameters: [{use_sim_time: false}]

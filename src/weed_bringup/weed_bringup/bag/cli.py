@@ -72,6 +72,12 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('--delay', type=float, default=0.0, help='sleep this many seconds before playing')
     play.add_argument('--hold', type=float, default=0.0, help='stay this many seconds after the last message '
                       '(when the graph ends with the player, its last frames get through)')
+    play.add_argument('--hold-until', default=None, metavar='AWAITED:=PLAYED',
+                      help='end --hold early once topic AWAITED has published a message stamped with the last '
+                           'stamp played on topic PLAYED (e.g. /weeds/targets:=/stereo/left/image_rect: the '
+                           "graph's output of the last frame is out); --hold is then the longest wait")
+    play.add_argument('--hold-grace', type=float, default=0.0, metavar='SECONDS',
+                      help='with --hold-until: stay this long more once the awaited output is out')
     play.add_argument('--no-progress', action='store_true', help='no progress display')
 
     info = commands.add_parser('info', help='summarise a bag')
@@ -129,6 +135,8 @@ def main(argv: list[str] | None = None) -> int:
                 start_paused=args.start_paused, clock_hz=args.clock,
                 wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
                 expect_subscribers=_expected(args.expect_subscribers), hold_s=args.hold,
+                hold_until=next(iter(_pairs([args.hold_until], '--hold-until', 'AWAITED:=PLAYED').items()))
+                if args.hold_until else None, hold_grace_s=args.hold_grace,
                 progress=not args.no_progress))
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: node.request_stop())

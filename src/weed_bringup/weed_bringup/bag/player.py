@@ -14,6 +14,8 @@ from std_srvs.srv import Trigger
 from weed_bringup.bag.qos import publisher_for
 from weed_bringup.bag.reader import BagReader
 from weed_bringup.bag.types import message_class
+from weed_common.cdr import CdrError, header_stamp_ns
+from weed_common.qos import publisher_qos
 
 
 SUBSCRIBERS_SETTLE_S = 0.5
@@ -34,6 +36,10 @@ class PlayOptions:
     expect_subscribers: dict[str, int] = field(default_factory=dict)   # topic: subscribers to wait for
     delay_s: float = 0.0
     hold_s: float = 0.0          # stay this long after the last message (the graph finishes its work)
+    # (awaited topic, played topic): end the hold early once the awaited topic has published a
+    # message stamped with the last played message's stamp (the graph's output of the last frame).
+    hold_until: tuple[str, str] | None = None
+    hold_grace_s: float = 0.0    # with hold_until: stay this long more once that output is out
     progress: bool = True
 
 
@@ -63,6 +69,10 @@ class BagPlayer(Node):
         if not options.start_paused:
             self._resumed.set()
         self._bag_time_ns = 0
+        self._last_played_stamp_ns: int | None = None
+        self._newest_awaited_stamp_ns = -1
+        if options.hold_until:
+            self._reader.check_topics([options.hold_until[1]])
         # Wall time (monotonic) at which the bag's time `_clock_start_ns` would have been played:
         # /clock runs on from it at `rate`, between messages and through --hold, until a pause.
         self._clock_start_ns = 0
@@ -99,6 +109,32 @@ class BagPlayer(Node):
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(now_ns, 1_000_000_000)
         self._clock_publisher.publish(msg)
+
+    def _subscribe_awaited(self, topic: str, timeout_s: float = 10.0) -> bool:
+        """Listen to the awaited output; its type comes from the graph (it is not in the bag).
+
+        Called once the subscribers are there, so its publisher is normally up already.
+        """
+        deadline = time.monotonic() + timeout_s
+        while self._running():
+            types = dict(self.get_topic_names_and_types()).get(topic)
+            if types:
+                self.create_subscription(message_class(types[0]), topic, self._on_awaited, publisher_qos(), raw=True)
+                return True
+            if time.monotonic() > deadline:
+                self.get_logger().warn(f'--hold-until: nothing publishes {topic}; holding the full --hold')
+                return False
+            time.sleep(0.1)
+        return False
+
+    def _on_awaited(self, data: bytes) -> None:
+        try:
+            self._newest_awaited_stamp_ns = max(self._newest_awaited_stamp_ns, header_stamp_ns(data))
+        except CdrError:
+            pass   # a message without a header stamp cannot say which frame it is
+
+    def _output_complete(self) -> bool:
+        return self._last_played_stamp_ns is not None and self._newest_awaited_stamp_ns >= self._last_played_stamp_ns
 
     # --- playing ------------------------------------------------------------------
     def request_stop(self) -> None:
@@ -141,6 +177,7 @@ class BagPlayer(Node):
         opts = self._options
         if opts.wait_for_subscribers_s > 0:
             self._wait_for_subscribers()
+        awaiting = opts.hold_until is not None and self._subscribe_awaited(opts.hold_until[0])
         if opts.delay_s > 0:
             time.sleep(opts.delay_s)
         start_ns = self._reader.metadata.starting_time_ns + int(opts.start_offset_s * 1e9)
@@ -177,6 +214,8 @@ class BagPlayer(Node):
                     break  # Ctrl-C invalidated the context between the check and the publish
                 published += 1
                 progress.update(message.topic)
+                if opts.hold_until and message.topic == opts.hold_until[1]:
+                    self._last_played_stamp_ns = header_stamp_ns(message.data)
             if not opts.loop:
                 break
         progress.close()
@@ -185,6 +224,9 @@ class BagPlayer(Node):
                 publisher.wait_for_all_acked(Duration(seconds=5))
         held_until = time.monotonic() + opts.hold_s
         while self._running() and time.monotonic() < held_until:
+            if awaiting and self._output_complete():
+                awaiting = False
+                held_until = min(held_until, time.monotonic() + opts.hold_grace_s)
             time.sleep(0.05)
         return published
 
