@@ -28,6 +28,8 @@ setup(
             'topic_monitor = weed_bringup.topic_monitor:main',
             'weeds_report = weed_bringup.weeds_report:main',
             'main = weed_bringup.main:entry_point',
+            'pipeline-bench = weed_bringup.pipeline_bench:entry_point',
+            'eval-report = weed_bringup.evaluation_report:entry_point',
         ],
     },
 )

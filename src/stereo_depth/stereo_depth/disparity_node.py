@@ -178,10 +178,12 @@ class DisparityNode(Node):
         except ValueError as exc:
             self.diagnostics.error('bad images', f'dropped a pair: {exc}')
             return
+        # The stage's own compute time, without the message and its publishing (the graph's transport).
+        elapsed_ms = (time.perf_counter() - started) * 1000
         self.publisher.publish(self._message(disparity, left_msg))
         self.diagnostics.count('disparities out')
         self.diagnostics.latency(stamp_ns(left_msg.header))
-        self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
+        self.diagnostics.duration('compute', elapsed_ms)
 
     def _estimate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
         """Full-resolution disparity in input pixels, matching at `processing_scale`."""

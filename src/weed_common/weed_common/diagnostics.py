@@ -1,4 +1,4 @@
-"""Per-node health on /diagnostics: rates, latency since capture, drops and errors.
+"""Per-node health on /diagnostics: rates, latency since capture, stage compute times, drops and errors.
 
 Each node owns one `NodeDiagnostics`; its hot path only bumps counters (cheap, no
 allocation beyond a dict lookup) and a timer publishes one DiagnosticStatus a
@@ -8,14 +8,19 @@ watching /diagnostics sees why a node is unhappy without reading its log.
 from __future__ import annotations
 
 import math
+import statistics
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from weed_common.qos import publisher_qos
+
+# Per-frame compute times kept per stage: enough for a stable median, a few seconds at camera rate.
+DURATION_WINDOW = 200
 
 
 class NodeDiagnostics:
@@ -33,9 +38,12 @@ class NodeDiagnostics:
         self._last_error = ''
         self._latencies_ns: list[int] = []
         self._values: dict[str, str] = {}
+        self._durations: dict[str, deque[float]] = {}
         self._period_start = time.monotonic()
         self._publisher = node.create_publisher(DiagnosticArray, '/diagnostics', publisher_qos())
-        self._timer = node.create_timer(period_s, self.publish)
+        # On the steady clock, as the rates are: on a replay's clock (use_sim_time) a slowed or paused
+        # bag would slow or stop the node's health reports with it.
+        self._timer = node.create_timer(period_s, self.publish, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def count(self, key: str, n: int = 1) -> None:
         """Count an event (a message in, out, dropped...); rates are derived per period."""
@@ -67,7 +75,15 @@ class NodeDiagnostics:
         with self._lock:
             self._values[key] = str(value)
 
-    def publish(self) -> None:
+    def duration(self, key: str, milliseconds: float) -> None:
+        """A stage's compute time for one frame: published as `{key} (ms)` (the newest) and
+        `{key} median (ms)` over the last DURATION_WINDOW frames, which spans periods (unlike the
+        latency), so a benchmark reads a steady figure from the last status."""
+        with self._lock:
+            self._durations.setdefault(key, deque(maxlen=DURATION_WINDOW)).append(milliseconds)
+
+    def status(self) -> DiagnosticStatus:
+        """This period's status; it ends the period (rates, errors and latencies start again)."""
         now = time.monotonic()
         with self._lock:
             elapsed = max(now - self._period_start, 1e-9)
@@ -87,12 +103,18 @@ class NodeDiagnostics:
                 ordered = sorted(self._latencies_ns)
                 values.append(KeyValue(key='latency median (ms)', value=f'{ordered[len(ordered) // 2] / 1e6:.1f}'))
                 values.append(KeyValue(key='latency max (ms)', value=f'{ordered[-1] / 1e6:.1f}'))
+            for key, window in sorted(self._durations.items()):
+                values.append(KeyValue(key=f'{key} (ms)', value=f'{window[-1]:.2f}'))
+                values.append(KeyValue(key=f'{key} median (ms)', value=f'{statistics.median(window):.2f}'))
             values += [KeyValue(key=k, value=v) for k, v in sorted(self._values.items())]
             status.values = values
             self._period_counts.clear()
             self._period_errors = 0
             self._latencies_ns.clear()
             self._period_start = now
-        array = DiagnosticArray(status=[status])
+        return status
+
+    def publish(self) -> None:
+        array = DiagnosticArray(status=[self.status()])
         array.header.stamp = self._node.get_clock().now().to_msg()
         self._publisher.publish(array)

@@ -94,6 +94,8 @@ class DetectorNode(Node):
                       iou_threshold=self.get_parameter('iou_threshold').value,
                       max_detections=self.get_parameter('max_detections').value,
                       device=self._device())
+        # The stage's own compute time, without the message and its publishing (the graph's transport).
+        elapsed_ms = (time.perf_counter() - started) * 1000
         out = WeedDetectionArray(header=msg.header, image_width=msg.width, image_height=msg.height)
         for x0, y0, x1, y1, score, class_id in kept.tolist():
             out.detections.append(WeedDetection(class_id=int(class_id), label=self.class_names[int(class_id)],
@@ -101,7 +103,7 @@ class DetectorNode(Node):
         self.publisher.publish(out)
         self.diagnostics.count('detection arrays out')
         self.diagnostics.latency(stamp_ns(msg.header))
-        self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')
+        self.diagnostics.duration('compute', elapsed_ms)
         if self.annotated is not None:
             self.annotated.publish(numpy_to_image(draw(rgb, kept, self.class_names), 'rgb8', msg.header))
 

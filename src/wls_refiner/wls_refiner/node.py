@@ -144,7 +144,7 @@ class WlsRefinerNode(Node):
         self.publisher.publish(out)
         self.diagnostics.count('refined out')
         self.diagnostics.latency(stamp_ns(disparity_msg.header))
-        self.diagnostics.set_value('refine (ms)', f'{elapsed_ms:.1f}')
+        self.diagnostics.duration('refine', elapsed_ms)
         self.diagnostics.set_value('detections guiding', len(scores))
 
 
