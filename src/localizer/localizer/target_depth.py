@@ -33,6 +33,8 @@ aim point is the box centre at that depth ('box' method).
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 
 import cv2
@@ -50,6 +52,7 @@ class DepthOptions:
     min_ring_points: int = 20        # valid ring pixels needed to fit the ground
     inlier_sigmas: float = 2.5       # ground fit: drop points further off the plane than this
     plane_iterations: int = 4
+    max_plane_points: int = 4096     # ground fit on at most this many ring points, evenly spaced
     height_sigmas: float = 3.0       # plant pixels stand this many ground-noise sigmas above the plane
     min_height_m: float = 0.003      # and at least this high
     min_plant_pixels: int = 6        # fewer plant pixels than this: a flat target
@@ -58,7 +61,7 @@ class DepthOptions:
     def __post_init__(self) -> None:
         if not (0 <= self.ring_fraction <= 2 and self.min_ring_px >= 1 and self.min_ring_points >= 3
                 and self.inlier_sigmas > 0 and self.plane_iterations >= 1 and self.height_sigmas >= 0
-                and self.min_height_m >= 0 and self.min_plant_pixels >= 1):
+                and self.min_height_m >= 0 and self.min_plant_pixels >= 1 and self.max_plane_points >= 3):
             raise ValueError(f'invalid depth options: {self}')
 
 
@@ -94,13 +97,20 @@ class TargetDepth:
 
 def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions()) -> GroundPlane | None:
     """Robust total-least-squares plane through (N, 3) points; None if fewer than min_ring_points."""
+    # A plane has three parameters: a few thousand evenly spread points fix it as well as the
+    # hundreds of thousands a large box's ring holds at 1280x800, at a fraction of the cost.
+    step = max(1, math.ceil(len(points) / options.max_plane_points))
+    points = points[::step]
     inliers = points
     plane = None
     for _ in range(options.plane_iterations):
         if len(inliers) < options.min_ring_points:
             return plane
         centre = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centre, full_matrices=False)[2][-1]
+        offsets = inliers - centre
+        # The normal is the direction of least spread: the scatter matrix's smallest eigenvector
+        # (the same as the SVD's last right-singular vector, without an N x 3 factorisation).
+        normal = np.linalg.eigh(offsets.T @ offsets)[1][:, 0]
         if normal @ -centre < 0:   # towards the camera, which sits at the origin
             normal = -normal
         distance = (points - centre) @ normal

@@ -28,15 +28,18 @@ nodes:
     parameters: [{use_sim_time: false}]
     on_exit: shutdown          # the graph ends when the bag (and its hold) does
     shutdown_order: 10
+  # Detector and disparity run side by side: one torch thread each. With two each on a 2-core
+  # machine they fight for the cores (measured with pipeline-bench: the detector took 3-4.8 s a
+  # frame at 1280x800 with 2 threads, 150-180 ms with 1).
   - name: detector
     package: weed_detector
     executable: detector_node
     remappings: {image: /stereo/left/image_rect}
-    parameters: [lossless.yaml]
+    parameters: [lossless.yaml, {threads: 1}]
   - name: disparity
     package: stereo_depth
     executable: disparity_node
-    parameters: [lossless.yaml]
+    parameters: [lossless.yaml, {threads: 1}]
   - name: wls_refiner
     package: wls_refiner
     executable: wls_refiner_node
