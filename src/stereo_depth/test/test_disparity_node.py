@@ -35,10 +35,11 @@ def test_yaml_defaults_match_the_declared_parameters():
     assert flat == {spec.name: spec.default for spec in PARAMETERS}
 
 
-def replay(env, tmp_path, *arguments: str, settle_s: float = 1.5) -> tuple[list, list, list]:
+def replay(env, tmp_path, *arguments: str) -> tuple[list, list, list]:
     """The bundled bag through a disparity node: its left images, true and output disparities.
 
-    settle_s: time after the last pair for the node to finish (its queue is lossless here)."""
+    The player stays until the node has published the last pair's disparity (its queue is
+    lossless here), however slow the machine is."""
     node = start_node(env, *LOSSLESS, *arguments)
     node.wait_for_line('waiting for images', timeout=60)
     bag = find_executable('weed_bringup', 'bag')
@@ -46,9 +47,10 @@ def replay(env, tmp_path, *arguments: str, settle_s: float = 1.5) -> tuple[list,
     recorder.wait_for_line('/stereo/disparity: publisher connected')
     player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '/stereo/right/image_rect',
                       '/stereo/left/camera_info', '/stereo/right/camera_info', '--rate', '0.5',
-                      '--wait-for-subscribers', '10', '--no-progress'], env)
-    assert player.wait(60) == 0, player.output
-    time.sleep(settle_s)
+                      '--wait-for-subscribers', '10', '--hold', '120',
+                      '--hold-until', '/stereo/disparity:=/stereo/left/image_rect', '--no-progress'], env)
+    assert player.wait(180) == 0, player.output
+    time.sleep(0.5)   # the recorder's last receipt
     assert recorder.stop() == 0
     assert node.stop() == 0, node.output
     lefts = [deserialize_message(m.data, Image) for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
@@ -78,7 +80,7 @@ def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env,
 
 
 def test_raft_with_the_shipped_weights_on_a_replayed_bag(env, tmp_path):
-    lefts, truths, outputs = replay(env, tmp_path, 'backend:=raft', 'iterations:=7', settle_s=6.0)
+    lefts, truths, outputs = replay(env, tmp_path, 'backend:=raft', 'iterations:=7')
     assert len(outputs) == len(lefts) == 3
     for left, truth, out in zip(lefts, truths, outputs):
         assert out.header == left.header

@@ -164,3 +164,20 @@ def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
     start = BagReader(bundled_bag).metadata.starting_time_ns
     assert len(clock_ns) > 20
     assert all(start <= c.sec * 10**9 + c.nanosec <= start + 250_000_000 for c in clock_ns)
+
+
+def test_hold_until_ends_when_the_graph_has_answered_the_last_frame(env, bundled_bag):
+    """`--hold-until`: the player leaves once the awaited topic carries the last played stamp."""
+    from weed_bringup.graph.config import find_executable
+
+    relay = Process([find_executable('weed_bringup', 'relay'), '--ros-args', '-p', 'input_topic:=/stereo/left/image_rect',
+                     '-p', 'output_topic:=/answer', '-p', 'type:=sensor_msgs/msg/Image'], env)
+    relay.wait_for_line('relaying')
+    started = time.monotonic()
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/image_rect',
+                      '--wait-for-subscribers', '10', '--hold', '60', '--hold-until', '/answer:=/stereo/left/image_rect',
+                      '--no-progress'], env)
+    assert player.wait(90) == 0, player.output
+    # The relay answers within milliseconds: far sooner than the 60 s the hold allows.
+    assert time.monotonic() - started < 30, player.output
+    assert relay.stop() == 0
