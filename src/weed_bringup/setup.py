@@ -25,6 +25,7 @@ setup(
             'bag = weed_bringup.bag.cli:entry_point',
             'graph = weed_bringup.graph.cli:entry_point',
             'relay = weed_bringup.relay:main',
+            'frame_gate = weed_bringup.frame_gate:main',
             'topic_monitor = weed_bringup.topic_monitor:main',
             'weeds_report = weed_bringup.weeds_report:main',
             'main = weed_bringup.main:entry_point',

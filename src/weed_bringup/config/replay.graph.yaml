@@ -3,8 +3,11 @@
 # `./ws main` fills WEEDBOT_BAG, WEEDBOT_OUTPUT and WEEDBOT_RATE; by hand:
 #   WEEDBOT_BAG=bags/sim_static_300mm WEEDBOT_OUTPUT=/tmp/out ./ws graph $(./ws python -c \
 #     "from ament_index_python import get_package_share_directory as s; print(s('weed_bringup'))")/config/replay.graph.yaml
-# A replay shows every frame: the image subscribers are made lossless here (reliable, 10 deep),
-# where on the robot they keep only the newest frame and drop the stale ones.
+# A replay shows every frame: the image subscribers are made lossless here (reliable, 10 deep) and
+# the frame gate passes every capture (lossless.yaml), where on the robot they keep only the newest
+# frame and the gate admits one frame at a time (pipeline.py leaves lossless.yaml out there).
+# The source (player or camera) publishes /camera/...; the frame gate forwards admitted captures to
+# /stereo/..., what the pipeline reads.
 shutdown_timeout: 10.0
 # Every node runs on the replay's clock (the player's /clock): ages since capture and the laser's
 # prediction of moving targets then refer to the bag's stamps, not to today's date. The player
@@ -14,20 +17,35 @@ nodes:
   - name: bag_player
     package: weed_bringup
     executable: bag
-    # Waits for the slowest starters (the detector loads its model): the left image's consumers are
-    # the detector, disparity, WLS, localizer, report and recorder; the right image's the disparity
-    # node and the recorder. Then 1.5 s more for the nodes' connections among themselves (the
-    # detector's first detections must find the WLS node already matched). After the last
-    # frame it stays until the localizer has published that frame's targets (at most 60 s),
-    # then 2 s more for the laser to shoot them.
-    arguments: [play, $(env WEEDBOT_BAG), --wait-for-subscribers, '60', --expect-subscribers,
-                '/stereo/left/image_rect:=6', '/stereo/right/image_rect:=2', --delay, '1.5',
+    # The camera's topics go to the frame gate (/camera/...); the bag's other topics (ground truth)
+    # play under their own names. Waits for its subscribers: on the camera's topics the gate, which
+    # subscribes only once the slowest starters behind it are there (its expect_subscribers). Then
+    # 1.5 s more for the nodes' connections among themselves (the detector's first detections must
+    # find the WLS node already matched). After the last frame it stays until the localizer has
+    # published that frame's targets (at most 60 s), then 2 s more for the laser to shoot them.
+    arguments: [play, $(env WEEDBOT_BAG),
+                --remap, '/stereo/left/image_rect:=/camera/left/image_rect',
+                '/stereo/right/image_rect:=/camera/right/image_rect',
+                '/stereo/left/camera_info:=/camera/left/camera_info',
+                '/stereo/right/camera_info:=/camera/right/camera_info',
+                --wait-for-subscribers, '60', --delay, '1.5',
                 --hold, '60', --hold-until, '/weeds/targets:=/stereo/left/image_rect', --hold-grace, '2',
                 --clock, '50',
                 --rate, $(env WEEDBOT_RATE 1.0), --no-progress]
     parameters: [{use_sim_time: false}]
     on_exit: shutdown          # the graph ends when the bag (and its hold) does
     shutdown_order: 10
+  # Admission control: forwards a capture to /stereo/... only while the pipeline has room for it, so
+  # that detector and disparity work on the same frame (each keeps only its newest one on the robot).
+  # It opens once the slow starters subscribe: the left image's consumers are the detector, disparity,
+  # WLS, localizer, report and recorder; the right image's the disparity node and the recorder; the
+  # left camera_info's the disparity node, localizer, report and recorder; the right one's the
+  # disparity node and the recorder.
+  - name: frame_gate
+    package: weed_bringup
+    executable: frame_gate
+    parameters: [lossless.yaml, {expect_subscribers.left_image: 6, expect_subscribers.right_image: 2,
+                                 expect_subscribers.left_info: 4, expect_subscribers.right_info: 2}]
   # Detector and disparity run side by side: one torch thread each. With two each on a 2-core
   # machine they fight for the cores (measured with pipeline-bench: the detector took 3-4.8 s a
   # frame at 1280x800 with 2 threads, 150-180 ms with 1).
@@ -71,6 +89,7 @@ nodes:
   - name: bag_recorder
     package: weed_bringup
     executable: bag
-    arguments: [record, --all, --output, $(env WEEDBOT_OUTPUT)/bag, --no-progress]
+    # Not the camera's topics: the admitted frames are on /stereo/..., in a lossless replay every one.
+    arguments: [record, --all, --exclude, '^/camera/', --output, $(env WEEDBOT_OUTPUT)/bag, --no-progress]
     parameters: [{use_sim_time: false}]
     shutdown_order: 100        # last, so it records what the others publish while stopping

@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import pytest
+import yaml
 
 from weed_bringup.pipeline import PipelineOptions, pipeline_graph
 
+CAMERA_TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')
 
 
 def names(graph) -> list[str]:
@@ -48,3 +50,47 @@ def test_backend_and_overrides_reach_the_nodes(tmp_path):
     assert disparity['backend'] == 'raft' and disparity['processing_scale'] == 0.5
     with pytest.raises(ValueError, match='backend must be one of sgbm, raft'):
         pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, backend='bm'))
+
+
+def gate_parameters(node) -> dict:
+    """The frame gate's parameters as its process gets them: its sections of the parameter files, then the graph's."""
+    values = {}
+    for path in node.parameter_files:
+        for section, content in yaml.safe_load(path.read_text()).items():
+            if section in ('/**', 'frame_gate'):
+                values.update(content['ros__parameters'])
+    return {**values, **node.parameters}
+
+
+def test_the_source_publishes_to_the_frame_gate_which_feeds_the_pipeline(tmp_path):
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path / 'my_bag'))
+    arguments = graph.node('bag_player').arguments
+    remaps = arguments[arguments.index('--remap') + 1:arguments.index('--remap') + 1 + len(CAMERA_TOPICS)]
+    # Only the camera's topics go to the gate; the ground truth plays under its own name.
+    assert remaps == [f'/stereo/{topic}:=/camera/{topic}' for topic in CAMERA_TOPICS]
+    assert '--expect-subscribers' not in arguments   # its one subscriber per camera topic is the gate
+    gate = graph.node('frame_gate')
+    assert (gate.package, gate.executable) == ('weed_bringup', 'frame_gate')
+    # The gate opens once the slow starters behind it subscribe; the player waits for the gate.
+    assert [gate.parameters[f'expect_subscribers.{key}'] for key in
+            ('left_image', 'right_image', 'left_info', 'right_info')] == [6, 2, 4, 2]
+    recorder = graph.node('bag_recorder').arguments
+    assert recorder[recorder.index('--exclude') + 1] == '^/camera/'   # the admitted frames are on /stereo/
+
+
+def test_a_replay_gate_passes_every_frame_losslessly_the_robots_one_frame_at_a_time(tmp_path):
+    replay = gate_parameters(pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path)).node('frame_gate'))
+    assert replay['max_in_flight'] == 0
+    for topic in CAMERA_TOPICS:
+        assert replay['qos_overrides'][f'/camera/{topic}']['subscription'] == {'reliability': 'reliable', 'depth': 10}
+    for options in (PipelineOptions(output=tmp_path, bag=tmp_path, lossless=False),
+                    PipelineOptions(output=tmp_path, bag=None, lossless=False)):
+        robot = gate_parameters(pipeline_graph(options).node('frame_gate'))
+        # The node's default (frame_gate.yaml): one frame at a time, sensor-data QoS.
+        assert 'max_in_flight' not in robot and 'qos_overrides' not in robot
+
+
+def test_the_live_camera_publishes_to_the_frame_gate(tmp_path):
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
+    assert graph.node('camera').remappings == [(f'stereo/{topic}', f'/camera/{topic}') for topic in CAMERA_TOPICS]
+    assert 'frame_gate' in names(graph)

@@ -1,12 +1,12 @@
 """The weedbot pipeline as a graph: the replay graph file, adapted to a run's options.
 
-`config/replay.graph.yaml` is the one description of the node graph (bag player →
-detector → disparity → WLS → localizer → laser driver, with the report, monitor and
+`config/replay.graph.yaml` is the one description of the node graph (bag player → frame
+gate → detector → disparity → WLS → localizer → laser driver, with the report, monitor and
 recorder). The main command, the pipeline benchmark and the evaluation report start it
 through `pipeline_graph`, which changes only what a run asks for: the camera node in
 place of the player (`live`), a real laser unit in place of its simulator, the disparity
-backend, the robot's keep-newest QoS instead of the replay's lossless one, and per-node
-parameter overrides.
+backend, the robot's keep-newest QoS and one-frame-at-a-time gate instead of the replay's
+lossless ones (both in `lossless.yaml`), and per-node parameter overrides.
 """
 from __future__ import annotations
 
@@ -20,10 +20,15 @@ from ament_index_python.packages import get_package_share_directory
 from weed_bringup.graph.config import GraphConfig, NodeSpec, find_executable, load_graph
 
 PLAYER = 'bag_player'
+RECORDER = 'bag_recorder'
 CAMERA = 'camera'
 LASER_SIMULATOR = 'laser_device'
 LASER_DRIVER = 'laser_driver'
 BACKENDS = ('sgbm', 'raft')
+# The camera node's outputs go to the frame gate, which forwards admitted captures to /stereo/...
+# (the bag player gets the same remaps in the graph file).
+CAMERA_REMAPS = [(f'stereo/{topic}', f'/camera/{topic}')
+                 for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')]
 
 
 def replay_graph_file() -> Path:
@@ -78,10 +83,11 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
 
 
 def camera_node(player: NodeSpec) -> NodeSpec:
-    """The OAK-D-SR camera node in the player's place: it publishes the same topics.
+    """The OAK-D-SR camera node in the player's place: it publishes the same topics, to the frame gate.
 
     Without a device it exits with a message saying so, and the graph stops with it.
     """
     return NodeSpec(name=CAMERA, package='stereo_depth', executable='camera_node',
                     path=find_executable('stereo_depth', 'camera_node'), on_exit='shutdown',
-                    max_restarts=0, shutdown_order=player.shutdown_order)
+                    max_restarts=0, shutdown_order=player.shutdown_order,
+                    remappings=list(CAMERA_REMAPS))

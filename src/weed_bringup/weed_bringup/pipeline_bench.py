@@ -8,10 +8,12 @@ the newest frame, so a stage that falls behind drops frames instead of queueing 
 reads the bag the graph recorded (DIR/bag):
 
 - End-to-end latency of each frame: the recorder's receipt time of the /weeds/targets message
-  minus its receipt time of the /stereo/left/image_rect message with the same header stamp.
+  minus its receipt time of the /camera/left/image_rect message with the same header stamp.
   One observer takes both times on one clock, so no clocks have to agree: it spans the frame's
-  capture (the player publishing it) to its targets being published, give or take the
-  difference of the two hops to the recorder.
+  capture (the player publishing it, before the frame gate) to its targets being published,
+  give or take the difference of the two hops to the recorder. (The graph's own recorder leaves
+  the camera's topics out; the benchmark records the left image of every capture, admitted or
+  not, so that the latency starts at the source.)
 - Each stage's own compute time: the median over its last frames that the node reported in its
   last /diagnostics status (detector and disparity: the algorithm alone; WLS: the solve;
   localizer: representative depth, 3D point, hand-eye and tracking, the paper's "Calc.").
@@ -24,11 +26,11 @@ reads the bag the graph recorded (DIR/bag):
   take from the stages.
 
 Rate. At the bag's rate (`--rate 1`, the default: the camera's own rate, the robot's case) a
-2-core CPU is slower than the camera: stages drop stale frames instead of queueing them, so the
-latency does not grow over the run (the output compares the median of its first and last third
-of frames), but a frame that arrives while a stage is busy waits for it, and the detector and
-disparity branches, each keeping its own newest frame, seldom pick the same one (the output
-counts where frames were lost). A rate slow enough that each frame is done before the next one
+2-core CPU is slower than the camera: the frame gate admits one frame at a time and drops the
+captures that come while it is in the pipeline, so the latency does not grow over the run (the
+output compares the median of its first and last third of frames) and the detector and disparity
+branches work on the same frame (the output counts where frames were lost: at the gate or
+later). A rate slow enough that each frame is done before the next one
 is played drops nothing and gives the latency without waiting: pick a frame period above the
 critical path (1280x800 SGBM on a busy 2-core CPU took about 4.5 s: `--rate 0.02`, a frame
 every 5 s at the bag's 10 Hz, dropped nothing).
@@ -61,19 +63,23 @@ from weed_bringup.bag.errors import BagError
 from weed_bringup.bag.reader import BagReader
 from weed_bringup.graph.config import GraphConfig, GraphConfigError
 from weed_bringup.graph.supervisor import GraphRunner
-from weed_bringup.pipeline import BACKENDS, PLAYER, PipelineOptions, pipeline_graph
+from weed_bringup.pipeline import BACKENDS, PLAYER, RECORDER, PipelineOptions, pipeline_graph
 from weed_common.cdr import header_stamp_ns
 
 LEFT = '/stereo/left/image_rect'
+# The player publishes the bag's camera topics under /camera/ (the frame gate's inputs): its left
+# image's receipt is a capture's start, admitted or not.
+CAPTURED = '/camera/left/image_rect'
 LEFT_INFO = '/stereo/left/camera_info'
 # What the camera publishes; a simulated bag's ground truth (more bytes than the images) is not played.
 CAMERA_TOPICS = (LEFT, '/stereo/right/image_rect', LEFT_INFO, '/stereo/right/camera_info')
 TARGETS = '/weeds/targets'
 DIAGNOSTICS = '/diagnostics'
-# Where a frame can be lost on its way to the targets, in pipeline order.
-STAGE_TOPICS = ('/detections', '/stereo/disparity', '/stereo/disparity_refined', TARGETS)
+# Where a frame can be lost on its way to the targets, in pipeline order: the frame gate admits it to
+# /stereo/left/image_rect or drops it.
+STAGE_TOPICS = (LEFT, '/detections', '/stereo/disparity', '/stereo/disparity_refined', TARGETS)
 OBSERVER = ("capture to targets published: the recorder's receipt time of /weeds/targets minus that of "
-            '/stereo/left/image_rect with the same stamp, one observer on one clock')
+            f'{CAPTURED} with the same stamp, one observer on one clock')
 
 
 @dataclass(frozen=True)
@@ -151,8 +157,13 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
         overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
     graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
                                            lossless=False, overrides=overrides))
-    # The player's own --hold comes first in its arguments; argparse takes the last one given.
-    graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
+    # The player's own --hold comes first in its arguments; argparse takes the last one given. Its left
+    # image has two subscribers here: the frame gate and the recorder.
+    graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS,
+                                     '--expect-subscribers', f'{LEFT}:=2']
+    # The recorder takes, of the camera's topics, the left image only: the capture times (argparse: the last
+    # --exclude given).
+    graph.node(RECORDER).arguments += ['--exclude', '^/camera/(?!left/image_rect$)']
     return graph
 
 
@@ -229,13 +240,14 @@ def frame_rate(receipts_ns: list[int]) -> float | None:
 
 
 def frame_counts(played: list[int], reached: dict[str, dict[int, int]]) -> dict[str, Any]:
-    """Where frames were lost: at a busy stage (never detected, or no disparity), or in pairing.
+    """Where frames were lost: at the frame gate (admitted to /stereo/left/image_rect or not), at a busy
+    stage (never detected, or no disparity), or in pairing.
 
     The WLS node pairs a frame's detections, disparity and image by stamp, each input from a short
     queue: a frame that has both detections and disparity but no refined disparity was lost there.
     """
     n_reached = sum(1 for s in played if s in reached[TARGETS])
-    detected, disparity, refined = (reached[t] for t in STAGE_TOPICS[:3])
+    detected, disparity, refined = (reached[t] for t in STAGE_TOPICS[1:4])
     both = [s for s in played if s in detected and s in disparity]
     return {'played': len(played), 'reached_targets': n_reached, 'dropped': len(played) - n_reached,
             'reached_each_stage': {t: sum(1 for s in played if s in reached[t]) for t in STAGE_TOPICS},
@@ -254,9 +266,10 @@ def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[in
     """
     if not frames:   # the recorder missed a message of every frame that reached the targets
         return {}
-    detected, disparity, refined, targets = (reached[t] for t in STAGE_TOPICS)
+    admitted, detected, disparity, refined, targets = (reached[t] for t in STAGE_TOPICS)
     joined = {s: max(detected[s], disparity[s]) for s in frames}
     spans = {
+        'capture -> admitted by the frame gate': (0.0, [admitted[s] - left[s] for s in frames]),
         'capture -> /detections': (medians[DETECTOR], [detected[s] - left[s] for s in frames]),
         'capture -> /stereo/disparity': (medians[DISPARITY], [disparity[s] - left[s] for s in frames]),
         'capture -> the later of the two': (max(medians[DETECTOR], medians[DISPARITY]),
@@ -273,7 +286,7 @@ def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[in
 
 def measure(input_bag: BagReader, recorded: BagReader) -> dict[str, Any]:
     played = played_stamps(input_bag)
-    left = first_receipt_by_stamp(recorded, LEFT)
+    left = first_receipt_by_stamp(recorded, CAPTURED)
     reached = {topic: first_receipt_by_stamp(recorded, topic) for topic in STAGE_TOPICS}
     targets = reached[TARGETS]
     measured = [s for s in played if s in targets and s in left]

@@ -1,0 +1,240 @@
+"""The frame gate: admission control at the pipeline's entrance.
+
+Its core (grouping by stamp, frames in flight) without ROS; then the node as a process, fed captures
+faster than a fake pipeline (this test) releases them.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import yaml
+from bag_helpers import same_payload
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import CameraInfo, Image
+
+from weed_bringup.frame_gate import PARAMETERS, STREAMS, CaptureAssembler, InFlight
+from weed_bringup.graph.config import find_executable
+from weed_common.cdr import header_stamp_ns
+from weed_common.qos import publisher_qos
+from weed_common.testing import DiagnosticsPeer, Process
+from weed_msgs.msg import WeedTargetArray
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'frame_gate.yaml'
+GATE = '/frame_gate'
+SECOND = 1_000_000_000
+RIGHT_IMAGE = 1   # index of camera/right/image_rect in STREAMS
+
+
+def test_yaml_defaults_match_the_declared_parameters():
+    values = yaml.safe_load(CONFIG.read_text())['frame_gate']['ros__parameters']
+    flat = {**{k: v for k, v in values.items() if k != 'expect_subscribers'},
+            **{f'expect_subscribers.{k}': v for k, v in values['expect_subscribers'].items()}}
+    assert flat == {spec.name: spec.default for spec in PARAMETERS}
+
+
+# --- the core -------------------------------------------------------------------------------------
+def test_a_capture_is_complete_with_all_its_messages_in_any_order():
+    assembler = CaptureAssembler(3, queue_size=4)
+    assert assembler.add(2, 10, b'c10') is None
+    assert assembler.add(0, 20, b'a20') is None        # the next capture starts before this one is whole
+    assert assembler.add(0, 10, b'a10') is None
+    assert assembler.add(1, 10, b'b10') == [b'a10', b'b10', b'c10']
+    assert (assembler.incomplete, assembler.late) == (0, 0)
+
+
+def test_incomplete_captures_are_dropped_once_a_newer_one_completes_or_the_queue_is_full():
+    assembler = CaptureAssembler(2, queue_size=2)
+    assembler.add(0, 10, b'a10')                         # its partner never comes
+    assert assembler.add(0, 20, b'a20') is None
+    assert assembler.add(1, 20, b'b20') == [b'a20', b'b20']
+    assert assembler.incomplete == 1
+    assert assembler.add(1, 10, b'b10') is None          # too late: capture 10 was dropped
+    assert assembler.late == 1
+    for stamp in (30, 40, 50):                           # three waiting, two kept: 30 goes
+        assembler.add(0, stamp, b'a')
+    assert assembler.incomplete == 2
+    assert assembler.add(1, 30, b'b30') is None and assembler.late == 2
+    assert assembler.add(1, 40, b'b40') == [b'a', b'b40']
+
+
+def test_frames_in_flight_are_limited_and_released_by_completion_or_timeout():
+    in_flight = InFlight(limit=2, release_after_ns=5 * SECOND)
+    assert in_flight.admit(10, now_ns=0) and in_flight.admit(20, now_ns=1 * SECOND)
+    assert not in_flight.admit(30, now_ns=2 * SECOND)     # two in flight: the limit
+    # The targets of frame 20: it is out, and frame 10 (older) was lost on the way.
+    assert in_flight.complete(20) == (True, 1) and len(in_flight) == 0
+    assert in_flight.complete(20) == (False, 0)           # a repeat releases nothing
+    assert in_flight.admit(40, now_ns=3 * SECOND)
+    assert in_flight.expire(now_ns=8 * SECOND - 1) == 0
+    assert in_flight.expire(now_ns=8 * SECOND) == 1 and len(in_flight) == 0
+
+
+def test_no_limit_admits_every_frame():
+    in_flight = InFlight(limit=0, release_after_ns=SECOND)
+    assert all(in_flight.admit(stamp, now_ns=0) for stamp in range(1000))
+
+
+# --- the node ---------------------------------------------------------------------------------------
+def capture_messages(stamp_ns: int) -> list[bytes]:
+    """One capture's four messages, serialized, in STREAMS order; pixels and calibration differ per capture."""
+    sec, nanosec = divmod(stamp_ns, SECOND)
+    messages = []
+    for index, (_, _, _, kind) in enumerate(STREAMS):
+        if kind is Image:
+            message = Image(height=2, width=3, encoding='rgb8', step=9,
+                            data=bytes((stamp_ns + index + i) % 256 for i in range(18)))
+        else:
+            message = CameraInfo(height=2, width=3, k=[float(stamp_ns % 1000), 0.0, 1.5, 0.0, 1.0, 1.0, 0.0, 0.0, 1.0])
+        message.header.stamp.sec, message.header.stamp.nanosec = sec, nanosec
+        message.header.frame_id = 'left_optical_frame' if index % 2 == 0 else 'right_optical_frame'
+        messages.append(serialize_message(message))
+    return messages
+
+
+class FakeCameraAndPipeline:
+    """Publishes captures to the gate's inputs and completions to weeds/targets; collects what the gate forwards."""
+
+    def __init__(self, peer: DiagnosticsPeer) -> None:
+        self.peer = peer
+        self.publishers = [peer.publisher(kind, f'/{source}') for _, source, _, kind in STREAMS]
+        self.targets = peer.publisher(WeedTargetArray, '/weeds/targets')
+        self.published: dict[int, list[bytes]] = {}
+        self.forwarded: dict[int, dict[str, bytes]] = {}   # capture stamp -> output topic -> bytes
+        self.first_receipt: dict[int, float] = {}           # capture stamp -> monotonic time (s)
+        self.subscriptions = [
+            peer.node.create_subscription(kind, f'/{output}', lambda data, topic=output: self._on_output(topic, data),
+                                          publisher_qos(depth=100), raw=True)
+            for _, _, output, kind in STREAMS]
+
+    def _on_output(self, topic: str, data: bytes) -> None:
+        stamp = header_stamp_ns(data)
+        self.first_receipt.setdefault(stamp, time.monotonic())
+        self.forwarded.setdefault(stamp, {})[topic] = data
+
+    def wait_connected(self, gate: Process) -> None:
+        """Both ends of each of the gate's topics matched: nothing published from here on is lost to discovery."""
+        for _, source, output, _ in STREAMS:
+            gate.wait_for_line(f'/{source}: publisher connected')
+            gate.wait_for_line(f'/{output}: subscriber connected')
+        gate.wait_for_line('/weeds/targets: publisher connected')
+        self.peer.spin_until(lambda: all(p.get_subscription_count() for p in [*self.publishers, self.targets])
+                             and all(s.get_publisher_count() for s in self.subscriptions))
+
+    def capture(self, stamp_ns: int, skip: tuple[int, ...] = ()) -> None:
+        self.published[stamp_ns] = capture_messages(stamp_ns)
+        for index, (publisher, data) in enumerate(zip(self.publishers, self.published[stamp_ns])):
+            if index not in skip:
+                publisher.publish(data)
+
+    def complete(self, stamp_ns: int) -> None:
+        """What the localizer publishes once a frame is through: its targets, with the capture stamp."""
+        array = WeedTargetArray()
+        array.header.stamp.sec, array.header.stamp.nanosec = divmod(stamp_ns, SECOND)
+        self.targets.publish(array)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        self.peer.spin_until(lambda: time.monotonic() >= end, timeout=seconds + 5)
+
+    def forwarded_whole(self) -> list[int]:
+        """Stamps of the captures forwarded, each checked: all four topics, the bytes as published."""
+        for stamp, by_topic in self.forwarded.items():
+            assert sorted(by_topic) == sorted(output for _, _, output, _ in STREAMS), stamp
+            for (_, _, output, _), published in zip(STREAMS, self.published[stamp]):
+                assert same_payload(published, by_topic[output]), (stamp, output)
+        return sorted(self.forwarded)
+
+
+def start_gate(env, *arguments: str) -> Process:
+    # Reliable inputs (the replay's qos_overrides convention), so that the test counts the gate's decisions,
+    # not a loaded machine's losses.
+    lossless = [f'qos_overrides./{source}.subscription.reliability:=reliable' for _, source, _, _ in STREAMS]
+    ros_args = [item for argument in (*arguments, *lossless) for item in ('-p', argument)]
+    return Process([find_executable('weed_bringup', 'frame_gate'), '--ros-args', *ros_args], env)
+
+
+def wait_for_counts(peer: DiagnosticsPeer, expected: dict[str, int], timeout: float = 10.0) -> dict[str, str]:
+    """Spin until the gate's /diagnostics totals are `expected` (a missing key counts 0); its last values."""
+    def counts() -> dict[str, int]:
+        values = peer.values(GATE)
+        return {key: int(values.get(f'{key} total', 0)) for key in expected}
+
+    peer.spin_until(lambda: counts() == expected, timeout=timeout,
+                    explain=lambda: f'{counts()} != {expected}; {peer.values(GATE)}')
+    return peer.values(GATE)
+
+
+def test_one_frame_in_flight_and_no_targets_lets_the_next_through_only_after_the_timeout(env, ros_domain_id):
+    gate = start_gate(env, 'max_in_flight:=1', 'release_after_s:=0.5')
+    with DiagnosticsPeer() as peer:
+        fake = FakeCameraAndPipeline(peer)
+        fake.wait_connected(gate)
+        stamps = [1000 * SECOND + i * SECOND // 10 for i in range(15)]
+        for stamp in stamps:                          # 10 Hz for 1.5 s, three times the release time
+            fake.capture(stamp)
+            fake.spin_for(0.1)
+        fake.spin_for(0.3)
+        forwarded = fake.forwarded_whole()
+        assert forwarded[0] == stamps[0] and stamps[1] not in forwarded, forwarded
+        assert 2 <= len(forwarded) <= 4, forwarded    # one each 0.5 s (and the next capture after it)
+        receipts = [fake.first_receipt[stamp] for stamp in forwarded]
+        assert all(later - earlier >= 0.4 for earlier, later in zip(receipts, receipts[1:])), receipts
+        # Every frame is released by the timeout: none got targets (also the last, by the timer, no capture after it).
+        values = wait_for_counts(peer, {'captures in': 15, 'frames forwarded': len(forwarded),
+                                        'frames dropped (busy)': 15 - len(forwarded),
+                                        'frames released by timeout': len(forwarded), 'frames completed': 0})
+        assert values['frames in flight'] == '0' and values['max in flight'] == '1'
+    assert gate.stop() == 0, gate.output
+
+
+def test_the_targets_of_the_frame_in_flight_release_it_at_once(env, ros_domain_id):
+    gate = start_gate(env, 'max_in_flight:=1', 'release_after_s:=60.0')   # only the targets release a frame
+    with DiagnosticsPeer() as peer:
+        fake = FakeCameraAndPipeline(peer)
+        fake.wait_connected(gate)
+        first = 2000 * SECOND
+        fake.capture(first)
+        peer.spin_until(lambda: first in fake.forwarded)
+        fake.capture(first + 1)                       # the pipeline is busy with the first
+        wait_for_counts(peer, {'frames forwarded': 1, 'frames dropped (busy)': 1})
+        fake.complete(first)
+        released = time.monotonic()
+        stamp = first + 1
+        while len(fake.forwarded) < 2:                # the camera goes on at 10 Hz: a capture soon passes
+            assert time.monotonic() - released < 5.0, 'no capture passed after the targets came'
+            stamp += 1
+            fake.capture(stamp)
+            fake.spin_for(0.1)
+        assert len(fake.forwarded_whole()) == 2
+        # Captures first .. stamp: two forwarded, the others dropped while a frame was in flight.
+        values = wait_for_counts(peer, {'captures in': stamp - first + 1, 'frames forwarded': 2, 'frames completed': 1,
+                                        'frames dropped (busy)': stamp - first - 1, 'frames released by timeout': 0})
+        assert values['frames in flight'] == '1'
+    assert gate.stop() == 0, gate.output
+
+
+def test_no_limit_passes_every_whole_capture_and_never_a_partial_one(env, ros_domain_id):
+    gate = start_gate(env, 'max_in_flight:=0')
+    with DiagnosticsPeer() as peer:
+        fake = FakeCameraAndPipeline(peer)
+        fake.wait_connected(gate)
+        stamps = [3000 * SECOND + i * SECOND // 30 for i in range(11)]
+        partial = stamps[5]
+        for stamp in stamps:                          # faster than any pipeline: 30 Hz
+            fake.capture(stamp, skip=(RIGHT_IMAGE,) if stamp == partial else ())
+            fake.spin_for(0.02)
+        whole = [stamp for stamp in stamps if stamp != partial]
+        peer.spin_until(lambda: len(fake.forwarded) >= len(whole), explain=lambda: f'{sorted(fake.forwarded)}')
+        fake.spin_for(0.2)
+        assert fake.forwarded_whole() == whole        # the partial capture: not one of its messages
+        values = wait_for_counts(peer, {'captures in': 10, 'frames forwarded': 10, 'frames dropped (busy)': 0,
+                                        'incomplete captures dropped': 1})
+        assert values['max in flight'] == 'no limit' and values['frames in flight'] == '10'
+    assert gate.stop() == 0, gate.output
+
+
+def test_an_invalid_limit_is_refused_at_start(env):
+    gate = start_gate(env, 'max_in_flight:=-1')
+    assert gate.wait(30) == 2
+    assert 'invalid parameter' in gate.output and 'max_in_flight' in gate.output

@@ -1,0 +1,250 @@
+"""Frame gate: admission control at the pipeline's entrance.
+
+Subscribes, as raw bytes (never deserialised), `camera/left/image_rect`, `camera/right/image_rect`
+(sensor_msgs/Image), `camera/left/camera_info` and `camera/right/camera_info` (sensor_msgs/CameraInfo),
+groups them by header stamp into captures, and forwards a complete capture's four messages unchanged
+to `stereo/left/image_rect`, `stereo/right/image_rect`, `stereo/left/camera_info` and
+`stereo/right/camera_info` when fewer than `max_in_flight` frames are in the pipeline; otherwise it
+drops the whole capture. A frame is in flight from its forwarding until `weeds/targets`
+(weed_msgs/WeedTargetArray, stamped with the capture stamp) publishes its stamp, which releases it
+and any older frames, or until `release_after_s` passes on the steady clock.
+
+Why: every image subscriber behind it keeps only its newest frame. When the stages are slower than
+the camera, the detector and the disparity node each pick their own newest frame, different ones,
+and the stamp pairing downstream almost never completes (pipeline-bench: 1 of 30 frames reached
+weeds/targets). Admitting a frame only when the pipeline has room gives every stage the same frame.
+With no limit (`max_in_flight: 0`, the lossless replay) it still counts the frames in flight.
+
+The gate subscribes to the camera only once its outputs have `expect_subscribers` subscribers: a
+bag player waits for its own subscribers, which are the gate alone, so the gate waits in its place
+for the slow starters behind it (the detector loading its model); frames forwarded before them would
+be lost to a replay that must show every frame.
+"""
+from __future__ import annotations
+
+import time
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from weed_common.cdr import CdrError, header_stamp_ns
+from weed_common.diagnostics import NodeDiagnostics
+from weed_common.node_main import main_for
+from weed_common.parameters import Parameter, declare_parameters
+from weed_common.qos import overridable, publisher_events, publisher_qos, sensor_qos, subscription_events
+from weed_msgs.msg import WeedTargetArray
+
+# (parameter key, input topic, output topic, type), in the order a capture is forwarded: the left
+# image first, so the detector (which needs nothing else) starts at once.
+STREAMS = (
+    ('left_image', 'camera/left/image_rect', 'stereo/left/image_rect', Image),
+    ('right_image', 'camera/right/image_rect', 'stereo/right/image_rect', Image),
+    ('left_info', 'camera/left/camera_info', 'stereo/left/camera_info', CameraInfo),
+    ('right_info', 'camera/right/camera_info', 'stereo/right/camera_info', CameraInfo),
+)
+COMPLETION_TOPIC = 'weeds/targets'
+# How often frames held past release_after_s are let go while no capture arrives, so that the
+# in-flight figure on /diagnostics is current; an arriving capture checks for itself.
+EXPIRY_PERIOD_S = 0.1
+SUBSCRIBERS_CHECK_PERIOD_S = 0.1
+
+PARAMETERS = [
+    Parameter('max_in_flight', 1, 'Frames admitted into the pipeline and not yet out of it (0 = no limit: every '
+              'complete capture passes, a lossless replay). 1 suits a CPU whose stages share two cores; more lets '
+              'the stages work on different frames at once on a bigger machine.', minimum=0, maximum=100,
+              read_only=True),
+    Parameter('release_after_s', 10.0, "A frame whose targets have not come out after this long (steady clock) "
+              'no longer counts as in flight, so a frame lost downstream cannot close the gate for good. Longer '
+              "than a frame's slowest pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough "
+              'that a lost frame stops the robot only briefly.', minimum=0.1, maximum=3600.0, read_only=True),
+    Parameter('sync_queue_size', 4, "Captures kept while waiting for all four of their messages; an older "
+              'incomplete capture is dropped once a newer one is complete.', minimum=1, maximum=100,
+              read_only=True),
+    *(Parameter(f'expect_subscribers.{key}', 0, f'Subscribe to the camera only once {output} has this many '
+                'subscribers (a replay waits for the slow starters behind the gate: the bag player waits for '
+                'the gate). 0 = do not wait.', minimum=0, maximum=100, read_only=True)
+      for key, _, output, _ in STREAMS),
+    Parameter('wait_for_subscribers_s', 60.0, 'Longest wait for expect_subscribers; then the gate subscribes '
+              'anyway, warning which outputs have fewer.', minimum=0.0, maximum=3600.0, read_only=True),
+]
+
+
+class CaptureAssembler:
+    """Groups messages by header stamp; a capture is complete when every input has its message.
+
+    An incomplete capture is dropped once a newer one completes (the camera publishes a capture's
+    messages together: the missing one is not coming) or when more than `queue_size` captures wait.
+    Messages of a capture already decided (completed or dropped) are late and dropped.
+    """
+
+    def __init__(self, inputs: int, queue_size: int) -> None:
+        self._inputs = inputs
+        self._queue_size = queue_size
+        self._waiting: dict[int, list[bytes | None]] = {}
+        self._decided_through: int | None = None   # every capture stamped up to here is decided
+        self.incomplete = 0       # captures dropped with a message missing
+        self.late = 0             # messages of an already decided capture
+
+    def add(self, index: int, stamp_ns: int, message: bytes) -> list[bytes] | None:
+        """Offer input `index`'s message; returns the capture's messages in input order once complete."""
+        if self._decided_through is not None and stamp_ns <= self._decided_through:
+            self.late += 1
+            return None
+        parts = self._waiting.setdefault(stamp_ns, [None] * self._inputs)
+        parts[index] = message
+        if any(part is None for part in parts):
+            if len(self._waiting) > self._queue_size:
+                self._drop_through(min(self._waiting))
+            return None
+        del self._waiting[stamp_ns]
+        self._drop_through(stamp_ns)
+        return parts
+
+    def _drop_through(self, stamp_ns: int) -> None:
+        older = [stamp for stamp in self._waiting if stamp <= stamp_ns]
+        for stamp in older:
+            del self._waiting[stamp]
+        self.incomplete += len(older)
+        self._decided_through = stamp_ns
+
+
+class InFlight:
+    """The frames admitted and not yet out of the pipeline, and whether another may go in."""
+
+    def __init__(self, limit: int, release_after_ns: int) -> None:
+        self._limit = limit                    # 0: no limit
+        self._release_after_ns = release_after_ns
+        self._admitted: dict[int, int] = {}    # capture stamp -> steady time of its admission (ns)
+
+    def __len__(self) -> int:
+        return len(self._admitted)
+
+    def admit(self, stamp_ns: int, now_ns: int) -> bool:
+        if self._limit and len(self._admitted) >= self._limit:
+            return False
+        self._admitted[stamp_ns] = now_ns
+        return True
+
+    def expire(self, now_ns: int) -> int:
+        """Release the frames admitted release_after ago or earlier; returns how many."""
+        expired = [stamp for stamp, since in self._admitted.items() if now_ns - since >= self._release_after_ns]
+        for stamp in expired:
+            del self._admitted[stamp]
+        return len(expired)
+
+    def complete(self, stamp_ns: int) -> tuple[bool, int]:
+        """The pipeline's output of `stamp_ns` is out: release it and every older frame (the pipeline has
+        passed them: they were lost on the way). Returns (whether it was in flight, older ones released)."""
+        released = [stamp for stamp in self._admitted if stamp <= stamp_ns]
+        for stamp in released:
+            del self._admitted[stamp]
+        was_in_flight = stamp_ns in released
+        return was_in_flight, len(released) - was_in_flight
+
+
+class FrameGate(Node):
+    def __init__(self) -> None:
+        super().__init__('frame_gate')
+        self.params = declare_parameters(self, PARAMETERS)
+        self.assembler = CaptureAssembler(len(STREAMS), self.params['sync_queue_size'])
+        self.in_flight = InFlight(self.params['max_in_flight'], round(self.params['release_after_s'] * 1e9))
+        self.diagnostics = NodeDiagnostics(self)
+        self.diagnostics.set_value('max in flight', self.params['max_in_flight'] or 'no limit')
+        self.diagnostics.set_value('frames in flight', 0)
+        self.publishers_out = []
+        for _, _, output, kind in STREAMS:
+            topic = self.resolve_topic_name(output)
+            self.publishers_out.append(self.create_publisher(
+                kind, output, publisher_qos(), qos_overriding_options=overridable(),
+                event_callbacks=publisher_events(self, topic)))
+        topic = self.resolve_topic_name(COMPLETION_TOPIC)
+        # Completions are small and must not be lost (a lost one holds a frame until its timeout): reliable.
+        self.create_subscription(WeedTargetArray, COMPLETION_TOPIC, self.on_completion, publisher_qos(), raw=True,
+                                 qos_overriding_options=overridable(), event_callbacks=subscription_events(self, topic))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(EXPIRY_PERIOD_S, self._expire, clock=steady)
+        self.expected = [self.params[f'expect_subscribers.{key}'] for key, *_ in STREAMS]
+        self.wait_deadline = time.monotonic() + self.params['wait_for_subscribers_s']
+        if any(self.expected):
+            self.get_logger().info('waiting for the pipeline before subscribing to the camera: ' + ', '.join(
+                f'{n} subscribers on {self.resolve_topic_name(output)}'
+                for n, (_, _, output, _) in zip(self.expected, STREAMS) if n))
+            self.subscriber_check = self.create_timer(SUBSCRIBERS_CHECK_PERIOD_S, self._check_subscribers,
+                                                      clock=steady)
+        else:
+            self._subscribe()
+
+    def _check_subscribers(self) -> None:
+        short = [f'{self.resolve_topic_name(output)} ({publisher.get_subscription_count()} of {n})'
+                 for n, publisher, (_, _, output, _) in zip(self.expected, self.publishers_out, STREAMS)
+                 if publisher.get_subscription_count() < n]
+        if short and time.monotonic() < self.wait_deadline:
+            return
+        if short:
+            self.get_logger().warn('subscribing to the camera with fewer subscribers than expected on '
+                                   + ', '.join(short))
+        self.subscriber_check.cancel()
+        self._subscribe()
+
+    def _subscribe(self) -> None:
+        for index, (_, source, _, kind) in enumerate(STREAMS):
+            # Sensor data as every image subscriber, two deep: the gate takes a message within milliseconds,
+            # but on a loaded CPU the next capture may come before it is scheduled, and losing one of a
+            # capture's four messages loses the capture.
+            self.create_subscription(kind, source, lambda data, index=index: self.on_input(index, data),
+                                     sensor_qos(depth=2), raw=True, qos_overriding_options=overridable(),
+                                     event_callbacks=subscription_events(self, self.resolve_topic_name(source)))
+        limit = self.params['max_in_flight']
+        self.get_logger().info(f'frame gate open: at most {limit} frame(s) in flight' if limit else
+                               'frame gate open: every capture passes (no limit)')
+
+    def on_input(self, index: int, data: bytes) -> None:
+        try:
+            stamp = header_stamp_ns(data)
+        except CdrError as exc:
+            self.diagnostics.error('bad input', f'dropped a message on {STREAMS[index][1]}: {exc}')
+            return
+        incomplete, late = self.assembler.incomplete, self.assembler.late
+        capture = self.assembler.add(index, stamp, data)
+        if self.assembler.incomplete > incomplete:
+            self.diagnostics.count('incomplete captures dropped', self.assembler.incomplete - incomplete)
+        if self.assembler.late > late:
+            self.diagnostics.count('late messages dropped')
+        if capture is not None:
+            self.on_capture(stamp, capture)
+
+    def on_capture(self, stamp: int, capture: list[bytes]) -> None:
+        self.diagnostics.count('captures in')
+        now = time.monotonic_ns()
+        self._expire(now)
+        if not self.in_flight.admit(stamp, now):
+            self.diagnostics.count('frames dropped (busy)')
+            return
+        for publisher, data in zip(self.publishers_out, capture):
+            publisher.publish(data)
+        self.diagnostics.count('frames forwarded')
+        self.diagnostics.latency(stamp)
+        self.diagnostics.set_value('frames in flight', len(self.in_flight))
+
+    def on_completion(self, data: bytes) -> None:
+        try:
+            stamp = header_stamp_ns(data)
+        except CdrError as exc:
+            self.diagnostics.error('bad input', f'dropped a message on {COMPLETION_TOPIC}: {exc}')
+            return
+        completed, overtaken = self.in_flight.complete(stamp)
+        if completed:
+            self.diagnostics.count('frames completed')
+        if overtaken:
+            self.diagnostics.count('frames released by a newer completion', overtaken)
+        self.diagnostics.set_value('frames in flight', len(self.in_flight))
+
+    def _expire(self, now_ns: int | None = None) -> None:
+        expired = self.in_flight.expire(time.monotonic_ns() if now_ns is None else now_ns)
+        if expired:
+            self.diagnostics.count('frames released by timeout', expired)
+            self.diagnostics.set_value('frames in flight', len(self.in_flight))
+
+
+main = main_for(FrameGate)
