@@ -70,11 +70,14 @@ class Budget:
 
     bag_scale: float = 1.0
     static_frames: int = 10
-    detector_scenes: int = 240
+    # About 30 minutes of training on 2 CPU cores for the nine configurations: 400 training
+    # images, 10 epochs of 50 steps. Far from the paper's 300 epochs at 640 on a GPU, but past
+    # the point where the models detect anything (8 epochs of 12 steps left every mAP at 0).
+    detector_scenes: int = 500
     detector_scale: float = 0.5
-    detector_epochs: int = 8
-    detector_imgsz: int = 320
-    detector_batch: int = 16
+    detector_epochs: int = 10
+    detector_imgsz: int = 256
+    detector_batch: int = 8
     trials: int = 30
     pointing_scale: float = 0.5
 
@@ -101,10 +104,13 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
              ['--bags', str(bags), '--output', str(output / 'accuracy')], output / 'accuracy', ['tables.md']),
     ]
     for backend in backends:
-        scale = ['--processing-scale', '0.5'] if backend == 'raft' and budget.bag_scale > 0.5 else []
+        # RAFT-Stereo's shipped weights were trained at 640x400; a frame takes tens of seconds on a
+        # CPU, so the graph is given a minute after the last frame to finish the ones in flight.
+        extra = ['--processing-scale', '0.5'] if backend == 'raft' and budget.bag_scale > 0.5 else []
+        extra += ['--drain', '60'] if backend == 'raft' else []
         steps.append(Step(f'Table 10: pipeline timing, {backend}', 'weed_bringup', 'pipeline-bench',
                           ['--bag', str(bags / 'sim_conveyor_50mm_s'), '--backend', backend,
-                           '--output', str(output / f'pipeline_{backend}'), *scale],
+                           '--output', str(output / f'pipeline_{backend}'), *extra],
                           output / f'pipeline_{backend}', ['table10.md']))
     steps.append(Step('Table 12: dynamic pointing', 'laser_driver', 'laser-verify',
                       ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}',

@@ -8,6 +8,9 @@
     weed-detector predict --weights best.pt --source images/ [--output runs/predict]
     weed-detector export --weights best.pt [--output best.onnx]
     weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
+    weed-detector ablation --data data.yaml --output DIR [--epochs 300] [--variants ...]   the paper's Tables 3, 4, 7
+    weed-detector cam --weights A.pt B.pt --data data.yaml --output DIR [--layers p3 p4]   KPCA-CAM, Figure 11, Table 8
+    weed-detector compare --weights A.pt B.pt --data data.yaml --output DIR [--per-class 1]   Figure 12
 """
 from __future__ import annotations
 
@@ -22,14 +25,17 @@ import cv2
 import torch
 
 from weed_detector import checkpoint
+from weed_detector.ablation import VARIANT_NAMES, run_ablation
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
 from weed_detector.evaluate import coco_metrics, confusion_matrix, predict_dataset
 from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.inference import detect, draw
+from weed_detector.kpca_cam import DEFAULT_LANDMARKS, DEFAULT_LAYERS, DEFAULT_THRESHOLD, NECK_OUTPUTS, run_cam
 from weed_detector.models import WEED_CLASSES, Detector, ablation_config
 from weed_detector.plots import save_confusion_matrix, save_pr_curves
 from weed_detector.profiling import detection_latency, median_ms, peak_memory_mb
+from weed_detector.side_by_side import run_compare
 from weed_detector.train import Distributed, TrainOptions, train
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
@@ -205,7 +211,64 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument('--runs', type=int, default=30)
     bench.add_argument('--warmup', type=int, default=10)
     bench.add_argument('--threads', type=int, default=2)
+    ablation = commands.add_parser('ablation', help="train and evaluate the paper's ablation configurations with one "
+                                                    "recipe and budget; its Tables 3, 4 and 7 beside ours")
+    ablation.add_argument('--data', required=True, help='data.yaml with train and val splits')
+    ablation.add_argument('--output', default='runs/ablation', help='one folder per variant, the tables and plot')
+    for name, field, help_text in (('imgsz', 'image_size', 'square input size'), ('epochs', 'epochs', 'epochs'),
+                                   ('batch', 'batch', 'images per batch'), ('workers', 'workers', 'data loader workers'),
+                                   ('threads', 'threads', 'torch CPU threads'), ('seed', 'seed', 'random seed')):
+        ablation.add_argument(f'--{name}', dest=field, type=int, default=getattr(defaults, field),
+                              help=f'{help_text} (default {getattr(defaults, field)})')
+    ablation.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
+    ablation.add_argument('--variants', nargs='+', choices=VARIANT_NAMES, default=list(VARIANT_NAMES),
+                          help='configurations to train and report (default: all nine)')
+    cam = commands.add_parser('cam', help="KPCA-CAM heatmaps of models on a split (Figure 11) and their AAR and TAR "
+                                          "beside the paper's Table 8")
+    compare = commands.add_parser('compare', help='per class, the input with its ground truth beside each model\'s '
+                                                  'detections (Figure 12)')
+    for explaining in (cam, compare):
+        explaining.add_argument('--weights', nargs='+', required=True, help='checkpoints, one column each')
+        explaining.add_argument('--data', required=True, help='data.yaml')
+        explaining.add_argument('--split', default='val')
+        explaining.add_argument('--conf', type=float, default=0.25, help='detection score threshold (cam: of the TAR '
+                                                                          'boxes where the split has no labels)')
+        explaining.add_argument('--imgsz', type=int, default=0, help="input size (default: each checkpoint's)")
+        explaining.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
+        explaining.add_argument('--threads', type=int, default=2, help='torch CPU threads')
+    cam.add_argument('--limit', type=int, default=0, help='first N images of the split (default: all)')
+    cam.add_argument('--layers', nargs='+', default=list(DEFAULT_LAYERS),
+                     help=f"{', '.join(f'{k} = {v.module} (stride {v.stride})' for k, v in NECK_OUTPUTS.items())}, "
+                          f"or any module name (default: {' '.join(DEFAULT_LAYERS)})")
+    cam.add_argument('--threshold', type=float, default=DEFAULT_THRESHOLD,
+                     help=f'AAR counts pixels above this share of the peak response (default {DEFAULT_THRESHOLD})')
+    cam.add_argument('--landmarks', type=int, default=DEFAULT_LANDMARKS,
+                     help=f'positions the kernel PCA is fitted on per map (default {DEFAULT_LANDMARKS})')
+    cam.add_argument('--output', default='runs/cam', help='per-image PNGs, table8.md, cam.json')
+    compare.add_argument('--per-class', type=int, default=1, help='images (rows) per class')
+    compare.add_argument('--iou', type=float, default=0.45, help='NMS IoU threshold')
+    compare.add_argument('--output', default='runs/compare', help='one PNG per class and compare_grid.png')
     args = parser.parse_args(argv)
+    if args.command in ('cam', 'compare'):
+        torch.set_num_threads(args.threads)
+        common = dict(split=args.split, confidence=args.conf, image_size=args.imgsz, device=args.device)
+        try:
+            if args.command == 'cam':
+                run_cam(args.weights, args.data, args.output, limit=args.limit, layers=args.layers,
+                        threshold=args.threshold, landmarks=args.landmarks, **common)
+            else:
+                run_compare(args.weights, args.data, args.output, per_class=args.per_class, iou_threshold=args.iou,
+                            **common)
+        except ValueError as exc:
+            parser.error(str(exc))
+        return 0
+    if args.command == 'ablation':
+        options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}
+        try:
+            run_ablation(TrainOptions(**options), Path(args.output), args.variants)
+        except ValueError as exc:
+            parser.error(str(exc))
+        return 0
     if args.command == 'bench':
         command_bench(args)
         return 0

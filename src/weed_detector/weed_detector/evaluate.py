@@ -124,8 +124,10 @@ def predict_dataset(model: Detector, dataset: YoloDataset, *, batch: int = 8, co
     return predictions, targets
 
 
-def validate(model: Detector, dataset: YoloDataset, *, device: str = 'cpu', **options) -> dict:
-    """COCO metrics of `model` on `dataset` (options as `predict_dataset`'s)."""
+def validate(model: Detector, dataset: YoloDataset, *, device: str = 'cpu', confidence: float = 0.25,
+             **options) -> dict:
+    """COCO metrics of `model` on `dataset`, precision and recall at `confidence` (options as `predict_dataset`'s)."""
     predictions, targets = predict_dataset(model, dataset, device=device, **options)
     size = dataset.image_size
-    return coco_metrics(predictions, targets, dataset.class_names, [(size, size)] * len(predictions))
+    return coco_metrics(predictions, targets, dataset.class_names, [(size, size)] * len(predictions),
+                        confidence=confidence)
