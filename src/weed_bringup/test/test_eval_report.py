@@ -9,6 +9,7 @@ from weed_common.testing import Process
 
 PAPER_FIGURES = {
     'Table 3': '94.1',        # MCS-YOLOv8's mAP@0.5
+    'Table 8': '0.713',       # MCS-YOLOv8's TAR
     'Table 9': '3 / 3.4 / 1.6 / 6',
     'Table 10': '185.37',
     'Table 11': '4.7 / 5.8',
@@ -33,7 +34,7 @@ def test_plan_runs_every_table_once_per_backend(tmp_path):
     steps = plan(tmp_path / 'out', tmp_path / 'data', QUICK, ['sgbm', 'raft'])
     names = [s.name for s in steps]
     assert [n.split(':')[0] for n in names if n.startswith('Table')] == \
-        ['Tables 3, 4, 7', 'Tables 9, 11', 'Table 10', 'Table 10', 'Table 12']
+        ['Tables 3, 4, 7', 'Table 8', 'Tables 9, 11', 'Table 10', 'Table 10', 'Table 12']
     raft = next(s for s in steps if s.name.endswith('raft'))
     assert '--backend' in raft.arguments and 'raft' in raft.arguments
 

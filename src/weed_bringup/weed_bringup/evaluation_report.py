@@ -10,6 +10,7 @@ write into `OUTPUT/report.md` (with their PNG plots beside it):
   (`sim yolo`) under `--data`; both are reused when already there;
 - Tables 3, 4 and 7: `weed-detector ablation` trains and evaluates the detector's configurations
   with one recipe and budget (finished ones are reused, so a re-run resumes);
+- Table 8: `weed-detector cam`, KPCA-CAM attention of the ablation's YOLOv8n and MCS-YOLOv8;
 - Tables 9 and 11: `localizer-accuracy` on the static and board bags;
 - Table 10: `pipeline-bench`, the whole node graph on the conveyor bag, once per backend;
 - Table 12: `laser-verify`, closed-loop pointing on the simulator.
@@ -78,12 +79,13 @@ class Budget:
     detector_epochs: int = 10
     detector_imgsz: int = 256
     detector_batch: int = 8
+    attention_images: int = 30
     trials: int = 30
     pointing_scale: float = 0.5
 
 
 QUICK = Budget(bag_scale=0.25, static_frames=2, detector_scenes=8, detector_scale=0.25, detector_epochs=1,
-               detector_imgsz=64, detector_batch=4, trials=2, pointing_scale=0.25)
+               detector_imgsz=64, detector_batch=4, attention_images=2, trials=2, pointing_scale=0.25)
 
 
 def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[Step]:
@@ -100,6 +102,12 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
               '--epochs', str(budget.detector_epochs), '--imgsz', str(budget.detector_imgsz),
               '--batch', str(budget.detector_batch), '--workers', '1'],
              output / 'detector', ['tables.md']),
+        # The ablation's YOLOv8n and MCS-YOLOv8 runs: the same data, recipe and budget.
+        Step('Table 8: KPCA-CAM attention', 'weed_detector', 'weed-detector',
+             ['cam', '--weights', str(output / 'detector' / 'yolov8n' / 'best.pt'),
+              str(output / 'detector' / 'MCS' / 'best.pt'), '--data', str(yolo / 'data.yaml'),
+              '--limit', str(budget.attention_images), '--output', str(output / 'attention')],
+             output / 'attention', ['table8.md']),
         Step('Tables 9, 11: depth and static target accuracy', 'localizer', 'localizer-accuracy',
              ['--bags', str(bags), '--output', str(output / 'accuracy')], output / 'accuracy', ['tables.md']),
     ]
