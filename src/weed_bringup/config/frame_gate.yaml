@@ -9,8 +9,8 @@ frame_gate:
     # pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough that a lost frame stops
     # the robot only briefly.
     release_after_s: 10.0
-    # Captures kept while waiting for all four of their messages; an older incomplete capture is
-    # dropped once a newer one is complete.
+    # Messages per input kept while waiting for the rest of their capture; a capture left
+    # incomplete is dropped once a newer one is complete.
     sync_queue_size: 4
     # Subscribe to the camera only once each output has this many subscribers (a replay waits for the
     # slow starters behind the gate: the bag player waits for the gate). 0 = do not wait.

@@ -13,7 +13,7 @@ from bag_helpers import same_payload
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 
-from weed_bringup.frame_gate import PARAMETERS, STREAMS, CaptureAssembler, InFlight
+from weed_bringup.frame_gate import PARAMETERS, STREAMS, InFlight
 from weed_bringup.graph.config import find_executable
 from weed_common.cdr import header_stamp_ns
 from weed_common.qos import publisher_qos
@@ -34,30 +34,6 @@ def test_yaml_defaults_match_the_declared_parameters():
 
 
 # --- the core -------------------------------------------------------------------------------------
-def test_a_capture_is_complete_with_all_its_messages_in_any_order():
-    assembler = CaptureAssembler(3, queue_size=4)
-    assert assembler.add(2, 10, b'c10') is None
-    assert assembler.add(0, 20, b'a20') is None        # the next capture starts before this one is whole
-    assert assembler.add(0, 10, b'a10') is None
-    assert assembler.add(1, 10, b'b10') == [b'a10', b'b10', b'c10']
-    assert (assembler.incomplete, assembler.late) == (0, 0)
-
-
-def test_incomplete_captures_are_dropped_once_a_newer_one_completes_or_the_queue_is_full():
-    assembler = CaptureAssembler(2, queue_size=2)
-    assembler.add(0, 10, b'a10')                         # its partner never comes
-    assert assembler.add(0, 20, b'a20') is None
-    assert assembler.add(1, 20, b'b20') == [b'a20', b'b20']
-    assert assembler.incomplete == 1
-    assert assembler.add(1, 10, b'b10') is None          # too late: capture 10 was dropped
-    assert assembler.late == 1
-    for stamp in (30, 40, 50):                           # three waiting, two kept: 30 goes
-        assembler.add(0, stamp, b'a')
-    assert assembler.incomplete == 2
-    assert assembler.add(1, 30, b'b30') is None and assembler.late == 2
-    assert assembler.add(1, 40, b'b40') == [b'a', b'b40']
-
-
 def test_frames_in_flight_are_limited_and_released_by_completion_or_timeout():
     in_flight = InFlight(limit=2, release_after_ns=5 * SECOND)
     assert in_flight.admit(10, now_ns=0) and in_flight.admit(20, now_ns=1 * SECOND)
@@ -229,7 +205,7 @@ def test_no_limit_passes_every_whole_capture_and_never_a_partial_one(env, ros_do
         fake.spin_for(0.2)
         assert fake.forwarded_whole() == whole        # the partial capture: not one of its messages
         values = wait_for_counts(peer, {'captures in': 10, 'frames forwarded': 10, 'frames dropped (busy)': 0,
-                                        'incomplete captures dropped': 1})
+                                        'unpaired messages dropped': len(STREAMS) - 1})
         assert values['max in flight'] == 'no limit' and values['frames in flight'] == '10'
     assert gate.stop() == 0, gate.output
 

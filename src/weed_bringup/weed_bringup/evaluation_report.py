@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from weed_bringup.graph.config import find_executable
+from weed_bringup.pipeline_bench import cpu_model
 
 _IMAGE_LINK = re.compile(r'(!\[[^\]]*\]\()([^)]+)(\))')
 
@@ -146,8 +147,7 @@ def hardware() -> list[str]:
     """The machine the figures were measured on."""
     import torch
 
-    cpu = next((line.split(':', 1)[1].strip() for line in Path('/proc/cpuinfo').read_text().splitlines()
-                if line.startswith('model name')), platform.processor() or 'unknown CPU')
+    cpu = cpu_model()
     memory_kb = next((int(line.split()[1]) for line in Path('/proc/meminfo').read_text().splitlines()
                       if line.startswith('MemTotal')), 0)
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else 'none used'

@@ -33,6 +33,7 @@ from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_events, publisher_qos, sensor_qos, subscription_events
+from weed_common.sync import StampSynchronizer
 from weed_msgs.msg import WeedTargetArray
 
 # (parameter key, input topic, output topic, type), in the order a capture is forwarded: the left
@@ -58,8 +59,8 @@ PARAMETERS = [
               'no longer counts as in flight, so a frame lost downstream cannot close the gate for good. Longer '
               "than a frame's slowest pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough "
               'that a lost frame stops the robot only briefly.', minimum=0.1, maximum=3600.0, read_only=True),
-    Parameter('sync_queue_size', 4, "Captures kept while waiting for all four of their messages; an older "
-              'incomplete capture is dropped once a newer one is complete.', minimum=1, maximum=100,
+    Parameter('sync_queue_size', 4, "Messages per input kept while waiting for the rest of their capture; a "
+              'capture left incomplete is dropped once a newer one is complete.', minimum=1, maximum=100,
               read_only=True),
     *(Parameter(f'expect_subscribers.{key}', 0, f'Subscribe to the camera only once {output} has this many '
                 'subscribers (a replay waits for the slow starters behind the gate: the bag player waits for '
@@ -68,45 +69,6 @@ PARAMETERS = [
     Parameter('wait_for_subscribers_s', 60.0, 'Longest wait for expect_subscribers; then the gate subscribes '
               'anyway, warning which outputs have fewer.', minimum=0.0, maximum=3600.0, read_only=True),
 ]
-
-
-class CaptureAssembler:
-    """Groups messages by header stamp; a capture is complete when every input has its message.
-
-    An incomplete capture is dropped once a newer one completes (the camera publishes a capture's
-    messages together: the missing one is not coming) or when more than `queue_size` captures wait.
-    Messages of a capture already decided (completed or dropped) are late and dropped.
-    """
-
-    def __init__(self, inputs: int, queue_size: int) -> None:
-        self._inputs = inputs
-        self._queue_size = queue_size
-        self._waiting: dict[int, list[bytes | None]] = {}
-        self._decided_through: int | None = None   # every capture stamped up to here is decided
-        self.incomplete = 0       # captures dropped with a message missing
-        self.late = 0             # messages of an already decided capture
-
-    def add(self, index: int, stamp_ns: int, message: bytes) -> list[bytes] | None:
-        """Offer input `index`'s message; returns the capture's messages in input order once complete."""
-        if self._decided_through is not None and stamp_ns <= self._decided_through:
-            self.late += 1
-            return None
-        parts = self._waiting.setdefault(stamp_ns, [None] * self._inputs)
-        parts[index] = message
-        if any(part is None for part in parts):
-            if len(self._waiting) > self._queue_size:
-                self._drop_through(min(self._waiting))
-            return None
-        del self._waiting[stamp_ns]
-        self._drop_through(stamp_ns)
-        return parts
-
-    def _drop_through(self, stamp_ns: int) -> None:
-        older = [stamp for stamp in self._waiting if stamp <= stamp_ns]
-        for stamp in older:
-            del self._waiting[stamp]
-        self.incomplete += len(older)
-        self._decided_through = stamp_ns
 
 
 class InFlight:
@@ -147,7 +109,7 @@ class FrameGate(Node):
     def __init__(self) -> None:
         super().__init__('frame_gate')
         self.params = declare_parameters(self, PARAMETERS)
-        self.assembler = CaptureAssembler(len(STREAMS), self.params['sync_queue_size'])
+        self.sync = StampSynchronizer(len(STREAMS), 0, self.params['sync_queue_size'])
         self.in_flight = InFlight(self.params['max_in_flight'], round(self.params['release_after_s'] * 1e9))
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('max in flight', self.params['max_in_flight'] or 'no limit')
@@ -205,14 +167,12 @@ class FrameGate(Node):
         except CdrError as exc:
             self.diagnostics.error('bad input', f'dropped a message on {STREAMS[index][1]}: {exc}')
             return
-        incomplete, late = self.assembler.incomplete, self.assembler.late
-        capture = self.assembler.add(index, stamp, data)
-        if self.assembler.incomplete > incomplete:
-            self.diagnostics.count('incomplete captures dropped', self.assembler.incomplete - incomplete)
-        if self.assembler.late > late:
-            self.diagnostics.count('late messages dropped')
-        if capture is not None:
-            self.on_capture(stamp, capture)
+        complete = self.sync.add(index, stamp, data)
+        drops = self.sync.take_drops()
+        if drops:
+            self.diagnostics.count('unpaired messages dropped', drops)
+        if complete is not None:
+            self.on_capture(*complete)
 
     def on_capture(self, stamp: int, capture: list[bytes]) -> None:
         self.diagnostics.count('captures in')

@@ -13,14 +13,6 @@ from weed_common.diagnostics import DURATION_WINDOW, NodeDiagnostics
 
 
 @pytest.fixture
-def context(ros_domain_id):
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
-@pytest.fixture
 def diagnostics(context):
     node = rclpy.create_node('diagnostics_durations', context=context)
     # A long period: the test takes each status itself, the timer must not end a period in between.

@@ -11,14 +11,6 @@ SPECS = [
 ]
 
 
-@pytest.fixture
-def context(ros_domain_id):
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    yield ctx
-    rclpy.shutdown(context=ctx)
-
-
 def test_problem_rules():
     rate, mode, port = SPECS
     assert rate.problem(10.0) is None
