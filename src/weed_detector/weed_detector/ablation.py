@@ -98,7 +98,8 @@ def variant_options(base: TrainOptions, variant: Variant, output: Path) -> Train
                    resume=True)
 
 
-def _recipe(options: dict) -> dict:
+def recipe_of(options: dict) -> dict:
+    """The training options that change what a run learns (TrainOptions as a dict)."""
     return {k: v for k, v in options.items() if k not in RUN_ONLY_FIELDS}
 
 
@@ -109,7 +110,7 @@ def trained_epochs(options: TrainOptions) -> int:
     if not path.is_file():
         return 0
     metadata = checkpoint.load(path)[1]
-    wanted, found = _recipe(asdict(options)), _recipe(metadata['options'])
+    wanted, found = recipe_of(asdict(options)), recipe_of(metadata['options'])
     if wanted != found:
         changes = ', '.join(f'{k} {found.get(k)!r} (now {v!r})' for k, v in wanted.items() if found.get(k) != v)
         raise ValueError(f'{path} was trained with another recipe: {changes}; use another --output or remove it')
@@ -167,7 +168,7 @@ def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str,
     report = {'data': base.data, 'data_source': dataset.source, 'class_names': list(dataset.class_names),
               'train_images': len(YoloDataset(base.data, 'train', base.image_size)), 'val_images': len(dataset),
               'val_objects': sum(len(labels) for labels in dataset.labels),
-              'budget': {k: v for k, v in _recipe(asdict(base)).items() if k not in ('data', *VARIANT_FIELDS)},
+              'budget': {k: v for k, v in recipe_of(asdict(base)).items() if k not in ('data', *VARIANT_FIELDS)},
               # This command's; a variant it resumed may have trained its first epochs with others.
               'run_settings': {k: getattr(base, k) for k in ('device', 'threads', 'workers')},
               'evaluation': {'split': 'val', 'protocol': 'COCO (pycocotools)', 'confidence': CONFIDENCE,
@@ -211,7 +212,7 @@ def _table(first_header: str, rows: list[tuple[str, dict | None, dict]], columns
     return lines
 
 
-def _epochs(count: int) -> str:
+def epochs_text(count: int) -> str:
     return f"{count} epoch{'s' * (count != 1)}"
 
 
@@ -222,7 +223,7 @@ def _budget_sentence(report: dict) -> str:
     return (f"Each cell is ours / the paper's. Ours: {report['data_source'] or 'images'} from `{report['data']}`, "
             f"{report['train_images']} training and {report['val_images']} validation images "
             f"({report['val_objects']} validation objects); every configuration trained with the same recipe and "
-            f"budget ({_epochs(b['epochs'])} at {b['image_size']}x{b['image_size']}, "
+            f"budget ({epochs_text(b['epochs'])} at {b['image_size']}x{b['image_size']}, "
             f"batch {b['batch']}, SGD lr0 {b['lr0']}, momentum {b['momentum']}, weight decay {b['weight_decay']}, "
             f"augmentations {'on' if b['augment'] else 'off'}, seed {b['seed']}, on {where}) and its best checkpoint "
             f"evaluated on the validation split (COCO protocol; precision and recall at confidence "
@@ -297,7 +298,7 @@ def save_ablation_plot(report: dict, path: Path) -> Path:
     right.set_xticks(positions, [PAPER_TABLE7[c][0].replace(' ', '\n', 1) for c in classes], fontsize=8)
     right.set(ylabel='AP@0.5 (%)', title='Table 7: per-class AP@0.5')
     b = report['budget']
-    figure.suptitle(f"ours: {Path(report['data']).parent}, {_epochs(b['epochs'])} at {b['image_size']}, "
+    figure.suptitle(f"ours: {Path(report['data']).parent}, {epochs_text(b['epochs'])} at {b['image_size']}, "
                     f"batch {b['batch']}; paper: its photographs, 300 epochs at 640", fontsize=10)
     figure.tight_layout()
     figure.savefig(path)

@@ -1,13 +1,18 @@
-"""Checkpoints: the state dict (fp16) and the model configuration, so a path is all a user passes."""
+"""Checkpoints: the state dict (fp16) and the model configuration, so a path is all a user passes.
+Our detectors and the torchvision baselines (`models.baselines`) each have their format."""
 from __future__ import annotations
 
 from pathlib import Path
 
 import torch
+from torch import nn
 
-from weed_detector.models import Detector, DetectorConfig
+from weed_detector.models import BaselineConfig, BaselineDetector, Detector, DetectorConfig
 
 FORMAT = 'weedbot-detector/1'
+BASELINE_FORMAT = 'weedbot-baseline/1'
+# format -> (configuration class, model class)
+FAMILIES = {FORMAT: (DetectorConfig, Detector), BASELINE_FORMAT: (BaselineConfig, BaselineDetector)}
 SHIPPED_WEIGHTS = 'mcs_yolov8_sim.pt'
 
 
@@ -18,18 +23,20 @@ def shipped_weights() -> Path:
     return Path(get_package_share_directory('weed_detector')) / 'weights' / SHIPPED_WEIGHTS
 
 
-def save(model: Detector, path: str | Path, **metadata) -> None:
+def save(model: Detector | BaselineDetector, path: str | Path, **metadata) -> None:
     """Write weights as fp16 (half the size; inference casts back to fp32) with config and metadata."""
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    torch.save({'format': FORMAT, 'config': model.config.to_dict(), 'state_dict': state, 'metadata': metadata},
+    format_name = next(name for name, (_, family) in FAMILIES.items() if isinstance(model, family))
+    torch.save({'format': format_name, 'config': model.config.to_dict(), 'state_dict': state, 'metadata': metadata},
                Path(path))
 
 
-def load(path: str | Path, device: str = 'cpu') -> tuple[Detector, dict]:
-    """The model in eval mode on `device`, and the metadata it was saved with."""
+def load(path: str | Path, device: str = 'cpu') -> tuple[nn.Module, dict]:
+    """The model (a Detector or a BaselineDetector) in eval mode on `device`, and its metadata."""
     checkpoint = torch.load(Path(path), map_location=device, weights_only=True)
-    if not isinstance(checkpoint, dict) or checkpoint.get('format') != FORMAT:
-        raise ValueError(f'{path} is not a weed_detector checkpoint (format {FORMAT})')
-    model = Detector(DetectorConfig.from_dict(checkpoint['config']))
+    if not isinstance(checkpoint, dict) or checkpoint.get('format') not in FAMILIES:
+        raise ValueError(f'{path} is not a weed_detector checkpoint (format {" or ".join(FAMILIES)})')
+    config_class, family = FAMILIES[checkpoint['format']]
+    model = family(config_class.from_dict(checkpoint['config']))
     model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in checkpoint['state_dict'].items()})
     return model.to(device).eval(), checkpoint['metadata']

@@ -9,6 +9,8 @@
     weed-detector export --weights best.pt [--output best.onnx]
     weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
     weed-detector ablation --data data.yaml --output DIR [--epochs 300] [--variants ...]   the paper's Tables 3, 4, 7
+    weed-detector baselines --data data.yaml --output DIR [--epochs 300] [--models ...]   Table 5: ours beside
+                                   torchvision's SSDlite, Faster R-CNN and RetinaNet, trained with one budget
     weed-detector cam --weights A.pt B.pt --data data.yaml --output DIR [--layers p3 p4]   KPCA-CAM, Figure 11, Table 8
     weed-detector compare --weights A.pt B.pt --data data.yaml --output DIR [--per-class 1]   Figure 12
 """
@@ -27,12 +29,13 @@ import torch
 from weed_detector import checkpoint
 from weed_detector.ablation import VARIANT_NAMES, run_ablation
 from weed_detector.complexity import gflops, parameter_count
+from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
 from weed_detector.evaluate import coco_metrics, confusion_matrix, predict_dataset
 from weed_detector.export import OnnxDetector, export_onnx
 from weed_detector.inference import detect, draw
 from weed_detector.kpca_cam import DEFAULT_LANDMARKS, DEFAULT_LAYERS, DEFAULT_THRESHOLD, NECK_OUTPUTS, run_cam
-from weed_detector.models import WEED_CLASSES, Detector, ablation_config
+from weed_detector.models import BASELINES, WEED_CLASSES, Detector, ablation_config
 from weed_detector.plots import save_confusion_matrix, save_pr_curves
 from weed_detector.profiling import detection_latency, median_ms, peak_memory_mb
 from weed_detector.side_by_side import run_compare
@@ -164,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     defaults = TrainOptions(data='')
     training = commands.add_parser('train', help="train on a YOLO-format data.yaml (the paper's recipe by default)")
     training.add_argument('--data', required=True, help='data.yaml with train and val splits')
-    training.add_argument('--model', default=defaults.model, help='yolov8n, mcs-yolov8, or ablation modules (M, C, S)')
+    training.add_argument('--model', default=defaults.model,
+                          help=f"yolov8n, mcs-yolov8, ablation modules (M, C, S) or a baseline: {', '.join(BASELINES)}")
     for name, kind, help_text in (('imgsz', int, 'square input size'), ('epochs', int, 'epochs'),
                                   ('batch', int, 'images per batch'), ('lr0', float, 'initial learning rate'),
                                   ('momentum', float, 'SGD momentum'), ('weight_decay', float, 'weight decay'),
@@ -213,16 +217,26 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument('--threads', type=int, default=2)
     ablation = commands.add_parser('ablation', help="train and evaluate the paper's ablation configurations with one "
                                                     "recipe and budget; its Tables 3, 4 and 7 beside ours")
-    ablation.add_argument('--data', required=True, help='data.yaml with train and val splits')
-    ablation.add_argument('--output', default='runs/ablation', help='one folder per variant, the tables and plot')
-    for name, field, help_text in (('imgsz', 'image_size', 'square input size'), ('epochs', 'epochs', 'epochs'),
-                                   ('batch', 'batch', 'images per batch'), ('workers', 'workers', 'data loader workers'),
-                                   ('threads', 'threads', 'torch CPU threads'), ('seed', 'seed', 'random seed')):
-        ablation.add_argument(f'--{name}', dest=field, type=int, default=getattr(defaults, field),
-                              help=f'{help_text} (default {getattr(defaults, field)})')
-    ablation.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
+    baselines = commands.add_parser('baselines', help="Table 5: train YOLOv8n, MCS-YOLOv8 and torchvision's SSDlite, "
+                                                      "Faster R-CNN and RetinaNet with one recipe and budget; mAP, "
+                                                      "params, FLOPs and CPU FPS beside the paper's")
+    for comparing, folders in ((ablation, 'variant'), (baselines, 'model')):
+        comparing.add_argument('--data', required=True, help='data.yaml with train and val splits')
+        comparing.add_argument('--output', default=f'runs/{comparing.prog.split()[-1]}',
+                               help=f'one folder per {folders}, the tables and plot')
+        for name, field, help_text in (('imgsz', 'image_size', 'square input size'), ('epochs', 'epochs', 'epochs'),
+                                       ('batch', 'batch', 'images per batch'),
+                                       ('workers', 'workers', 'data loader workers'),
+                                       ('threads', 'threads', 'torch CPU threads'), ('seed', 'seed', 'random seed')):
+            comparing.add_argument(f'--{name}', dest=field, type=int, default=getattr(defaults, field),
+                                   help=f'{help_text} (default {getattr(defaults, field)})')
+        comparing.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
     ablation.add_argument('--variants', nargs='+', choices=VARIANT_NAMES, default=list(VARIANT_NAMES),
                           help='configurations to train and report (default: all nine)')
+    baselines.add_argument('--models', nargs='+', choices=ENTRY_NAMES, default=list(ENTRY_NAMES),
+                           help='models to train and report (default: all five)')
+    baselines.add_argument('--warmup', type=int, default=10, help='untimed batch-1 runs before the FPS runs')
+    baselines.add_argument('--runs', type=int, default=50, help='timed batch-1 runs per model')
     cam = commands.add_parser('cam', help="KPCA-CAM heatmaps of models on a split (Figure 11) and their AAR and TAR "
                                           "beside the paper's Table 8")
     compare = commands.add_parser('compare', help='per class, the input with its ground truth beside each model\'s '
@@ -262,10 +276,13 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             parser.error(str(exc))
         return 0
-    if args.command == 'ablation':
-        options = {k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__}
+    if args.command in ('ablation', 'baselines'):
+        options = TrainOptions(**{k: v for k, v in vars(args).items() if k in TrainOptions.__dataclass_fields__})
         try:
-            run_ablation(TrainOptions(**options), Path(args.output), args.variants)
+            if args.command == 'ablation':
+                run_ablation(options, Path(args.output), args.variants)
+            else:
+                run_comparison(options, Path(args.output), args.models, warmup=args.warmup, runs=args.runs)
         except ValueError as exc:
             parser.error(str(exc))
         return 0
@@ -277,7 +294,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == 'export':
         model, _ = checkpoint.load(args.weights)
-        output = export_onnx(model, args.output or Path(args.weights).with_suffix('.onnx'), args.imgsz or None)
+        try:
+            output = export_onnx(model, args.output or Path(args.weights).with_suffix('.onnx'), args.imgsz or None)
+        except ValueError as exc:
+            parser.error(str(exc))
         print(f'wrote {output}')
         return 0
     if args.command == 'train':

@@ -16,8 +16,8 @@ from pycocotools.cocoeval import COCOeval
 
 from weed_detector.box_losses import iou
 from weed_detector.data import YoloDataset, collate
-from weed_detector.inference import non_max_suppression
-from weed_detector.models import Detector
+from weed_detector.inference import image_detections
+from weed_detector.models import BaselineDetector, Detector
 
 
 def _xywh(box) -> list[float]:
@@ -110,21 +110,21 @@ def confusion_matrix(predictions: list[torch.Tensor], targets: list[torch.Tensor
 
 
 @torch.no_grad()
-def predict_dataset(model: Detector, dataset: YoloDataset, *, batch: int = 8, confidence: float = 0.001,
+def predict_dataset(model: Detector | BaselineDetector, dataset: YoloDataset, *, batch: int = 8, confidence: float = 0.001,
                     iou_threshold: float = 0.6, device: str = 'cpu') -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Per image the NMS-ed detections and the ground truth, both in the letterboxed input frame."""
     model.eval()
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
     predictions, targets = [], []
     for images, rows in loader:
-        decoded = model(images.to(device)).cpu()
+        output = model(images.to(device))
         for i in range(len(images)):
-            predictions.append(non_max_suppression(decoded[i], confidence, iou_threshold))
+            predictions.append(image_detections(output, i, confidence, iou_threshold))
             targets.append(rows[rows[:, 0] == i, 1:])
     return predictions, targets
 
 
-def validate(model: Detector, dataset: YoloDataset, *, device: str = 'cpu', confidence: float = 0.25,
+def validate(model: Detector | BaselineDetector, dataset: YoloDataset, *, device: str = 'cpu', confidence: float = 0.25,
              **options) -> dict:
     """COCO metrics of `model` on `dataset`, precision and recall at `confidence` (options as `predict_dataset`'s)."""
     predictions, targets = predict_dataset(model, dataset, device=device, **options)

@@ -18,6 +18,9 @@ OPSET = 17
 
 
 def export_onnx(model: Detector, path: str | Path, image_size: int | None = None, *, dynamic_batch: bool = True) -> Path:
+    if not isinstance(model, Detector):
+        raise ValueError(f'ONNX export covers YOLOv8n and MCS-YOLOv8, not {model.config.variant} (a torchvision '
+                         'baseline: the node and the other commands run it in torch)')
     path = Path(path)
     size = image_size or model.config.image_size
     model = model.eval()

@@ -70,11 +70,22 @@ def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_thr
     return torch.cat([boxes[index], scores[index, None], classes[index, None].float()], 1)
 
 
+def image_detections(output: torch.Tensor | list[torch.Tensor], index: int, confidence: float = 0.25,
+                     iou_threshold: float = 0.45, max_detections: int = 300) -> torch.Tensor:
+    """Image `index`'s (K, 6) rows from a batch's eval-mode output: our detectors' decoded
+    (N, 4 + C, A) output is NMS-ed here; a baseline's per-image detections (`models.baselines`),
+    NMS-ed inside torchvision, are only cut at `confidence`."""
+    if isinstance(output, list):
+        rows = output[index].cpu()
+        return rows[rows[:, 4] > confidence][:max_detections]
+    return non_max_suppression(output[index].cpu(), confidence, iou_threshold, max_detections)
+
+
 def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.25, iou_threshold: float = 0.45,
            max_detections: int = 300, device: str = 'cpu', timings: dict[str, float] | None = None) -> torch.Tensor:
     """(K, 6) detections (x1, y1, x2, y2, score, class) in the pixels of an RGB uint8 image.
 
-    `forward` is an eval-mode Detector or an OnnxDetector. With `timings`, the seconds of
+    `forward` is an eval-mode Detector, BaselineDetector or an OnnxDetector. With `timings`, the seconds of
     the three stages the paper's latency sums are stored there: preprocess, forward, nms.
     """
     started = time.perf_counter()
@@ -82,9 +93,10 @@ def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.2
     tensor = tensor.to(device)
     prepared = time.perf_counter()
     with torch.no_grad():
-        decoded = forward(tensor)[0].cpu()  # .cpu() waits for a GPU to finish
+        output = forward(tensor)
+        output = [rows.cpu() for rows in output] if isinstance(output, list) else output.cpu()  # waits for a GPU
     forwarded = time.perf_counter()
-    kept = non_max_suppression(decoded, confidence, iou_threshold, max_detections)
+    kept = image_detections(output, 0, confidence, iou_threshold, max_detections)
     kept[:, :4] = fit.to_image(kept[:, :4])
     if timings is not None:
         timings.update(preprocess=prepared - started, forward=forwarded - prepared,

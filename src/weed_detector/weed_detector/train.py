@@ -20,7 +20,7 @@ from weed_detector import checkpoint
 from weed_detector.data import Augmentations, YoloDataset, collate
 from weed_detector.evaluate import validate
 from weed_detector.loss import DetectionLoss
-from weed_detector.models import Detector, ablation_config
+from weed_detector.models import BASELINES, BaselineConfig, BaselineDetector, Detector, ablation_config
 
 MODEL_MODULES = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 
@@ -28,7 +28,7 @@ MODEL_MODULES = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 @dataclass
 class TrainOptions:
     data: str
-    model: str = 'mcs-yolov8'        # yolov8n | mcs-yolov8 | any of M, C, S (ablation on YOLOv8n)
+    model: str = 'mcs-yolov8'        # yolov8n | mcs-yolov8 | any of M, C, S (ablation on YOLOv8n) | a baseline
     image_size: int = 640
     epochs: int = 300
     batch: int = 32
@@ -78,9 +78,12 @@ def _optimizer(model: nn.Module, options: TrainOptions) -> torch.optim.SGD:
                            lr=options.lr0, momentum=options.momentum, nesterov=True)
 
 
-def model_config(options: TrainOptions, class_names: tuple[str, ...]):
+def build_model(options: TrainOptions, class_names: tuple[str, ...]) -> Detector | BaselineDetector:
+    """The untrained model `options.model` names: one of ours or a torchvision baseline (Table 5)."""
+    if options.model in BASELINES:
+        return BaselineDetector(BaselineConfig(options.model, class_names, options.image_size))
     modules = MODEL_MODULES.get(options.model, options.model)
-    return ablation_config(modules, class_names, options.image_size)
+    return Detector(ablation_config(modules, class_names, options.image_size))
 
 
 @dataclass(frozen=True)
@@ -142,8 +145,10 @@ class Trainer:
         augment = Augmentations() if options.augment else None
         self.train_set = YoloDataset(options.data, 'train', options.image_size, augment, seed=options.seed + job.rank)
         self.val_set = YoloDataset(options.data, 'val', options.image_size)
-        self.model = Detector(model_config(options, self.train_set.class_names)).to(device)
-        self.criterion = DetectionLoss(self.model, box=options.box_loss)
+        self.model = build_model(options, self.train_set.class_names).to(device)
+        # torchvision's detectors compute their own losses in their forward pass.
+        self.criterion = None if isinstance(self.model, BaselineDetector) else DetectionLoss(self.model,
+                                                                                              box=options.box_loss)
         self.optimizer = _optimizer(self.model, options)
         self.ema = ModelEMA(self.model)
         self.start_epoch, self.best, self.previous_seconds = 0, {'map50_95': -1.0}, 0.0
@@ -179,11 +184,11 @@ class Trainer:
                 self.sampler.set_epoch(epoch)
             progress = tqdm(self.loader, desc=f'epoch {epoch + 1}/{options.epochs}', unit='batch', leave=False,
                             disable=not self.job.main)
-            totals = {'box': 0.0, 'cls': 0.0, 'dfl': 0.0}
+            totals: dict[str, float] = {}
             for step, (images, targets) in enumerate(progress):
                 iteration = step + batches * epoch
                 self._set_learning_rate(iteration, epoch, batches)
-                loss, parts = self.criterion(self.forward(images.to(self.device)), targets.to(self.device))
+                loss, parts = self._loss(images.to(self.device), targets.to(self.device))
                 self.optimizer.zero_grad(set_to_none=True)
                 # DDP averages gradients over processes; the loss scales with the batch, so this
                 # restores the gradient one process would get from the whole batch.
@@ -191,8 +196,8 @@ class Trainer:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), 10.0)
                 self.optimizer.step()
                 self.ema.update(self.model)
-                for key in totals:
-                    totals[key] += parts[key]
+                for key, value in parts.items():
+                    totals[key] = totals.get(key, 0.0) + value
                 per_step = (time.monotonic() - started) / (iteration + 1 - batches * self.start_epoch)
                 progress.set_postfix({**{k: f'{v / (step + 1):.3f}' for k, v in totals.items()},
                                       'run_eta': _duration(per_step * (batches * options.epochs - iteration - 1))})
@@ -206,6 +211,13 @@ class Trainer:
         if self.job.main:
             (self.output / 'history.json').write_text(json.dumps(self.history, indent=1))
         return self.best
+
+    def _loss(self, images: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+        """One batch's loss and its named parts (ours: box, cls, dfl; a baseline's: torchvision's)."""
+        if self.criterion is None:
+            losses = self.forward(images, targets)
+            return sum(losses.values()), {name.removeprefix('loss_'): value.item() for name, value in losses.items()}
+        return self.criterion(self.forward(images), targets)
 
     def _set_learning_rate(self, iteration: int, epoch: int, batches: int) -> None:
         """Linear warm-up (the no-decay group, YOLOv8's biases, starts high), then linear decay per epoch."""
