@@ -31,6 +31,9 @@ setup(
             'main = weed_bringup.main:entry_point',
             'pipeline-bench = weed_bringup.pipeline_bench:entry_point',
             'eval-report = weed_bringup.evaluation_report:entry_point',
+            'faults = weed_bringup.fault_cli:faults_entry_point',
+            'soak = weed_bringup.fault_cli:soak_entry_point',
+            'bad-input = weed_bringup.bad_input_cli:entry_point',
         ],
     },
 )

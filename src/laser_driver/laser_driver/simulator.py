@@ -495,7 +495,10 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         prog='laser-device-sim',
         description='A simulated laser unit on a pseudo-terminal. Prints "laser-device-sim: ready on PATH", then '
                     'each laser transition ("laser on t=..." / "laser off t=... reason=..."; t is '
-                    'time.monotonic(), the machine-wide CLOCK_MONOTONIC). Runs until SIGINT or SIGTERM.')
+                    'time.monotonic(), the machine-wide CLOCK_MONOTONIC). SIGUSR1 pulls the cable (the pty and '
+                    'the link go; the unit keeps running, its watchdog too), SIGUSR2 plugs it back in (a new '
+                    'pty behind the same link); each prints a line ("unplugged t=...", "plugged in t=..."). '
+                    'Runs until SIGINT or SIGTERM.')
     parser.add_argument('--link', required=True, help='symlink to create, pointing at the pty (the driver opens this)')
     parser.add_argument('--heartbeat-timeout', type=float, default=0.5, metavar='S', help='watchdog timeout (s)')
     parser.add_argument('--max-on-time', type=float, default=0.5, metavar='S', help='longest shot (s)')
@@ -534,11 +537,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     stopping = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stopping.set())
+    # The cable, for fault tests of a whole graph. Carried out by the loop below, not in the handler: a
+    # handler runs in this thread, which may be holding the simulator's lock at that moment.
+    cable: deque[bool] = deque()      # False: unplug, True: plug back in
+    signal.signal(signal.SIGUSR1, lambda *_: cable.append(False))
+    signal.signal(signal.SIGUSR2, lambda *_: cable.append(True))
     print(f'laser-device-sim: ready on {args.link}', flush=True)
     printed = 0
     try:
         # Transitions carry their own stamps; polling only delays the printing, not the times.
         while not stopping.wait(0.005):
+            while cable:
+                if cable.popleft():
+                    simulator.reconnect()
+                    print(f'laser-device-sim: plugged in t={time.monotonic():.6f} on {simulator.port}', flush=True)
+                else:
+                    simulator.disconnect()
+                    print(f'laser-device-sim: unplugged t={time.monotonic():.6f}', flush=True)
             log = simulator.laser_log
             for event in log[printed:]:
                 _print_event(event)

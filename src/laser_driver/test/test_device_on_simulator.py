@@ -305,6 +305,22 @@ def test_laser_device_sim_command(tmp_path):
     assert process.wait(5) == 0 and not link.exists()
 
 
+def test_laser_device_sim_cable_signals(tmp_path):
+    link = tmp_path / 'laser0'
+    process = Process([find_executable('laser_driver', 'laser-device-sim'), '--link', link],
+                      {**os.environ, 'PYTHONUNBUFFERED': '1'})
+    process.wait_for_line('laser-device-sim: ready on', timeout=10)
+    process.signal(signal.SIGUSR1)
+    process.wait_for_line('laser-device-sim: unplugged t=', timeout=5)
+    assert not os.path.lexists(link)
+    process.signal(signal.SIGUSR2)
+    assert process.wait_for_line('laser-device-sim: plugged in t=', timeout=5).endswith(os.path.realpath(link))
+    with LaserDevice(str(link), timeout_s=0.2) as device:
+        assert device.handshake().protocol_version == 1
+    process.signal(signal.SIGTERM)
+    assert process.wait(5) == 0 and not link.exists()
+
+
 def test_invalid_simulator_settings_are_refused(tmp_path):
     (tmp_path / 'ttyACM0').write_text('')
     with pytest.raises(ValueError, match='is not a symlink; refusing to replace it'):

@@ -4,6 +4,9 @@ localizer:
     hand_eye_file: ''
     # Detections below this score are not localised.
     min_score: 0.0
+    # A detection array holding more is dropped as malformed (the detector sends at most its
+    # max_detections, up to 1000; localising takes about 1 ms a detection).
+    max_detections: 1000
     depth:
       # Ground ring around a box, fraction of its larger side.
       ring_fraction: 0.25

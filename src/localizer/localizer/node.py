@@ -46,6 +46,9 @@ PARAMETERS = [
               "package's config/hand_eye.yaml.", read_only=True),
     Parameter('min_score', 0.0, 'Detections below this score are not localised.', minimum=0.0, maximum=1.0,
               read_only=True),
+    Parameter('max_detections', 1000, 'A detection array holding more is dropped as malformed (the detector '
+              'sends at most its max_detections, up to 1000; localising takes about 1 ms a detection).',
+              minimum=1, maximum=100000, read_only=True),
     Parameter('depth.ring_fraction', DEPTH.ring_fraction, 'Ground ring around a box, fraction of its larger '
               'side.', minimum=0.0, maximum=2.0, read_only=True),
     Parameter('depth.min_height_m', DEPTH.min_height_m, 'Plant pixels stand at least this high above the '
@@ -130,6 +133,10 @@ class LocalizerNode(Node):
             self.diagnostics.error('wrong frame', f"dropped a frame: it is in '{disparity_msg.header.frame_id}', "
                                                   f"the hand-eye transform is from '{camera_frame}'")
             return
+        if len(detections_msg.detections) > self.params['max_detections']:
+            self.diagnostics.error('oversized detection arrays', f'dropped a frame: {len(detections_msg.detections)} '
+                                   f"detections, more than max_detections={self.params['max_detections']}")
+            return
         try:
             disparity = image_to_numpy(disparity_msg.image)
             guide = to_rgb(image) if image.encoding != 'mono8' else None
@@ -148,8 +155,9 @@ class LocalizerNode(Node):
             return
         # The paper's "Calc": representative depth, 3D point, hand-eye and tracking, without conversions.
         self.diagnostics.duration('localize', (time.perf_counter() - started) * 1000)
-        if result.unmeasured:
-            self.diagnostics.count('targets without depth', len(result.unmeasured))
+        for detection in result.unmeasured:   # a weed the laser cannot be pointed at: say so
+            self.diagnostics.error('targets without depth', f'frame {stamp}: no valid disparity in or around the '
+                                   f'{detection.label} box {[round(v, 1) for v in detection.box]}')
         self.publish(disparity_msg, result)
         self.diagnostics.count('frames out')
         self.diagnostics.count('targets out', len(result.targets))

@@ -40,12 +40,14 @@ nodes:
   # It opens once the slow starters subscribe: the left image's consumers are the detector, disparity,
   # WLS, localizer, report and recorder; the right image's the disparity node and the recorder; the
   # left camera_info's the disparity node, localizer, report and recorder; the right one's the
-  # disparity node and the recorder.
+  # disparity node and the recorder; and each has the topic monitor (its topic_regex takes /stereo/).
+  # (Counted without the monitor, the gate opened before the disparity node had subscribed: seen in the
+  # fault runs of fault_cli, whose first frame then never came out.)
   - name: frame_gate
     package: weed_bringup
     executable: frame_gate
-    parameters: [lossless.yaml, {expect_subscribers.left_image: 6, expect_subscribers.right_image: 2,
-                                 expect_subscribers.left_info: 4, expect_subscribers.right_info: 2}]
+    parameters: [lossless.yaml, {expect_subscribers.left_image: 7, expect_subscribers.right_image: 3,
+                                 expect_subscribers.left_info: 5, expect_subscribers.right_info: 3}]
   # Detector and disparity run side by side: one torch thread each. With two each on a 2-core
   # machine they fight for the cores (measured with pipeline-bench: the detector took 3-4.8 s a
   # frame at 1280x800 with 2 threads, 150-180 ms with 1).
@@ -76,6 +78,9 @@ nodes:
     executable: laser_driver_node
     # A replay on a 2-core CPU takes about a second a frame: targets are stale only after 3 s here.
     parameters: [{port: $(env WEEDBOT_OUTPUT)/laser0, start_state: active, stale_after_s: 3.0}]
+    # Restarted after a crash it comes up configured but inactive (disarmed): the laser fires again only
+    # once someone activates it (lifecycle change_state), never because the runner brought it back.
+    restart_parameters: {start_state: inactive}
     shutdown_order: 0          # the laser goes first
   - name: weeds_report
     package: weed_bringup

@@ -166,6 +166,33 @@ def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
     assert all(start <= c.sec * 10**9 + c.nanosec <= start + 250_000_000 for c in clock_ns)
 
 
+def test_loop_with_restamp_plays_each_pass_as_later_frames(env, tmp_path, bundled_bag):
+    """`--loop --restamp`: a pass after the first is the same frames one pass later (stamps and /clock)."""
+    from weed_common.cdr import header_stamp_ns, with_header_stamp_ns
+
+    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '/clock', '-o', tmp_path / 'out',
+                        '--no-progress'], env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
+                      '--loop', '--restamp', '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
+    recorder.wait_for_line('subscribed to /clock')
+    time.sleep(2.0)
+    assert player.stop() == 0, player.output
+    assert recorder.stop() == 0
+    recorded = messages_by_topic(tmp_path / 'out')
+    infos = recorded['/stereo/left/camera_info']
+    first_three = messages_by_topic(bundled_bag)['/stereo/left/camera_info'][:3]
+    start = BagReader(bundled_bag).metadata.starting_time_ns
+    # Frames at 0, 0.1 and 0.2 s a pass, so a pass lasts 0.3 s: the stamps run on at the bag's 10 Hz.
+    stamps = [header_stamp_ns(data) for data in infos]
+    assert len(infos) >= 6
+    assert stamps == [start + i * 100_000_000 for i in range(len(infos))]
+    assert all(same_payload(first_three[i % 3], with_header_stamp_ns(data, header_stamp_ns(first_three[i % 3])))
+               for i, data in enumerate(infos))
+    clock_ns = [c.sec * 10**9 + c.nanosec for c in (deserialize_message(d, Clock).clock for d in recorded['/clock'])]
+    assert clock_ns == sorted(clock_ns) and clock_ns[-1] > start + 500_000_000
+
+
 def test_hold_until_ends_when_the_graph_has_answered_the_last_frame(env, bundled_bag):
     """`--hold-until`: the player leaves once the awaited topic carries the last played stamp."""
     from weed_bringup.graph.config import find_executable

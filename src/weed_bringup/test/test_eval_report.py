@@ -9,6 +9,7 @@ from weed_common.testing import Process
 
 PAPER_FIGURES = {
     'Table 3': '94.1',        # MCS-YOLOv8's mAP@0.5
+    'Table 5': '370.2',       # Faster R-CNN's GFLOPs
     'Table 8': '0.713',       # MCS-YOLOv8's TAR
     'Table 9': '3 / 3.4 / 1.6 / 6',
     'Table 10': '185.37',
@@ -28,13 +29,15 @@ def test_fragment_images_are_linked_from_the_report_folder(tmp_path):
     assert '(https://example.com/x.png)' in text
     assert '![extra.png](accuracy/extra.png)' in text          # a plot the fragment did not link
     assert text.count('depth_mae.png') == 1
+    chosen = Step('t', 'weed_bringup', 'main', [], folder, ['tables.md'], images=['depth_mae.png', 'missing.png'])
+    assert 'extra.png' not in inline_fragment(chosen, tmp_path, 'tables.md')  # another step's plot
 
 
 def test_plan_runs_every_table_once_per_backend(tmp_path):
     steps = plan(tmp_path / 'out', tmp_path / 'data', QUICK, ['sgbm', 'raft'])
     names = [s.name for s in steps]
     assert [n.split(':')[0] for n in names if n.startswith('Table')] == \
-        ['Tables 3, 4, 7', 'Table 8', 'Tables 9, 11', 'Table 10', 'Table 10', 'Table 12']
+        ['Tables 3, 4, 7', 'Table 5', 'Table 8', 'Tables 9, 11', 'Table 10', 'Table 10', 'Table 12']
     raft = next(s for s in steps if s.name.endswith('raft'))
     assert '--backend' in raft.arguments and 'raft' in raft.arguments
 

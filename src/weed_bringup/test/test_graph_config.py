@@ -35,6 +35,19 @@ def test_a_valid_graph_builds_ros_arguments(tmp_path, monkeypatch):
     assert node.on_exit == 'shutdown' and node.shutdown_order == 0
 
 
+def test_restart_parameters_apply_only_to_a_restart(tmp_path, monkeypatch):
+    monkeypatch.setenv('WEEDBOT_TEST_TOPIC', '/after')
+    graph = parse({'nodes': [relay(parameters=[{'output_topic': '/first', 'type': 'std_msgs/msg/String'}],
+                                   restart_parameters={'output_topic': '$(env WEEDBOT_TEST_TOPIC)'})]}, tmp_path)
+    node = graph.node('relay_a')
+    assert 'output_topic:=/first' in node.command() and 'output_topic:=/after' not in node.command()
+    restarted = node.command(restart=True)
+    assert 'output_topic:=/after' in restarted and 'output_topic:=/first' not in restarted
+    assert 'type:=std_msgs/msg/String' in restarted
+    with pytest.raises(GraphConfigError, match=r'restart_parameters: must be a mapping of parameters'):
+        parse({'nodes': [relay(restart_parameters=['relay.yaml'])]}, tmp_path)
+
+
 def test_substitutions_in_arguments(tmp_path, monkeypatch):
     monkeypatch.setenv('WEEDBOT_TEST_BAG', '/data/bag')
     graph = parse({'nodes': [relay(arguments=['$(env WEEDBOT_TEST_BAG)', '$(env WEEDBOT_UNSET fallback)',

@@ -99,6 +99,21 @@ def test_a_killed_node_is_restarted_and_the_graph_works_again(env, tmp_path):
     assert not pid_alive(new_pid)
 
 
+def test_a_restarted_node_gets_its_restart_parameters(env, tmp_path):
+    graph = tmp_path / 'restart.graph.yaml'
+    graph.write_text(yaml.safe_dump({'nodes': [
+        {'name': 'relay_a', 'package': 'weed_bringup', 'executable': 'relay', 'restart_delay': 0.1,
+         'parameters': [{'input_topic': '/in', 'output_topic': '/first', 'type': 'std_msgs/msg/String'}],
+         'restart_parameters': {'output_topic': '/after_restart'}},
+    ]}))
+    runner = start_graph(graph, env)
+    runner.wait_for_line('relaying /in -> /first')
+    mark = len(runner.lines)
+    os.kill(started_pids(runner)['relay_a'][0], signal.SIGKILL)
+    runner.wait_for_line('relaying /in -> /after_restart', start=mark)
+    assert runner.stop(30) == 0, runner.output
+
+
 def test_a_node_that_keeps_failing_stops_the_graph_with_an_error(env, tmp_path):
     graph = tmp_path / 'failing.graph.yaml'
     graph.write_text(yaml.safe_dump({'nodes': [

@@ -73,7 +73,7 @@ def test_the_source_publishes_to_the_frame_gate_which_feeds_the_pipeline(tmp_pat
     assert (gate.package, gate.executable) == ('weed_bringup', 'frame_gate')
     # The gate opens once the slow starters behind it subscribe; the player waits for the gate.
     assert [gate.parameters[f'expect_subscribers.{key}'] for key in
-            ('left_image', 'right_image', 'left_info', 'right_info')] == [6, 2, 4, 2]
+            ('left_image', 'right_image', 'left_info', 'right_info')] == [7, 3, 5, 3]
     recorder = graph.node('bag_recorder').arguments
     assert recorder[recorder.index('--exclude') + 1] == '^/camera/'   # the admitted frames are on /stereo/
 

@@ -10,6 +10,8 @@ write into `OUTPUT/report.md` (with their PNG plots beside it):
   (`sim yolo`) under `--data`; both are reused when already there;
 - Tables 3, 4 and 7: `weed-detector ablation` trains and evaluates the detector's configurations
   with one recipe and budget (finished ones are reused, so a re-run resumes);
+- Table 5: `weed-detector baselines` trains torchvision's SSDlite, Faster R-CNN and RetinaNet
+  with the ablation's data, recipe and budget, beside its YOLOv8n and MCS-YOLOv8 runs;
 - Table 8: `weed-detector cam`, KPCA-CAM attention of the ablation's YOLOv8n and MCS-YOLOv8;
 - Tables 9 and 11: `localizer-accuracy` on the static and board bags;
 - Table 10: `pipeline-bench`, the whole node graph on the conveyor bag, once per backend;
@@ -49,6 +51,9 @@ class Step:
     folder: Path
     fragments: list[str] = field(default_factory=list)
     done_when: str = ''            # a file (in `folder`) whose presence means the step already ran
+    # Plots (in `folder`) shown after its fragments when they do not link them; None: every PNG
+    # there. Steps sharing a folder name their own.
+    images: list[str] | None = None
 
     def command(self) -> list[str]:
         return [str(find_executable(self.package, self.executable)), *self.arguments]
@@ -102,7 +107,13 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
              ['ablation', '--data', str(yolo / 'data.yaml'), '--output', str(output / 'detector'),
               '--epochs', str(budget.detector_epochs), '--imgsz', str(budget.detector_imgsz),
               '--batch', str(budget.detector_batch), '--workers', '1'],
-             output / 'detector', ['tables.md']),
+             output / 'detector', ['tables.md'], images=['ablation.png']),
+        # In the ablation's folder: its YOLOv8n and MCS-YOLOv8 runs are reused, not trained again.
+        Step('Table 5: detectors compared', 'weed_detector', 'weed-detector',
+             ['baselines', '--data', str(yolo / 'data.yaml'), '--output', str(output / 'detector'),
+              '--epochs', str(budget.detector_epochs), '--imgsz', str(budget.detector_imgsz),
+              '--batch', str(budget.detector_batch), '--workers', '1'],
+             output / 'detector', ['table5.md'], images=['table5.png']),
         # The ablation's YOLOv8n and MCS-YOLOv8 runs: the same data, recipe and budget.
         Step('Table 8: KPCA-CAM attention', 'weed_detector', 'weed-detector',
              ['cam', '--weights', str(output / 'detector' / 'yolov8n' / 'best.pt'),
@@ -170,7 +181,8 @@ def inline_fragment(step: Step, output: Path, name: str) -> str:
         return f'{match.group(1)}{prefix}/{target}{match.group(3)}'
 
     text = _IMAGE_LINK.sub(relink, text)
-    unlinked = sorted(p.name for p in step.folder.glob('*.png') if p.name not in linked)
+    shown = step.images if step.images is not None else [p.name for p in step.folder.glob('*.png')]
+    unlinked = sorted(name for name in shown if name not in linked and (step.folder / name).is_file())
     return text.rstrip() + '\n' + ''.join(f'\n![{p}]({prefix}/{p})\n' for p in unlinked)
 
 

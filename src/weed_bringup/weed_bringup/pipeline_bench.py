@@ -78,6 +78,9 @@ DIAGNOSTICS = '/diagnostics'
 # Where a frame can be lost on its way to the targets, in pipeline order: the frame gate admits it to
 # /stereo/left/image_rect or drops it.
 STAGE_TOPICS = (LEFT, '/detections', '/stereo/disparity', '/stereo/disparity_refined', TARGETS)
+# Recorder arguments that keep, of the camera's topics, the left image only: the capture times, admitted
+# or not (argparse: the last --exclude given, after the graph file's).
+RECORD_CAPTURES = ['--exclude', '^/camera/(?!left/image_rect$)']
 OBSERVER = ("capture to targets published: the recorder's receipt time of /weeds/targets minus that of "
             f'{CAPTURED} with the same stamp, one observer on one clock')
 
@@ -161,9 +164,7 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
     # image has two subscribers here: the frame gate and the recorder.
     graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS,
                                      '--expect-subscribers', f'{LEFT}:=2']
-    # The recorder takes, of the camera's topics, the left image only: the capture times (argparse: the last
-    # --exclude given).
-    graph.node(RECORDER).arguments += ['--exclude', '^/camera/(?!left/image_rect$)']
+    graph.node(RECORDER).arguments += RECORD_CAPTURES
     return graph
 
 
@@ -285,7 +286,12 @@ def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[in
 
 
 def measure(input_bag: BagReader, recorded: BagReader) -> dict[str, Any]:
-    played = played_stamps(input_bag)
+    return measure_frames(played_stamps(input_bag), recorded)
+
+
+def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
+    """The figures of a run whose source played the frames stamped `played` (sorted): a bag once, or
+    a looped bag as one long recording (`bag play --loop --restamp`)."""
     left = first_receipt_by_stamp(recorded, CAPTURED)
     reached = {topic: first_receipt_by_stamp(recorded, topic) for topic in STAGE_TOPICS}
     targets = reached[TARGETS]

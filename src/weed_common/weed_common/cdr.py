@@ -21,15 +21,27 @@ class CdrError(ValueError):
     """The bytes are not a CDR message this module can read."""
 
 
-def header_stamp_ns(data: bytes | memoryview) -> int:
-    """Return header.stamp in nanoseconds of a serialized message that starts with a Header."""
+def _byte_order(data: bytes | memoryview) -> str:
     if len(data) < 12:
         raise CdrError(f'message of {len(data)} bytes is too short to hold a header stamp')
     order = _ENCAPSULATION.get(bytes(data[:2]))
     if order is None:
         raise CdrError(f'unknown CDR encapsulation {bytes(data[:2]).hex()}')
-    sec, nanosec = struct.unpack_from(order + 'iI', data, 4)
+    return order
+
+
+def header_stamp_ns(data: bytes | memoryview) -> int:
+    """Return header.stamp in nanoseconds of a serialized message that starts with a Header."""
+    sec, nanosec = struct.unpack_from(_byte_order(data) + 'iI', data, 4)
     return sec * 1_000_000_000 + nanosec
+
+
+def with_header_stamp_ns(data: bytes, stamp_ns: int) -> bytes:
+    """A copy of a serialized message that starts with a Header, its header.stamp set to `stamp_ns`
+    (what a player needs to replay a bag's frames again as new ones, without deserialising them)."""
+    copy = bytearray(data)
+    struct.pack_into(_byte_order(data) + 'iI', copy, 4, *divmod(stamp_ns, 1_000_000_000))
+    return bytes(copy)
 
 
 def has_header(message_class: type) -> bool:

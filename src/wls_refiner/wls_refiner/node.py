@@ -5,8 +5,9 @@ Subscribes `stereo/disparity` (stereo_msgs/DisparityImage), `detections`
 exact stamp (all carry the left image's capture stamp), and publishes
 `stereo/disparity_refined`: a DisparityImage with the input's header, f, T, range and delta_d,
 holding the refined disparity (NaN where no valid input disparity reaches). Input disparities
-outside [min_disparity, max_disparity] of the message count as invalid. Unpaired, mis-sized
-or malformed inputs are dropped and counted in /diagnostics.
+outside [min_disparity, max_disparity] of the message count as invalid, as do NaN and inf (a frame
+with inf, which no estimator writes, is counted). Unpaired, mis-sized or malformed inputs are
+dropped and counted in /diagnostics.
 """
 from __future__ import annotations
 
@@ -121,6 +122,11 @@ class WlsRefinerNode(Node):
             self.diagnostics.error('size mismatch', f'dropped a frame: disparity {disparity.shape[::-1]}, '
                                    f'image {guide.shape[1::-1]}')
             return
+        infinite = int(np.count_nonzero(np.isinf(disparity)))
+        if infinite:
+            # No estimator writes inf (no measurement is NaN): refine() ignores such pixels like NaN ones.
+            self.diagnostics.error('infinite disparities', f'frame {stamp_ns(disparity_msg.header)}: ignored '
+                                   f'{infinite} infinite disparities (taken as not measured)')
         boxes, scores = detection_arrays(detections, self.params['min_score'])
         valid_range = None
         if disparity_msg.max_disparity > disparity_msg.min_disparity:

@@ -1,4 +1,8 @@
-"""`bag record | play | info`: the parts of `ros2 bag` weedbot needs (ros2cli is not on PyPI)."""
+"""`bag record | play | info`: the parts of `ros2 bag` weedbot needs (ros2cli is not on PyPI).
+
+Exit status: 0 done, 1 error (one line says why), 3 `play --skip-unreadable` played the bag but skipped
+part of it (one line each says what).
+"""
 from __future__ import annotations
 
 import argparse
@@ -16,6 +20,8 @@ from weed_bringup.bag.reader import BagReader
 from weed_bringup.bag.recorder import BagRecorder, RecordOptions
 from weed_bringup.bag.writer import COMPRESSIONS
 from weed_common.node_main import split_ros_args
+
+EXIT_PLAYED_WITH_SKIPS = 3
 
 
 def _pairs(pairs: list[str], option: str = '--remap', form: str = 'FROM:=TO') -> dict[str, str]:
@@ -59,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('bag', help='bag directory (or a single .mcap file)')
     play.add_argument('-r', '--rate', type=float, default=1.0, help='playback speed factor (default 1)')
     play.add_argument('-l', '--loop', action='store_true', help='play again from the start when done')
+    play.add_argument('--restamp', action='store_true',
+                      help='with --loop: play each pass one pass later in time (header stamps and /clock shifted by '
+                           'the bag\'s length and one frame interval), so that nodes which pair or order frames by '
+                           'stamp take the looped bag for one long recording')
     play.add_argument('--start-offset', type=float, default=0.0, help='skip this many seconds of the bag')
     play.add_argument('--duration', type=float, default=0.0, help='play only this many seconds (0: all)')
     play.add_argument('--topics', nargs='+', default=[], help='play only these topics')
@@ -78,6 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
                            "graph's output of the last frame is out); --hold is then the longest wait")
     play.add_argument('--hold-grace', type=float, default=0.0, metavar='SECONDS',
                       help='with --hold-until: stay this long more once the awaited output is out')
+    play.add_argument('--skip-unreadable', action='store_true',
+                      help='play what can be read instead of refusing the bag: of a truncated .mcap file the '
+                           'messages before the damage, and every topic but those of unknown message types; '
+                           f'one line says what each skip loses, and the exit status is {EXIT_PLAYED_WITH_SKIPS}')
     play.add_argument('--no-progress', action='store_true', help='no progress display')
 
     info = commands.add_parser('info', help='summarise a bag')
@@ -130,18 +144,21 @@ def main(argv: list[str] | None = None) -> int:
             # The player stops itself on Ctrl-C/SIGTERM: its main thread is busy playing, not spinning.
             rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = BagPlayer(PlayOptions(
-                bag=args.bag, rate=args.rate, loop=args.loop, start_offset_s=args.start_offset,
+                bag=args.bag, rate=args.rate, loop=args.loop, restamp=args.restamp, start_offset_s=args.start_offset,
                 duration_s=args.duration, topics=args.topics, remap=_pairs(args.remap),
                 start_paused=args.start_paused, clock_hz=args.clock,
                 wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
                 expect_subscribers=_expected(args.expect_subscribers), hold_s=args.hold,
                 hold_until=next(iter(_pairs([args.hold_until], '--hold-until', 'AWAITED:=PLAYED').items()))
                 if args.hold_until else None, hold_grace_s=args.hold_grace,
-                progress=not args.no_progress))
+                skip_unreadable=args.skip_unreadable, progress=not args.no_progress))
+            for line in node.skipped:
+                print(f'[bag_player] skipped: {line}', file=sys.stderr, flush=True)
             for signum in (signal.SIGINT, signal.SIGTERM):
                 signal.signal(signum, lambda *_: node.request_stop())
             count = _spin_until_done(node, node.play)
             print(f'[bag_player] published {count} messages from {args.bag}', file=sys.stderr, flush=True)
+            return EXIT_PLAYED_WITH_SKIPS if node.skipped else 0
         return 0
     except (KeyboardInterrupt, ExternalShutdownException):
         return 0

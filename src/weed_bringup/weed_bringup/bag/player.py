@@ -11,10 +11,11 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
+from weed_bringup.bag.errors import BagError
 from weed_bringup.bag.qos import publisher_for
 from weed_bringup.bag.reader import BagReader
 from weed_bringup.bag.types import message_class
-from weed_common.cdr import CdrError, header_stamp_ns
+from weed_common.cdr import CdrError, has_header, header_stamp_ns, with_header_stamp_ns
 from weed_common.qos import publisher_qos
 
 
@@ -26,6 +27,9 @@ class PlayOptions:
     bag: str
     rate: float = 1.0
     loop: bool = False
+    # With loop: each pass after the first plays one pass later in time (header stamps, /clock), so that
+    # nodes which pair or order frames by stamp take a looped bag for one long recording.
+    restamp: bool = False
     start_offset_s: float = 0.0
     duration_s: float = 0.0
     topics: list[str] = field(default_factory=list)
@@ -40,6 +44,9 @@ class PlayOptions:
     # message stamped with the last played message's stamp (the graph's output of the last frame).
     hold_until: tuple[str, str] | None = None
     hold_grace_s: float = 0.0    # with hold_until: stay this long more once that output is out
+    # Play what can be read (a truncated file's messages before the damage, the topics of known types)
+    # instead of refusing the bag; `BagPlayer.skipped` says what was left out.
+    skip_unreadable: bool = False
     progress: bool = True
 
 
@@ -55,15 +62,23 @@ class BagPlayer(Node):
         if options.rate <= 0:
             raise ValueError(f'--rate must be positive, got {options.rate}')
         self._options = options
-        self._reader = BagReader(options.bag)
+        self._reader = BagReader(options.bag, salvage=options.skip_unreadable)
+        self.skipped = list(self._reader.skipped)   # one line per part of the bag not played
         self._topics = options.topics or sorted(self._reader.topics)
         self._reader.check_topics(self._topics)
         self._topic_publishers = {}
         for topic in self._topics:
             info = self._reader.topics[topic]
+            try:
+                kind = message_class(info.type)
+            except BagError as exc:
+                if not options.skip_unreadable:
+                    raise
+                self.skipped.append(f'{topic}: {exc}; its {info.message_count} message(s) are not played')
+                continue
             self._topic_publishers[topic] = self.create_publisher(
-                message_class(info.type), options.remap.get(topic, topic),
-                publisher_for(info.offered_qos_profiles))
+                kind, options.remap.get(topic, topic), publisher_for(info.offered_qos_profiles))
+        self._topics = [topic for topic in self._topics if topic in self._topic_publishers]
         self._stop = threading.Event()
         self._resumed = threading.Event()
         if not options.start_paused:
@@ -185,8 +200,14 @@ class BagPlayer(Node):
         total = sum(self._reader.topics[t].message_count for t in self._topics)
         published = 0
         progress = _Progress(self, total, enabled=opts.progress)
+        restamp = opts.loop and opts.restamp
+        stamped = {t: has_header(message_class(self._reader.topics[t].type)) for t in self._topics}  # restamp these
+        shift_ns = 0                  # how much later than recorded this pass plays (restamp)
+        first_pass_log_times: set[int] = set()
+        wall_origin = None
         while self._running():
-            wall_origin = None
+            if not restamp:
+                wall_origin = None    # each pass starts at once after the one before
             for message in self._reader.messages(self._topics, start_ns, end_ns):
                 if not self._running():
                     break
@@ -197,7 +218,8 @@ class BagPlayer(Node):
                     if wall_origin is not None:
                         wall_origin += time.monotonic() - paused_at
                         self._wall_origin = wall_origin
-                offset_s = (message.log_time_ns - start_ns) / 1e9 / opts.rate
+                log_time_ns = message.log_time_ns + shift_ns
+                offset_s = (log_time_ns - start_ns) / 1e9 / opts.rate
                 if wall_origin is None:
                     wall_origin = time.monotonic() - offset_s
                     self._clock_start_ns, self._wall_origin = start_ns, wall_origin
@@ -205,9 +227,15 @@ class BagPlayer(Node):
                 while delay > 0 and self._running():
                     time.sleep(min(delay, 0.1))
                     delay = wall_origin + offset_s - time.monotonic()
-                self._bag_time_ns = message.log_time_ns
+                self._bag_time_ns = log_time_ns
+                data = message.data
+                if shift_ns:
+                    if stamped[message.topic]:
+                        data = with_header_stamp_ns(data, header_stamp_ns(data) + shift_ns)
+                elif restamp:
+                    first_pass_log_times.add(message.log_time_ns)
                 try:
-                    self._topic_publishers[message.topic].publish(message.data)
+                    self._topic_publishers[message.topic].publish(data)
                 except Exception:
                     if self._running():
                         raise
@@ -215,9 +243,11 @@ class BagPlayer(Node):
                 published += 1
                 progress.update(message.topic)
                 if opts.hold_until and message.topic == opts.hold_until[1]:
-                    self._last_played_stamp_ns = header_stamp_ns(message.data)
+                    self._last_played_stamp_ns = header_stamp_ns(data)
             if not opts.loop:
                 break
+            if restamp and self._running():
+                shift_ns += pass_length_ns(sorted(first_pass_log_times))
         progress.close()
         if self._running():  # let reliable subscribers take the last messages before exiting
             for publisher in self._topic_publishers.values():
@@ -229,6 +259,15 @@ class BagPlayer(Node):
                 held_until = min(held_until, time.monotonic() + opts.hold_grace_s)
             time.sleep(0.05)
         return published
+
+
+def pass_length_ns(log_times_ns: list[int]) -> int:
+    """How long one pass of a looped bag lasts: from its first message to its last, and one typical
+    interval more (the median between its distinct log times), so the next pass starts a frame later."""
+    if len(log_times_ns) < 2:
+        raise ValueError('--restamp needs messages at two or more times in the played part of the bag')
+    intervals = sorted(b - a for a, b in zip(log_times_ns, log_times_ns[1:]))
+    return log_times_ns[-1] - log_times_ns[0] + intervals[len(intervals) // 2]
 
 
 class _Progress:

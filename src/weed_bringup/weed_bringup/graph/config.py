@@ -9,6 +9,7 @@
         executable: laser_node     # <prefix>/lib/<package>/<executable>
         namespace: ...             # optional, overrides the graph's
         parameters: [$(find-pkg-share laser_driver)/config/laser.yaml, {port: /dev/ttyACM0}]
+        restart_parameters: {start_state: inactive}   # optional, over the others when the runner restarts it
         remappings: {targets: /weedbot/targets}
         arguments: [--verbose]     # optional, before --ros-args
         env: {VAR: value}          # optional
@@ -36,8 +37,8 @@ import yaml
 ON_EXIT_POLICIES = ('restart', 'shutdown', 'ignore')
 GRAPH_KEYS = {'namespace', 'parameters', 'shutdown_timeout', 'nodes'}
 NODE_KEYS = {
-    'name', 'package', 'executable', 'namespace', 'parameters', 'remappings', 'arguments', 'env',
-    'on_exit', 'max_restarts', 'restart_delay', 'restart_delay_max', 'shutdown_order',
+    'name', 'package', 'executable', 'namespace', 'parameters', 'restart_parameters', 'remappings', 'arguments',
+    'env', 'on_exit', 'max_restarts', 'restart_delay', 'restart_delay_max', 'shutdown_order',
 }
 _NODE_NAME = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
 _SUBSTITUTION = re.compile(r'\$\((find-pkg-share|env)\s+([^)\s]+)(?:\s+([^)]*))?\)')
@@ -56,6 +57,9 @@ class NodeSpec:
     namespace: str = ''
     parameter_files: list[Path] = field(default_factory=list)
     parameters: dict[str, Any] = field(default_factory=dict)
+    # Applied over `parameters` when the runner restarts the node after it died: what a node did at the
+    # graph's start is not always what it should do again unasked (a laser driver arming itself).
+    restart_parameters: dict[str, Any] = field(default_factory=dict)
     remappings: list[tuple[str, str]] = field(default_factory=list)
     arguments: list[str] = field(default_factory=list)
     env: dict[str, str] = field(default_factory=dict)
@@ -65,14 +69,16 @@ class NodeSpec:
     restart_delay_max: float = 8.0
     shutdown_order: int = 50
 
-    def command(self) -> list[str]:
-        """The process's command line: executable, arguments, then the ROS arguments."""
+    def command(self, *, restart: bool = False) -> list[str]:
+        """The process's command line: executable, arguments, then the ROS arguments (with
+        `restart_parameters` over the others when it is a restart)."""
         cmd = [str(self.path), *self.arguments, '--ros-args', '-r', f'__node:={self.name}']
         if self.namespace:
             cmd += ['-r', f'__ns:={self.namespace}']
         for file in self.parameter_files:
             cmd += ['--params-file', str(file)]
-        for key, value in self.parameters.items():
+        parameters = {**self.parameters, **self.restart_parameters} if restart else self.parameters
+        for key, value in parameters.items():
             cmd += ['-p', f'{key}:={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()}']
         for source, target in self.remappings:
             cmd += ['-r', f'{source}:={target}']
@@ -238,6 +244,12 @@ def parse_graph(document: Any, source: Path) -> GraphConfig:
             problems.add(f'{where}.executable', str(exc))
             path = Path(raw['executable'])
         files, inline = _parameters(raw.get('parameters'), f'{where}.parameters', base, problems)
+        restart_parameters = raw.get('restart_parameters') or {}
+        if isinstance(restart_parameters, dict):
+            _, restart_parameters = _parameters([restart_parameters], f'{where}.restart_parameters', base, problems)
+        else:
+            problems.add(f'{where}.restart_parameters', 'must be a mapping of parameters')
+            restart_parameters = {}
         on_exit = raw.get('on_exit', 'restart')
         if on_exit not in ON_EXIT_POLICIES:
             problems.add(f'{where}.on_exit', f"must be one of {', '.join(ON_EXIT_POLICIES)}, got {on_exit!r}")
@@ -262,6 +274,7 @@ def parse_graph(document: Any, source: Path) -> GraphConfig:
             namespace=str(raw.get('namespace', default_namespace) or ''),
             parameter_files=common_files + files,
             parameters={**common_inline, **inline},
+            restart_parameters=restart_parameters,
             remappings=_remappings(raw.get('remappings'), f'{where}.remappings', problems),
             arguments=arguments,
             env=env,

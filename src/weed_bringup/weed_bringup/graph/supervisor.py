@@ -77,8 +77,8 @@ class GraphRunner:
         spec = child.spec
         env = {**os.environ, 'PYTHONUNBUFFERED': '1', 'RCUTILS_COLORIZED_OUTPUT': '0', **spec.env}
         child.process = subprocess.Popen(
-            spec.command(), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            env=env, start_new_session=True, preexec_fn=_die_with_parent)
+            spec.command(restart=child.restarts > 0), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT, env=env, start_new_session=True, preexec_fn=_die_with_parent)
         child.restart_at = None
         child.log_thread = threading.Thread(target=self._pump, args=(child, child.process.stdout), daemon=True)
         child.log_thread.start()
