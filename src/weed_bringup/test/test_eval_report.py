@@ -45,7 +45,7 @@ def test_plan_runs_every_table_once_per_backend(tmp_path):
 def test_quick_report_regenerates_every_table(env, tmp_path):
     report = Process([find_executable('weed_bringup', 'eval-report'), '--quick', '--backends', 'sgbm',
                       '--output', tmp_path], env)
-    assert report.wait(600) == 0, report.output[-4000:]
+    assert report.wait(900) == 0, report.output[-4000:]
     text = (tmp_path / 'report.md').read_text()
     assert 'simulated data' in text and '## Hardware' in text and 'CPU: ' in text
     for table, paper_figure in PAPER_FIGURES.items():

@@ -150,10 +150,11 @@ def table5_markdown(report: dict) -> str:
 def save_comparison_plot(report: dict, path: Path) -> Path:
     """mAP@0.5 against CPU FPS per model, the marker's area growing with its parameters."""
     figure, axes = plt.subplots(figsize=(7.5, 5), dpi=110)
-    for record in report['models'].values():
+    for index, record in enumerate(report['models'].values()):
         axes.scatter(record['fps_cpu'], record['map50'] * 100, s=40 + record['params'] / 1e5, alpha=0.7)
+        # Labels alternate above and below their points: models of similar speed and mAP stay legible.
         axes.annotate(f"{record['label']}\n{record['params'] / 1e6:.1f} M, {record['gflops_640']:.1f} G@640",
-                      (record['fps_cpu'], record['map50'] * 100), fontsize=7, xytext=(6, 4),
+                      (record['fps_cpu'], record['map50'] * 100), fontsize=7, xytext=(6, 4 if index % 2 else -18),
                       textcoords='offset points')
     b = report['budget']
     axes.set(xlabel=f"CPU frames per second (batch 1, {b['image_size']}x{b['image_size']})", ylabel='mAP@0.5 (%)',
@@ -161,6 +162,8 @@ def save_comparison_plot(report: dict, path: Path) -> Path:
                    f"batch {b['batch']}")
     axes.grid(alpha=0.3)
     axes.margins(0.25)
+    axes.set_xlim(left=0)
+    axes.set_ylim(bottom=-1.5)  # mAP is never negative; room for the markers at 0
     figure.tight_layout()
     figure.savefig(path)
     plt.close(figure)
