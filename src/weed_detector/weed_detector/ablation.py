@@ -149,10 +149,10 @@ def evaluate_variant(variant: Variant, folder: Path, dataset: YoloDataset, devic
     return record
 
 
-def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str, ...] = VARIANT_NAMES) -> dict:
-    """Train (or reuse) and evaluate the named variants, write ablation.json, tables.md and
-    ablation.png into `output`, print the tables; returns the ablation.json content."""
-    chosen = [v for v in VARIANTS if v.name in names]
+def train_and_evaluate(base: TrainOptions, output: Path, chosen: list[Variant],
+                       evaluate: Callable[[Variant, Path, YoloDataset], dict]) -> tuple[dict, dict]:
+    """Train (or reuse) every chosen run with one recipe into OUTPUT/<name>/, then `evaluate` each on
+    the val split; returns the records by name and the report fields every such table shares."""
     base = replace(base, data=str(Path(base.data).resolve()))  # one spelling, so a re-run matches its checkpoints
     started = time.monotonic()
     runs = [variant_options(base, variant, output) for variant in chosen]
@@ -164,8 +164,8 @@ def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str,
     records = {}
     for index, variant in enumerate(chosen, 1):
         print(f'[{index}/{len(chosen)}] evaluating {variant.name} on {len(dataset)} val images', flush=True)
-        records[variant.name] = evaluate_variant(variant, output / variant.name, dataset, base.device)
-    report = {'data': base.data, 'data_source': dataset.source, 'class_names': list(dataset.class_names),
+        records[variant.name] = evaluate(variant, output / variant.name, dataset)
+    shared = {'data': base.data, 'data_source': dataset.source, 'class_names': list(dataset.class_names),
               'train_images': len(YoloDataset(base.data, 'train', base.image_size)), 'val_images': len(dataset),
               'val_objects': sum(len(labels) for labels in dataset.labels),
               'budget': {k: v for k, v in recipe_of(asdict(base)).items() if k not in ('data', *VARIANT_FIELDS)},
@@ -173,7 +173,17 @@ def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str,
               'run_settings': {k: getattr(base, k) for k in ('device', 'threads', 'workers')},
               'evaluation': {'split': 'val', 'protocol': 'COCO (pycocotools)', 'confidence': CONFIDENCE,
                              'weights': 'best.pt of each run (its best validation mAP@0.5:0.95 epoch)'},
-              'variants': records, 'command_seconds': round(time.monotonic() - started, 1),  # this invocation's
+              'command_seconds': round(time.monotonic() - started, 1)}  # this invocation's
+    return records, shared
+
+
+def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str, ...] = VARIANT_NAMES) -> dict:
+    """Train (or reuse) and evaluate the named variants, write ablation.json, tables.md and
+    ablation.png into `output`, print the tables; returns the ablation.json content."""
+    records, shared = train_and_evaluate(
+        base, output, [v for v in VARIANTS if v.name in names],
+        lambda variant, folder, dataset: evaluate_variant(variant, folder, dataset, base.device))
+    report = {**shared, 'variants': records,
               'paper': {'table3': PAPER_TABLE3, 'table4': [{'loss': loss, 'variant': name, **figures}
                                                            for loss, name, figures in PAPER_TABLE4],
                         'table7': {name: dict(zip(('label', 'yolov8n', 'MCS'), row))

@@ -15,17 +15,14 @@ from __future__ import annotations
 
 import json
 import os
-import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import matplotlib
-import torch
 
 from weed_detector import checkpoint
-from weed_detector.ablation import (CONFIDENCE, MISSING, PAPER_IMAGE_SIZE, VARIANT_FIELDS, Variant, epochs_text,
-                                    recipe_of, train_variant, trained_epochs, variant_options)
+from weed_detector.ablation import CONFIDENCE, MISSING, PAPER_IMAGE_SIZE, Variant, epochs_text, train_and_evaluate
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import YoloDataset
 from weed_detector.evaluate import validate
@@ -75,30 +72,13 @@ def run_comparison(base: TrainOptions, output: Path, names: list[str] | tuple[st
                    warmup: int = 10, runs: int = 50) -> dict:
     """Train (or reuse) and evaluate the named models; write table5.json, table5.md and table5.png
     into `output`, print the table; returns the table5.json content."""
-    chosen = [entry for entry in ENTRIES if entry.name in names]
-    base = replace(base, data=str(Path(base.data).resolve()))  # one spelling, so a re-run matches its checkpoints
-    started = time.monotonic()
-    plans = [variant_options(base, entry, output) for entry in chosen]
-    done = [trained_epochs(options) for options in plans]  # all checked first: a refusal comes before any training
-    for index, (entry, options, epochs) in enumerate(zip(chosen, plans, done), 1):
-        train_variant(options, epochs, f'[{index}/{len(chosen)}] {entry.name} ({entry.label})')
-    torch.set_num_threads(base.threads)
-    dataset = YoloDataset(base.data, 'val', base.image_size)
-    records = {}
-    for index, entry in enumerate(chosen, 1):
-        print(f'[{index}/{len(chosen)}] evaluating {entry.name} on {len(dataset)} val images', flush=True)
-        records[entry.name] = evaluate_entry(entry, output / entry.name, dataset, base.device, warmup, runs)
-    report = {'data': base.data, 'data_source': dataset.source, 'class_names': list(dataset.class_names),
-              'train_images': len(YoloDataset(base.data, 'train', base.image_size)), 'val_images': len(dataset),
-              'val_objects': sum(len(labels) for labels in dataset.labels),
-              'budget': {k: v for k, v in recipe_of(asdict(base)).items() if k not in ('data', *VARIANT_FIELDS)},
-              'run_settings': {k: getattr(base, k) for k in ('device', 'threads', 'workers')},
-              'timing': {'batch': 1, 'warmup': warmup, 'runs': runs, 'images': min(len(dataset), LATENCY_IMAGES),
-                         'stages': 'letterbox, forward, NMS (torchvision: inside its forward)'},
-              'evaluation': {'split': 'val', 'protocol': 'COCO (pycocotools)', 'confidence': CONFIDENCE,
-                             'weights': 'best.pt of each run (its best validation mAP@0.5:0.95 epoch)'},
-              'models': records, 'command_seconds': round(time.monotonic() - started, 1),
-              'paper': PAPER_TABLE5}
+    records, shared = train_and_evaluate(
+        base, output, [entry for entry in ENTRIES if entry.name in names],
+        lambda entry, folder, dataset: evaluate_entry(entry, folder, dataset, base.device, warmup, runs))
+    report = {**shared, 'models': records, 'paper': PAPER_TABLE5,
+              'timing': {'batch': 1, 'warmup': warmup, 'runs': runs,
+                         'images': min(shared['val_images'], LATENCY_IMAGES),
+                         'stages': 'letterbox, forward, NMS (torchvision: inside its forward)'}}
     output.mkdir(parents=True, exist_ok=True)
     (output / 'table5.json').write_text(json.dumps(report, indent=1))
     markdown = table5_markdown(report)
