@@ -18,8 +18,9 @@ nodes:
     package: weed_bringup
     executable: bag
     # The camera's topics go to the frame gate (/camera/...); the bag's other topics (ground truth)
-    # play under their own names. Waits for its subscribers: on the camera's topics the gate, which
-    # subscribes only once the slowest starters behind it are there (its expect_subscribers). Then
+    # play under their own names. Waits for its subscribers: on the camera's topics the topic monitor
+    # (at once) and the gate, which subscribes only once the slowest starters behind it are there (its
+    # expect_subscribers); on the others one (the recorder, or the monitor). Then
     # 1.5 s more for the nodes' connections among themselves (the detector's first detections must
     # find the WLS node already matched). After the last frame it stays until the localizer has
     # published that frame's targets (at most 60 s), then 2 s more for the laser to shoot them.
@@ -29,6 +30,8 @@ nodes:
                 '/stereo/left/camera_info:=/camera/left/camera_info',
                 '/stereo/right/camera_info:=/camera/right/camera_info',
                 --wait-for-subscribers, '60', --delay, '1.5',
+                --expect-subscribers, '/camera/left/image_rect:=2', '/camera/right/image_rect:=2',
+                '/camera/left/camera_info:=2', '/camera/right/camera_info:=2',
                 --hold, '60', --hold-until, '/weeds/targets:=/stereo/left/image_rect', --hold-grace, '2',
                 --clock, '50',
                 --rate, $(env WEEDBOT_RATE 1.0), --no-progress]

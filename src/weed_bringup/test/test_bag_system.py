@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import pytest
 import rclpy
@@ -96,6 +97,28 @@ def test_play_errors_are_one_clear_line(env, tmp_path):
     assert "unknown message type 'alien_msgs/msg/Thing'" in line
 
 
+def test_the_player_waits_for_the_expected_subscribers_of_a_remapped_topic(env, tmp_path, bundled_bag):
+    """`--expect-subscribers` names the topic as published: the player waits for both recorders of /cam/info."""
+    def recorder(name: str) -> Process:
+        process = Process([bag_tool(), 'record', '/cam/info', '-o', tmp_path / name, '--no-progress'], env)
+        process.wait_for_line('recording to')
+        return process
+
+    first = recorder('first')
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info',
+                      '--remap', '/stereo/left/camera_info:=/cam/info', '--wait-for-subscribers', '30',
+                      '--expect-subscribers', '/cam/info:=2', '--no-progress'], env)
+    first.wait_for_line('/cam/info: publisher connected')
+    time.sleep(2.0)
+    assert player.popen.poll() is None   # one subscriber of two: still waiting
+    second = recorder('second')
+    assert player.wait(60) == 0, player.output
+    assert 'fewer subscribers' not in player.output
+    for process, name in ((first, 'first'), (second, 'second')):
+        assert process.stop() == 0
+        assert len(messages_by_topic(tmp_path / name)['/cam/info']) == 10, name
+
+
 def test_record_without_topics_is_refused(env, tmp_path):
     line = one_error_line(Process([bag_tool(), 'record', '-o', tmp_path / 'x'], env))
     assert 'nothing to record' in line
@@ -144,17 +167,22 @@ def test_ctrl_c_mid_recording_leaves_a_complete_bag(env, tmp_path):
     assert BagReader(tmp_path / 'cut').metadata.message_count == received
 
 
-def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
-    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '/clock', '-o', tmp_path / 'out',
-                        '--no-progress'], env)
+def record_looped_camera_info(env, output: Path, bag: Path, *play_options: str) -> dict[str, list[bytes]]:
+    """About 2 s of the bag's first 0.25 s of left camera_info played in a loop with its /clock, recorded."""
+    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '/clock', '-o', output, '--no-progress'],
+                       env)
     recorder.wait_for_line('recording to')
-    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
-                      '--loop', '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
+    player = Process([bag_tool(), 'play', bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
+                      '--loop', *play_options, '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
     recorder.wait_for_line('subscribed to /clock')
     time.sleep(2.0)
     assert player.stop() == 0, player.output
     assert recorder.stop() == 0
-    recorded = messages_by_topic(tmp_path / 'out')
+    return messages_by_topic(output)
+
+
+def test_duration_loop_and_clock(env, tmp_path, bundled_bag):
+    recorded = record_looped_camera_info(env, tmp_path / 'out', bundled_bag)
     infos = recorded['/stereo/left/camera_info']
     first_three = messages_by_topic(bundled_bag)['/stereo/left/camera_info'][:3]
     # Each pass plays the first 0.25 s (frames at 0, 0.1, 0.2 s), then starts again.
@@ -170,16 +198,7 @@ def test_loop_with_restamp_plays_each_pass_as_later_frames(env, tmp_path, bundle
     """`--loop --restamp`: a pass after the first is the same frames one pass later (stamps and /clock)."""
     from weed_common.cdr import header_stamp_ns, with_header_stamp_ns
 
-    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '/clock', '-o', tmp_path / 'out',
-                        '--no-progress'], env)
-    recorder.wait_for_line('recording to')
-    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
-                      '--loop', '--restamp', '--clock', '50', '--wait-for-subscribers', '10', '--no-progress'], env)
-    recorder.wait_for_line('subscribed to /clock')
-    time.sleep(2.0)
-    assert player.stop() == 0, player.output
-    assert recorder.stop() == 0
-    recorded = messages_by_topic(tmp_path / 'out')
+    recorded = record_looped_camera_info(env, tmp_path / 'out', bundled_bag, '--restamp')
     infos = recorded['/stereo/left/camera_info']
     first_three = messages_by_topic(bundled_bag)['/stereo/left/camera_info'][:3]
     start = BagReader(bundled_bag).metadata.starting_time_ns

@@ -68,7 +68,10 @@ def test_the_source_publishes_to_the_frame_gate_which_feeds_the_pipeline(tmp_pat
     remaps = arguments[arguments.index('--remap') + 1:arguments.index('--remap') + 1 + len(CAMERA_TOPICS)]
     # Only the camera's topics go to the gate; the ground truth plays under its own name.
     assert remaps == [f'/stereo/{topic}:=/camera/{topic}' for topic in CAMERA_TOPICS]
-    assert '--expect-subscribers' not in arguments   # its one subscriber per camera topic is the gate
+    # Two subscribers per camera topic: the gate, and the topic monitor, which would be enough for a player
+    # waiting for one (it subscribes at once, the gate only once the nodes behind it are up).
+    expected = arguments[arguments.index('--expect-subscribers') + 1:][:len(CAMERA_TOPICS)]
+    assert expected == [f'/camera/{topic}:=2' for topic in CAMERA_TOPICS]
     gate = graph.node('frame_gate')
     assert (gate.package, gate.executable) == ('weed_bringup', 'frame_gate')
     # The gate opens once the slow starters behind it subscribe; the player waits for the gate.

@@ -200,6 +200,10 @@ def test_main_replays_the_bundled_bag_through_the_graph(static_replay):
         assert all(map(same_payload, payloads, recorded[topic])), topic
     assert 'topic_monitor' in static_replay.printed and '/stereo/left/image_rect: ' in static_replay.printed
     assert 'all nodes stopped (status 0)' in static_replay.printed
+    # The graph started without waiting out a timeout: the frame gate found every subscriber it expects
+    # (the topic monitor's among them) and the player its subscribers.
+    assert 'fewer subscribers than expected' not in static_replay.printed
+    assert 'playing although nobody subscribes' not in static_replay.printed
     # Every frame went through detector, disparity, WLS and localizer, with the capture stamp.
     stamps = static_replay.frame_stamps()
     for topic in ('/detections', '/stereo/disparity', '/stereo/disparity_refined', '/weeds/targets', '/weeds/poses'):

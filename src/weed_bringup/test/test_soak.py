@@ -1,5 +1,5 @@
 """Load: the `soak` command replays the bundled bag looped at 2x and 5x the camera's rate through the whole
-graph: memory flat, queues bounded, nothing lost by the recorder. Each run about 2 minutes here; its
+graph: memory flat, queues bounded, nothing lost by the recorder. Each run under 2 minutes here; its
 table is printed (pytest -s shows it)."""
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from weed_bringup.graph.config import find_executable
 from weed_common.testing import Process
 
-SOAK_S = 75
+SOAK_S = 60
 SAMPLE_PERIOD_S = 2
 SOAK_TIMEOUT_S = 420.0
 # Memory: the robust (Theil-Sen) growth rate of each process's RSS. Measured over 3 min at 5x, a

@@ -67,7 +67,8 @@ def downstream_graph(bag: Path, output: Path) -> GraphConfig:
     graph = pipeline_graph(PipelineOptions(output=output, bag=bag))
     graph.nodes = [node for node in graph.nodes if node.name in DOWNSTREAM_NODES]
     player = graph.node(PLAYER_NODE)
-    player.arguments = [*without_option(player.arguments, '--remap'), '--expect-subscribers',
+    played_as_recorded = without_option(without_option(player.arguments, '--remap'), '--expect-subscribers')
+    player.arguments = [*played_as_recorded, '--expect-subscribers',
                         *(f'{topic}:={count}' for topic, count in DOWNSTREAM_SUBSCRIBERS.items())]
     return graph
 

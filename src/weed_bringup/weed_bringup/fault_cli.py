@@ -52,8 +52,8 @@ from weed_bringup.graph.supervisor import GraphRunner
 from weed_bringup.main import DEFAULT_BAG, workspace_root
 from weed_bringup.pipeline import PLAYER, RECORDER, PipelineOptions, pipeline_graph
 from weed_bringup.pipeline_bench import (
-    CAMERA_TOPICS, CAPTURED, LEFT, RECORD_CAPTURES, TARGETS, first_receipt_by_stamp, last_status_values,
-    measure_frames,
+    CAMERA_TOPICS, CAPTURED, LEFT, TARGETS, first_receipt_by_stamp, last_status_values, measure_frames,
+    record_captures,
 )
 from weed_common.cdr import header_stamp_ns
 
@@ -201,7 +201,7 @@ def looped_graph(output: Path, bag: Path, rate: float, backend: str = 'sgbm',
     graph = pipeline_graph(PipelineOptions(output=output, bag=bag, rate=rate, backend=backend, lossless=False,
                                            overrides=overrides or {}))
     graph.node(PLAYER).arguments += ['--loop', '--restamp', '--topics', *CAMERA_TOPICS, '--start-paused']
-    graph.node(RECORDER).arguments += RECORD_CAPTURES
+    record_captures(graph)
     return graph
 
 
@@ -258,8 +258,27 @@ def started_up(log: GraphLog, observer: Observer) -> None:
         log.wait_for_text(RECORDER, f'{topic}: publisher connected', START_TIMEOUT_S)
     observer.resume_source()
     observer.wait_until(lambda: observer.targets, START_TIMEOUT_S, 'the first /weeds/targets')
-    log.wait_for_text(LASER_DEVICE, 'laser on', START_TIMEOUT_S)
+    first_shot(log, observer)
     say('graph up: targets coming out, the laser firing')
+
+
+def first_shot(log: GraphLog, observer: Observer) -> None:
+    """Wait for the laser's first shot. A driver that disarmed itself before it (a starting graph on a
+    loaded machine can stall its heartbeat past the unit's watchdog, or its targets past stale_after_s)
+    is armed again, as the operator would."""
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while time.monotonic() < deadline:
+        try:
+            log.wait_for_text(LASER_DEVICE, 'laser on', FIRE_TIMEOUT_S)
+            return
+        except FaultRunError:
+            if log.closed:
+                raise
+        if rearm_if_disarmed(observer):
+            said = [line.text for line in log.lines if line.node == LASER_DRIVER and 'disarmed' in line.text]
+            say(f"no shot yet, the driver had disarmed ({said[-1] if said else 'no reason logged'}): armed it again")
+    driver_said = ' / '.join([line.text for line in log.lines if line.node == LASER_DRIVER][-3:])
+    raise FaultRunError(f'no shot within {START_TIMEOUT_S:g} s of the first targets (the driver last said: {driver_said})')
 
 
 def lost_inside(frames: Frames) -> dict[str, Any]:
@@ -325,12 +344,14 @@ def inject(fault: Fault, log: GraphLog, observer: Observer) -> FaultRecord:
     return record
 
 
-def rearm_if_disarmed(observer: Observer) -> None:
-    """Between faults, the operator re-arms a laser that disarmed itself (stale targets while a stage was
-    down), so that the next fault finds it in action."""
+def rearm_if_disarmed(observer: Observer) -> bool:
+    """The operator re-arms a laser that disarmed itself (between faults: stale targets while a stage was
+    down), so that the next fault finds it in action. Whether it had to."""
     lifecycle, armed = observer.laser_state_after(time.monotonic() - 1.0)
     if lifecycle == ACTIVE and not armed:
         observer.arm()
+        return True
+    return False
 
 
 def inject_all(log: GraphLog, observer: Observer) -> list[FaultRecord]:

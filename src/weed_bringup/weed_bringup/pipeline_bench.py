@@ -160,12 +160,17 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
         overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
     graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
                                            lossless=False, overrides=overrides))
-    # The player's own --hold comes first in its arguments; argparse takes the last one given. Its left
-    # image has two subscribers here: the frame gate and the recorder.
-    graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS,
-                                     '--expect-subscribers', f'{LEFT}:=2']
-    graph.node(RECORDER).arguments += RECORD_CAPTURES
+    # The player's own --hold comes first in its arguments; argparse takes the last one given.
+    graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
+    record_captures(graph)
     return graph
+
+
+def record_captures(graph: GraphConfig) -> None:
+    """The recorder also takes the camera's left image (each capture's receipt, admitted or not); the
+    player then waits for three subscribers there: the frame gate, the topic monitor and the recorder."""
+    graph.node(RECORDER).arguments += RECORD_CAPTURES
+    graph.node(PLAYER).arguments += ['--expect-subscribers', f'{CAPTURED}:=3']
 
 
 # --- what the recording says --------------------------------------------------------------------

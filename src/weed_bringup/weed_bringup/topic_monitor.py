@@ -10,6 +10,7 @@ import re
 import time
 from dataclasses import dataclass, field
 
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from weed_bringup.bag.types import message_class
@@ -53,8 +54,12 @@ class TopicMonitor(Node):
         self._stats: dict[str, _TopicStats] = {}
         self._diagnostics = NodeDiagnostics(self)
         self._period_start = time.monotonic()
-        self.create_timer(0.2, self._discover)
-        self.create_timer(params['report_period'], self._report)
+        # Discovery and reports run on the steady clock: under a replay's /clock (use_sim_time) the ROS
+        # clock stands still until the player plays, and the frame gate waits for this node's
+        # subscriptions before it lets the player start.
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(0.2, self._discover, clock=steady)
+        self.create_timer(params['report_period'], self._report, clock=steady)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():

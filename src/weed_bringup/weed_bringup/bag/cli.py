@@ -77,8 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('--clock', type=float, default=0.0, metavar='HZ', help='publish /clock at this rate')
     play.add_argument('--wait-for-subscribers', type=float, default=0.0, metavar='SECONDS',
                       help='wait up to this long until every topic has a subscriber (and no more join for 0.5 s)')
-    play.add_argument('--expect-subscribers', nargs='+', default=[], metavar='TOPIC:=N',
-                      help='with --wait-for-subscribers: wait for N subscribers on TOPIC (default 1)')
+    play.add_argument('--expect-subscribers', nargs='+', action='extend', default=[], metavar='TOPIC:=N',
+                      help='with --wait-for-subscribers: wait for N subscribers on TOPIC, named as published '
+                           '(after --remap; default 1); given again, it adds to the list, a topic named '
+                           'again takes its last count')
     play.add_argument('--delay', type=float, default=0.0, help='sleep this many seconds before playing')
     play.add_argument('--hold', type=float, default=0.0, help='stay this many seconds after the last message '
                       '(when the graph ends with the player, its last frames get through)')

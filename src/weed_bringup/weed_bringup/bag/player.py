@@ -165,25 +165,27 @@ class BagPlayer(Node):
         A graph often has several consumers per topic (a monitor and a recorder); the
         first to connect must not start the replay while the others are still matching.
         A consumer that takes seconds to start (a detector loading its model) is waited for
-        by naming how many subscribers its topic will have.
+        by naming how many subscribers its topic will have. Topics are named as published
+        (after --remap), here and in the warnings.
         """
         deadline = time.monotonic() + self._options.wait_for_subscribers_s
-        wanted = [self._options.expect_subscribers.get(topic, 1) for topic in self._topic_publishers]
+        publishers = list(self._topic_publishers.values())
+        expected = self._options.expect_subscribers
+        wanted = [expected.get(p.topic_name, 1) for p in publishers]
         counts, stable_since = None, time.monotonic()
         while self._running() and time.monotonic() < deadline:
-            now_counts = [p.get_subscription_count() for p in self._topic_publishers.values()]
+            now_counts = [p.get_subscription_count() for p in publishers]
             if now_counts != counts:
                 counts, stable_since = now_counts, time.monotonic()
             if (all(c >= w for c, w in zip(counts, wanted))
                     and time.monotonic() - stable_since >= SUBSCRIBERS_SETTLE_S):
                 return
             time.sleep(0.02)
-        short = [f'{t} ({p.get_subscription_count()} of {self._options.expect_subscribers[t]})'
-                 for t, p in self._topic_publishers.items()
-                 if p.get_subscription_count() < self._options.expect_subscribers.get(t, 0)]
+        short = [f'{p.topic_name} ({p.get_subscription_count()} of {expected[p.topic_name]})' for p in publishers
+                 if p.get_subscription_count() < expected.get(p.topic_name, 0)]
         if short:
             self.get_logger().warn(f'playing with fewer subscribers than expected on {", ".join(short)}')
-        lonely = [t for t, p in self._topic_publishers.items() if p.get_subscription_count() == 0]
+        lonely = [p.topic_name for p in publishers if p.get_subscription_count() == 0]
         if lonely:
             self.get_logger().warn(f'playing although nobody subscribes to {", ".join(lonely)}')
 
