@@ -2,7 +2,7 @@
 (kill -9 of each node in turn, the laser unit's cable pulled, a stage slower than the camera), and
 graph isolation by ROS domain.
 
-The system tests share one `faults` run (about 4 minutes on a loaded 2-core machine) and read its
+The system tests share one `faults` run (about 2 minutes on this 2-core machine, 4 under load) and read its
 faults.json; the summary table it printed is printed again here (pytest -s shows it).
 """
 from __future__ import annotations
@@ -25,7 +25,7 @@ from weed_bringup.pipeline import PipelineOptions, pipeline_graph
 from weed_common.testing import Process, reserved_domain_id, ros_env
 from weed_msgs.msg import LaserState
 
-FAULTS_TIMEOUT_S = 900.0     # measured 4-5 min on this 2-core machine with other work beside it
+FAULTS_TIMEOUT_S = 900.0     # measured 2 min on this 2-core machine, 4-5 min with other work beside it
 
 
 # --- the analysis, on made-up records ------------------------------------------------------------------
