@@ -36,12 +36,3 @@ def messages_by_topic(path: Path) -> dict[str, list[bytes]]:
         found.setdefault(message.topic, []).append(message.data)
     return found
 
-
-def same_payload(published: bytes, received: bytes) -> bool:
-    """The bytes a subscriber got are the ones published, up to DDS's alignment padding.
-
-    Fast DDS pads a serialized payload with zeros to a multiple of 4 bytes; a message
-    already padded crosses unchanged.
-    """
-    padding = received[len(published):]
-    return received[:len(published)] == published and len(padding) < 4 and not any(padding)

@@ -4,17 +4,17 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
-from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_bag
+from bag_helpers import bag_tool, messages_by_topic, write_string_bag
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from std_srvs.srv import Trigger
 
 from weed_bringup.bag import BagReader
+from weed_common.cdr import same_payload
 from weed_common.testing import Process
 
 

@@ -18,7 +18,7 @@ from bag_helpers import bag_tool, messages_by_topic, write_string_bag
 from weed_bringup.fault_injection import (
     ACTIVE, FAULTS, INACTIVE, LASER_DEVICE, LASER_DRIVER, NOT_KILLED, PIPELINE_STAGES, FaultRecord,
     FaultRunError, Frames, GraphLog, LaserInterval, RssSample, TopicCount, fault_table, faults_summary, judge,
-    longest_on, markdown_table, rss_rows, shots_started, theil_sen_slope, topic_counts, vm_rss_kb,
+    longest_on, rss_rows, shots_started, theil_sen_slope, topic_counts, vm_rss_kb,
 )
 from weed_bringup.graph.config import find_executable
 from weed_bringup.pipeline import PipelineOptions, pipeline_graph
@@ -172,7 +172,6 @@ def test_published_against_recorded_counts():
 
 
 def test_tables_and_summary():
-    assert markdown_table(['a', 'n'], [('x', 1)], [False, True]) == '| a | n |\n| --- | ---: |\n| x | 1 |'
     log = graph_log((1.0, '[graph] started detector (pid 5): x'), (11.0, '[graph] started detector (pid 7): x'))
     verdict = judge(kill_record('detector'), log, [LaserInterval(12.0, 12.2, 'duration')], [],
                     Frames([], set(), set(), set()))

@@ -6,12 +6,12 @@ import re
 import signal
 from pathlib import Path
 
-import pytest
 import yaml
-from bag_helpers import bag_tool, messages_by_topic, same_payload, write_string_bag
+from bag_helpers import bag_tool, messages_by_topic, write_string_bag
 
 from weed_bringup.bag import BagReader
 from weed_bringup.graph.config import find_executable
+from weed_common.cdr import same_payload
 from weed_common.testing import Process, pid_alive
 
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')

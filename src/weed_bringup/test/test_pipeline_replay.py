@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_helpers import BUNDLED_BAGS, messages_by_topic, same_payload
+from bag_helpers import BUNDLED_BAGS, messages_by_topic
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
@@ -25,6 +25,7 @@ from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
 from weed_bringup.graph.config import find_executable
 from weed_bringup.main import DEFAULT_BAG
+from weed_common.cdr import same_payload
 from weed_common.sync import stamp_ns
 from weed_common.testing import Process, reserved_domain_id, ros_env
 from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray

@@ -43,8 +43,9 @@ from weed_bringup.bag.types import message_definition
 from weed_bringup.bag.writer import BagWriter
 from weed_bringup.pipeline import PLAYER as PLAYER_NODE, RECORDER
 from weed_bringup.pipeline_bench import CAMERA_TOPICS, last_status_values
-from weed_common.cdr import header_stamp_ns
+from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.images import image_to_numpy, numpy_to_image
+from weed_common.markdown import markdown_table
 from weed_common.sync import stamp_ns
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
 
@@ -156,12 +157,6 @@ def canonical_cdr(message: Any) -> bytes:
     if name not in _typestore.fielddefs:
         _typestore.register(get_types_from_msg(message_definition(name), name))
     return bytes(_typestore.serialize_cdr(_typestore.deserialize_cdr(serialize_message(message), name), name))
-
-
-def same_payload(sent: bytes, received: bytes) -> bool:
-    """The bytes a subscriber got are the ones sent, up to the zero padding Fast DDS adds (to 4 bytes)."""
-    padding = received[len(sent):]
-    return received[:len(sent)] == sent and len(padding) < 4 and not any(padding)
 
 
 # --- the cases ---------------------------------------------------------------------------------------
@@ -740,34 +735,29 @@ def _counted(report: CaseReport) -> str:
 
 def summary_markdown(reports: Sequence[RunReport]) -> str:
     """Per case: the input tried, who should drop it, what they counted; per run: what survived, what was lost."""
+    def should_drop(case: CaseReport) -> str:
+        return f'{case.drops[0].node} ({case.drops[0].key})' if case.drops else 'none: valid input'
+
+    cases = markdown_table(
+        ['graph', 'case', 'input tried', 'should drop it', 'counted', 'at its stamp', 'nodes ran to the end',
+         'good frames right', 'ok'],
+        [(run.graph, case.case.name, case.case.description, should_drop(case), _counted(case),
+          f'{case.at_stamp} (want {case.case.output})', _yes(run.alive), f'{run.right}/{run.good}', _yes(case.ok))
+         for run in reports for case in run.cases],
+        [False] * 9)
+    runs = markdown_table(
+        ['run', 'bad inputs dropped as expected', 'good frames out right', 'restarts', 'nodes that died',
+         'recorder received', 'recorded', 'lost', 'problems'],
+        [(run.name, f'{sum(c.ok for c in run.cases)}/{len(run.cases)}', f'{run.right}/{run.good}', run.restarts,
+          '; '.join(run.deaths) or 'none', run.received, run.recorded, run.recorder_lost,
+          '; '.join(run.problems) or 'none') for run in reports],
+        [False, True, True, True, False, True, True, True, False])
     lines = [
         '# Bad input through a bag',
         '',
         'Counted: the counter\'s total beyond the clean replay / what the cases sharing that counter must add, '
         'exactly (a case row shows the shared total). For the player: the lines it printed saying what it skipped.',
-        '',
-        '| graph | case | input tried | should drop it | counted | at its stamp | nodes ran to the end | '
-        'good frames right | ok |',
-        '| --- | --- | --- | --- | --- | --- | --- | --- | --- |',
+        '', cases, '', runs,
     ]
-    for run in reports:
-        for case in run.cases:
-            first = case.drops[0] if case.drops else None
-            lines.append(
-                f'| {run.graph} | {case.case.name} | {case.case.description} | '
-                f"{f'{first.node} ({first.key})' if first else 'none: valid input'} | {_counted(case)} | "
-                f'{case.at_stamp} (want {case.case.output}) | {_yes(run.alive)} | '
-                f'{run.right}/{run.good} | {_yes(case.ok)} |')
-    lines += [
-        '',
-        '| run | bad inputs dropped as expected | good frames out right | restarts | nodes that died | '
-        'recorder received | recorded | lost | problems |',
-        '| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | --- |',
-    ]
-    for run in reports:
-        lines.append(
-            f'| {run.name} | {sum(c.ok for c in run.cases)}/{len(run.cases)} | {run.right}/{run.good} | '
-            f"{run.restarts} | {'; '.join(run.deaths) or 'none'} | {run.received} | {run.recorded} | "
-            f"{run.recorder_lost} | {'; '.join(run.problems) or 'none'} |")
     verdict = 'every case handled as it should be' if all(r.ok for r in reports) else '**some cases failed**'
     return '\n'.join([*lines, '', f'Result: {verdict}.', ''])

@@ -44,7 +44,7 @@ from typing import Any
 from weed_bringup.bag.reader import BagReader
 from weed_bringup.fault_injection import (
     ACTIVE, FAULTS, LASER_DEVICE, LASER_DRIVER, PUBLISHED_COUNTERS, Fault, FaultRecord, FaultRunError,
-    Frames, GraphLog, RssSample, fault_table, faults_summary, judge, markdown_table, rss_rows, seconds,
+    Frames, GraphLog, RssSample, fault_table, faults_summary, judge, rss_rows, seconds,
     topic_counts, vm_rss_kb,
 )
 from weed_bringup.graph.config import GraphConfig
@@ -56,6 +56,7 @@ from weed_bringup.pipeline_bench import (
     record_captures,
 )
 from weed_common.cdr import header_stamp_ns
+from weed_common.markdown import markdown_table
 
 # A frame lost inside a killed stage holds the gate this long (the robot's default, 10 s, is meant for
 # 1280x800 frames on a busy CPU).

@@ -33,6 +33,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 from weed_bringup.pipeline import LASER_DRIVER, LASER_SIMULATOR as LASER_DEVICE, PLAYER, RECORDER
+from weed_common.markdown import markdown_table
 
 PIPELINE_STAGES = ('frame_gate', 'detector', 'disparity', 'wls_refiner', 'localizer')   # on the way to the targets
 # The processes no fault hits, and why.
@@ -453,13 +454,6 @@ def topic_counts(statuses: dict[str, dict[str, str]], recorded: dict[str, int]) 
 
 
 # --- tables -----------------------------------------------------------------------------------------
-def markdown_table(headers: Sequence[str], rows: Iterable[Sequence[object]], numeric: Sequence[bool]) -> str:
-    """A markdown table; `numeric` columns are right-aligned."""
-    lines = ['| ' + ' | '.join(headers) + ' |', '| ' + ' | '.join('---:' if n else '---' for n in numeric) + ' |']
-    lines += ['| ' + ' | '.join(str(cell) for cell in row) + ' |' for row in rows]
-    return '\n'.join(lines)
-
-
 def seconds(value: float | None, digits: int = 1) -> str:
     return '-' if value is None else f'{value:.{digits}f}'
 

@@ -5,7 +5,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from weed_common.cdr import CdrError, has_header, header_stamp_ns, with_header_stamp_ns
+from weed_common.cdr import CdrError, has_header, header_stamp_ns, same_payload, with_header_stamp_ns
 
 
 def test_stamp_read_from_serialized_image_matches_header():
@@ -43,3 +43,12 @@ def test_malformed_bytes_raise(data):
 def test_has_header():
     assert has_header(Image)
     assert not has_header(String)
+
+
+def test_same_payload_allows_only_dds_zero_padding():
+    published = b'\x00\x01\x00\x00abcde'
+    assert same_payload(published, published)
+    assert same_payload(published, published + b'\x00\x00\x00')
+    assert not same_payload(published, published + b'\x00\x00\x00\x00')   # 4 bytes more is not padding
+    assert not same_payload(published, published + b'\x01')
+    assert not same_payload(published, published[:-1] + b'f')

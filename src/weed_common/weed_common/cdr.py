@@ -4,6 +4,7 @@ Nodes that pass messages on as bytes (bag player, recorder, relay, monitors) sti
 need the capture stamp to report latency. Every message whose first field is a
 std_msgs/Header starts, after the 4-byte CDR encapsulation header, with the stamp's
 int32 seconds and uint32 nanoseconds in the byte order the encapsulation names.
+Also: whether bytes a subscriber received are the ones published (`same_payload`).
 """
 from __future__ import annotations
 
@@ -51,3 +52,13 @@ def has_header(message_class: type) -> bool:
         return False
     first_type = next(iter(fields.values()))
     return first_type == 'std_msgs/Header'
+
+
+def same_payload(published: bytes, received: bytes) -> bool:
+    """The bytes a subscriber got are the ones published, up to DDS's alignment padding.
+
+    Fast DDS pads a serialized payload with zeros to a multiple of 4 bytes; a message
+    already padded crosses unchanged.
+    """
+    padding = received[len(published):]
+    return received[:len(published)] == published and len(padding) < 4 and not any(padding)

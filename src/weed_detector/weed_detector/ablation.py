@@ -188,14 +188,22 @@ def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str,
                                                            for loss, name, figures in PAPER_TABLE4],
                         'table7': {name: dict(zip(('label', 'yolov8n', 'MCS'), row))
                                    for name, row in PAPER_TABLE7.items()}}}
-    output.mkdir(parents=True, exist_ok=True)
-    (output / 'ablation.json').write_text(json.dumps(report, indent=1))
-    markdown = tables_markdown(report)
-    (output / 'tables.md').write_text(markdown)
-    save_ablation_plot(report, output / 'ablation.png')
-    print(markdown)
-    print(f'wrote {output / "ablation.json"}, {output / "tables.md"} and {output / "ablation.png"}')
+    write_report(output, report, ('ablation.json', 'tables.md', 'ablation.png'), tables_markdown, save_ablation_plot)
     return report
+
+
+def write_report(output: Path, report: dict, names: tuple[str, str, str], markdown: Callable[[dict], str],
+                 plot: Callable[[dict, Path], None]) -> None:
+    """Write `report` as JSON, its markdown tables and its plot into `output` (file names in that
+    order), and print the tables."""
+    json_name, markdown_name, plot_name = names
+    output.mkdir(parents=True, exist_ok=True)
+    (output / json_name).write_text(json.dumps(report, indent=1))
+    tables = markdown(report)
+    (output / markdown_name).write_text(tables)
+    plot(report, output / plot_name)
+    print(tables)
+    print(f'wrote {output / json_name}, {output / markdown_name} and {output / plot_name}')
 
 
 def _ours(record: dict | None, key: str) -> float | None:

@@ -13,7 +13,6 @@ reused, not trained again; a run in the folder with another budget is refused.
 """
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import replace
 from pathlib import Path
@@ -22,7 +21,9 @@ import cv2
 import matplotlib
 
 from weed_detector import checkpoint
-from weed_detector.ablation import CONFIDENCE, MISSING, PAPER_IMAGE_SIZE, Variant, epochs_text, train_and_evaluate
+from weed_detector.ablation import (
+    CONFIDENCE, MISSING, PAPER_IMAGE_SIZE, Variant, epochs_text, train_and_evaluate, write_report,
+)
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import YoloDataset
 from weed_detector.evaluate import validate
@@ -79,13 +80,7 @@ def run_comparison(base: TrainOptions, output: Path, names: list[str] | tuple[st
               'timing': {'batch': 1, 'warmup': warmup, 'runs': runs,
                          'images': min(shared['val_images'], LATENCY_IMAGES),
                          'stages': 'letterbox, forward, NMS (torchvision: inside its forward)'}}
-    output.mkdir(parents=True, exist_ok=True)
-    (output / 'table5.json').write_text(json.dumps(report, indent=1))
-    markdown = table5_markdown(report)
-    (output / 'table5.md').write_text(markdown)
-    save_comparison_plot(report, output / 'table5.png')
-    print(markdown)
-    print(f'wrote {output / "table5.json"}, {output / "table5.md"} and {output / "table5.png"}')
+    write_report(output, report, ('table5.json', 'table5.md', 'table5.png'), table5_markdown, save_comparison_plot)
     return report
 
 
