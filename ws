@@ -52,7 +52,7 @@ case "${1:-}" in
   test)   shift; cd "$root"; exec python -m pytest "$@" ;;
   run)    shift; [ $# -ge 2 ] || { echo "usage: ./ws run PACKAGE EXECUTABLE [args]" >&2; exit 2; }
           run_executable "$@" ;;
-  graph)  shift; run_executable weed_bringup graph "$@" ;;
-  bag)    shift; run_executable weed_bringup bag "$@" ;;
+  graph)  shift; run_executable weed_graph graph "$@" ;;
+  bag)    shift; run_executable weed_bag bag "$@" ;;
   *)      exec "$@" ;;
 esac

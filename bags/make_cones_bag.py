@@ -21,7 +21,7 @@ import numpy as np
 from rclpy.serialization import serialize_message
 from stereo_msgs.msg import DisparityImage
 
-from weed_bringup.bag.writer import BagWriter
+from weed_bag.writer import BagWriter
 from weed_sim.camera import StereoCamera
 from weed_sim.export import LEFT_FRAME, RELIABLE, RIGHT_FRAME, camera_info, image_message
 

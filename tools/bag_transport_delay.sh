@@ -7,7 +7,7 @@
 set -euo pipefail
 bag="${1:-bags/cones_stereo}"
 out="$(mktemp -d)/recorded"
-tool="$WEEDBOT_ROOT/install/weed_bringup/lib/weed_bringup/bag"  # ./ws sets WEEDBOT_ROOT
+tool="$WEEDBOT_ROOT/install/weed_bag/lib/weed_bag/bag"  # ./ws sets WEEDBOT_ROOT
 "$tool" record --all -o "$out" --no-progress > /dev/null 2>&1 &
 recorder=$!
 sleep 1
@@ -16,7 +16,7 @@ kill -INT "$recorder"
 wait "$recorder"
 python - "$bag" "$out" <<'PY'
 import sys
-from weed_bringup.bag import BagReader
+from weed_bag import BagReader
 played, recorded = BagReader(sys.argv[1]), list(BagReader(sys.argv[2]).messages())
 delays = [(m.log_time_ns - m.publish_time_ns) / 1e6 for m in recorded]
 span = (recorded[-1].log_time_ns - recorded[0].log_time_ns) / 1e9

@@ -19,8 +19,6 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <exec_depend>localizer</exec_depend>
-  <exec_depend>weed_sim</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

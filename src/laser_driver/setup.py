@@ -23,7 +23,5 @@ setup(
     entry_points={'console_scripts': [
         'laser_driver_node = laser_driver.node:main',
         'laser-device-sim = laser_driver.simulator:main',
-        'laser-calibrate = laser_driver.calibration_cli:entry_point',
-        'laser-verify = laser_driver.verification:entry_point',
     ]},
 )

@@ -15,14 +15,12 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>weed_msgs</exec_depend>
   <exec_depend>weed_common</exec_depend>
-  <exec_depend>wls_refiner</exec_depend>
-  <exec_depend>stereo_depth</exec_depend>
-  <exec_depend>weed_sim</exec_depend>
-  <exec_depend>weed_detector</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
+  <test_depend>weed_sim</test_depend>
+  <test_depend>weed_bag</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

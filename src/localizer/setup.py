@@ -21,6 +21,5 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'localizer_node = localizer.node:main',
-        'localizer-accuracy = localizer.accuracy:entry_point',
     ]},
 )

@@ -16,6 +16,8 @@
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>weed_common</exec_depend>
+  <exec_depend>weed_bag</exec_depend>
+  <exec_depend>weed_graph</exec_depend>
   <exec_depend>weed_msgs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

@@ -21,6 +21,5 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'wls_refiner_node = wls_refiner.node:main',
-        'wls-bench = wls_refiner.benchmark:entry_point',
     ]},
 )

@@ -16,7 +16,7 @@ import pytest
 from laser_driver.device import DeviceRefused, DeviceTimeout, LaserDevice, LinkLost
 from laser_driver.protocol import FaultCode, NakReason
 from laser_driver.simulator import DeviceSimulator
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.testing import Process
 
 TICK_S = 0.002

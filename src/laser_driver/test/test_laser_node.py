@@ -15,7 +15,7 @@ from std_msgs.msg import Bool
 from laser_driver.geometry import PanTiltGeometry
 from laser_driver.node import PARAMETERS
 from laser_driver.simulator import DeviceSimulator
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
 

@@ -15,13 +15,13 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from localizer.accuracy import camera_of, sgbm_for
+from weed_eval.accuracy import camera_of, sgbm_for
 from localizer.hand_eye import HandEye
 from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
 from localizer.node import default_hand_eye_file
-from weed_bringup.bag import BagReader
-from weed_bringup.bag.writer import BagWriter
-from weed_bringup.graph.config import find_executable
+from weed_bag import BagReader
+from weed_bag.writer import BagWriter
+from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
@@ -88,7 +88,7 @@ def run_graph(env, tmp_path: Path, bag: Path, *localizer_args: str) -> dict[str,
                          *[item for argument in localizer_args for item in ('-p', argument)]], env)
     wls.wait_for_line('adaptive WLS ready')
     localizer.wait_for_line('waiting for refined disparity')
-    tool = find_executable('weed_bringup', 'bag')
+    tool = find_executable('weed_bag', 'bag')
     recorder = Process([tool, 'record', *OUTPUTS, '-o', tmp_path / 'out', '--no-progress'], env)
     for topic in OUTPUTS:
         recorder.wait_for_line(f'{topic}: publisher connected')

@@ -11,7 +11,7 @@ from std_msgs.msg import Header
 
 from stereo_depth import oakd
 from stereo_depth.camera_node import PARAMETERS, camera_info_msg, disparity_msg
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy
 from weed_common.testing import Process
 

@@ -13,8 +13,8 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.disparity_node import PARAMETERS
-from weed_bringup.bag import BagReader
-from weed_bringup.graph.config import find_executable
+from weed_bag import BagReader
+from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.testing import DiagnosticsPeer, Process
 
@@ -42,7 +42,7 @@ def replay(env, tmp_path, *arguments: str) -> tuple[list, list, list]:
     lossless here), however slow the machine is."""
     node = start_node(env, *LOSSLESS, *arguments)
     node.wait_for_line('waiting for images', timeout=60)
-    bag = find_executable('weed_bringup', 'bag')
+    bag = find_executable('weed_bag', 'bag')
     recorder = Process([bag, 'record', '/stereo/disparity', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/stereo/disparity: publisher connected')
     player = Process([bag, 'play', BAG, '--topics', '/stereo/left/image_rect', '/stereo/right/image_rect',

@@ -12,7 +12,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_depth.calibration import CameraModel
 from stereo_depth.rectification import RectifyMap
 from stereo_depth.rectify_node import camera_info_msg
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.qos import publisher_qos
 from weed_common.testing import Process

@@ -1,9 +1,9 @@
-from __future__ import annotations
-
+"""Fixtures of this package's tests."""
 from pathlib import Path
 
 import pytest
-from bag_helpers import BUNDLED_BAG
+
+from weed_bag.testing import BUNDLED_BAG
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 
 from weed_bringup.frame_gate import PARAMETERS, STREAMS, InFlight
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.qos import publisher_qos
 from weed_common.testing import DiagnosticsPeer, Process

@@ -1,17 +1,19 @@
-"""The graph runner with real node processes: data through a chain, restarts, shutdown."""
+"""The graph runner with real node processes (relays, bag player and recorder): data through a chain,
+restarts, shutdown."""
 from __future__ import annotations
 
 import os
 import re
 import signal
+import time
 from pathlib import Path
 
 import yaml
-from bag_helpers import bag_tool, messages_by_topic, write_string_bag
 
-from weed_bringup.bag import BagReader
-from weed_bringup.graph.config import find_executable
+from weed_bag import BagReader
+from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
 from weed_common.cdr import same_payload
+from weed_common.ament import find_executable
 from weed_common.testing import Process, pid_alive
 
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
@@ -29,7 +31,7 @@ def chain_graph(tmp_path: Path, output: Path, **relay_b_options) -> Path:
         'nodes': [
             relay('relay_a', '/in', '/mid', shutdown_order=0),
             relay('relay_b', '/mid', '/out', shutdown_order=10, **relay_b_options),
-            {'name': 'recorder', 'package': 'weed_bringup', 'executable': 'bag',
+            {'name': 'recorder', 'package': 'weed_bag', 'executable': 'bag',
              'arguments': ['record', '/out', '-o', str(output), '--no-progress'], 'shutdown_order': 100},
         ],
     }
@@ -39,7 +41,7 @@ def chain_graph(tmp_path: Path, output: Path, **relay_b_options) -> Path:
 
 
 def start_graph(graph: Path, env) -> Process:
-    return Process([find_executable('weed_bringup', 'graph'), graph], env)
+    return Process([find_executable('weed_graph', 'graph'), graph], env)
 
 
 def started_pids(runner: Process) -> dict[str, list[int]]:
@@ -134,3 +136,18 @@ def test_invalid_graph_file_is_one_error_and_status_2(env, tmp_path):
     runner = start_graph(graph, env)
     assert runner.wait() == 2
     assert len(runner.lines) == 1 and "has no executable 'relai'" in runner.lines[0]
+
+
+def test_hold_until_ends_when_the_graph_has_answered_the_last_frame(env, bundled_bag):
+    """`--hold-until`: the player leaves once the awaited topic carries the last played stamp."""
+    relay = Process([find_executable('weed_bringup', 'relay'), '--ros-args', '-p', 'input_topic:=/stereo/left/image_rect',
+                     '-p', 'output_topic:=/answer', '-p', 'type:=sensor_msgs/msg/Image'], env)
+    relay.wait_for_line('relaying')
+    started = time.monotonic()
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/image_rect',
+                      '--wait-for-subscribers', '10', '--hold', '60', '--hold-until', '/answer:=/stereo/left/image_rect',
+                      '--no-progress'], env)
+    assert player.wait(90) == 0, player.output
+    # The relay answers within milliseconds: far sooner than the 60 s the hold allows.
+    assert time.monotonic() - started < 30, player.output
+    assert relay.stop() == 0

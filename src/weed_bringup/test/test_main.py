@@ -4,7 +4,7 @@ Its replays through the whole graph, and what they find, are test_pipeline_repla
 """
 from __future__ import annotations
 
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.testing import Process
 
 

@@ -97,3 +97,14 @@ def test_the_live_camera_publishes_to_the_frame_gate(tmp_path):
     graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
     assert graph.node('camera').remappings == [(f'stereo/{topic}', f'/camera/{topic}') for topic in CAMERA_TOPICS]
     assert 'frame_gate' in names(graph)
+
+
+def test_bundled_graph_files_are_valid(monkeypatch, tmp_path):
+    monkeypatch.setenv('WEEDBOT_BAG', str(tmp_path))
+    monkeypatch.setenv('WEEDBOT_OUTPUT', str(tmp_path))
+    from ament_index_python.packages import get_package_share_directory
+    config = Path(get_package_share_directory('weed_bringup')) / 'config'
+    graphs = sorted(config.glob('*.graph.yaml'))
+    assert graphs
+    for path in graphs:
+        assert load_graph(path).nodes

@@ -15,16 +15,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from bag_helpers import BUNDLED_BAGS, messages_by_topic
+from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 
-from localizer.accuracy import box_iou
+from weed_eval.accuracy import box_iou
 from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
-from weed_bringup.graph.config import find_executable
-from weed_bringup.main import DEFAULT_BAG
+from weed_common.ament import find_executable
+from weed_bringup.pipeline import DEFAULT_BAG
 from weed_common.cdr import same_payload
 from weed_common.sync import stamp_ns
 from weed_common.testing import Process, reserved_domain_id, ros_env
@@ -32,7 +32,7 @@ from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
 
 CONVEYOR_BAG = BUNDLED_BAGS / 'sim_conveyor'
 CROP_CLASS = 65535
-# The detection convention of the project's evaluation (localizer.accuracy): a weed is found when a
+# The detection convention of the project's evaluation (weed_eval.accuracy): a weed is found when a
 # target's box overlaps its true box at IoU >= 0.5.
 MIN_IOU = 0.5
 # Generous: a loaded machine (another test run beside this one) slows every node, and no test asserts timing.

@@ -8,22 +8,15 @@ and a summary.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
-from weed_bringup.bag.errors import BagError
-from weed_bringup.bag.reader import BagReader
-from weed_bringup.graph.config import GraphConfigError
-from weed_bringup.graph.supervisor import GraphRunner
-from weed_bringup.pipeline import PipelineOptions, pipeline_graph
-
-DEFAULT_BAG = 'bags/sim_static_300mm'
-
-
-def workspace_root() -> Path:
-    return Path(os.environ.get('WEEDBOT_ROOT', Path.cwd()))
+from weed_bag.errors import BagError
+from weed_bag.reader import BagReader
+from weed_bringup.pipeline import DEFAULT_BAG, PipelineOptions, pipeline_graph, workspace_root
+from weed_graph.config import GraphConfigError
+from weed_graph.supervisor import GraphRunner
 
 
 def weed_lines(recorded: BagReader, annotated: Path) -> list[str]:

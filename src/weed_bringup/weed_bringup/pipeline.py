@@ -17,7 +17,8 @@ from typing import Any
 
 from ament_index_python.packages import get_package_share_directory
 
-from weed_bringup.graph.config import GraphConfig, NodeSpec, find_executable, load_graph
+from weed_common.ament import find_executable
+from weed_graph.config import GraphConfig, NodeSpec, load_graph
 
 PLAYER = 'bag_player'
 RECORDER = 'bag_recorder'
@@ -27,8 +28,15 @@ LASER_DRIVER = 'laser_driver'
 BACKENDS = ('sgbm', 'raft')
 # The camera node's outputs go to the frame gate, which forwards admitted captures to /stereo/...
 # (the bag player gets the same remaps in the graph file).
+# The main job's bag, relative to the workspace root.
+DEFAULT_BAG = 'bags/sim_static_300mm'
 CAMERA_REMAPS = [(f'stereo/{topic}', f'/camera/{topic}')
                  for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')]
+
+
+def workspace_root() -> Path:
+    """The checkout the ./ws wrapper runs in (relative bag and output paths start there)."""
+    return Path(os.environ.get('WEEDBOT_ROOT', Path.cwd()))
 
 
 def replay_graph_file() -> Path:

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 from rclpy.node import Node
 
-from weed_bringup.bag.errors import BagError
-from weed_bringup.bag.qos import subscription_for
-from weed_bringup.bag.types import message_class
+from weed_bag.errors import BagError
+from weed_bag.qos import subscription_for
+from weed_bag.types import message_class
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
-from weed_bringup.bag.types import message_class
+from weed_bag.types import message_class
 from weed_common.cdr import CdrError, has_header, header_stamp_ns
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for

@@ -8,8 +8,8 @@ import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 
-from weed_bringup.bag import BagReader
-from weed_bringup.graph.config import find_executable
+from weed_bag import BagReader
+from weed_common.ament import find_executable
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_detector import checkpoint
 from weed_detector.models import Detector, ablation_config
@@ -41,7 +41,7 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_p
                 '-p', 'qos_overrides./stereo/left/image_rect.subscription.depth:=10']
     detector = start_detector(env, weights, backend, *lossless)
     detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu')
-    bag = find_executable('weed_bringup', 'bag')
+    bag = find_executable('weed_bag', 'bag')
     recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/weedbot/detections: publisher connected')
     # The pause after playing lets the detector finish the last frame before the recorder stops.

@@ -9,7 +9,7 @@ import torch
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 
-from weed_bringup.bag import BagReader
+from weed_bag import BagReader
 from weed_common.images import to_rgb
 from weed_detector import checkpoint
 from weed_detector.box_losses import iou

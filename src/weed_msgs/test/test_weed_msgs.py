@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from weed_bringup.bag.types import message_definition
+from weed_bag.types import message_definition
 from weed_msgs.msg import LaserState, WeedDetection, WeedDetectionArray, WeedTarget, WeedTargetArray
 
 MSG_DIR = Path(__file__).resolve().parents[1] / 'msg'

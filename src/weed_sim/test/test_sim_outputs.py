@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from weed_bringup.bag import BagReader
-from weed_bringup.graph.config import find_executable
+from weed_bag import BagReader
+from weed_common.ament import find_executable
 from weed_common.testing import Process
 from weed_sim import export
 from weed_sim.camera import StereoCamera
@@ -76,7 +76,7 @@ def test_bag_has_images_camera_info_and_truth_and_plays(tmp_path, renderer, env)
     assert targets.targets and all(t.position_camera.z > 0.25 for t in targets.targets)
     stamps = {m.topic: [x.log_time_ns for x in by_topic[m.topic]] for m in reader.messages()}
     assert len({tuple(s) for s in stamps.values()}) == 1  # truth and images share their stamps
-    player = Process([find_executable('weed_bringup', 'bag'), 'play', tmp_path / 'bag', '--no-progress'], env)
+    player = Process([find_executable('weed_bag', 'bag'), 'play', tmp_path / 'bag', '--no-progress'], env)
     assert player.wait(60) == 0, player.output
     assert f'published {2 * len(export.TOPICS)} messages' in player.output
 

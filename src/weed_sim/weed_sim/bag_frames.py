@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 from rclpy.serialization import deserialize_message
 
-from weed_bringup.bag import BagReader
+from weed_bag import BagReader
 from weed_common.images import image_to_numpy, to_rgb
 from weed_sim.export import TOPICS
 

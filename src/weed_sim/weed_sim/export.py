@@ -13,7 +13,7 @@ from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 
-from weed_bringup.bag.writer import BagWriter
+from weed_bag.writer import BagWriter
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 from weed_sim.camera import StereoCamera
 from weed_sim.plants import CLASS_NAMES

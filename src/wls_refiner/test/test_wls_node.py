@@ -10,7 +10,7 @@ import yaml
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
-from weed_bringup.graph.config import find_executable
+from weed_common.ament import find_executable
 from weed_common.images import numpy_to_image
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray

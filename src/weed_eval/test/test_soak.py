@@ -1,0 +1,60 @@
+"""Load: the `soak` command replays the bundled bag looped at 2x and 5x the camera's rate through the whole
+graph: memory flat, queues bounded, nothing lost by the recorder. Each run under 2 minutes here; its
+table is printed (pytest -s shows it)."""
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from weed_common.ament import find_executable
+from weed_common.testing import Process
+
+SOAK_S = 60
+SAMPLE_PERIOD_S = 2
+SOAK_TIMEOUT_S = 420.0
+# Memory: the robust (Theil-Sen) growth rate of each process's RSS. Measured over 3 min at 5x, a
+# training job and other tests beside it: at most +0.4 MB/min but the recorder's +2.1 MB/min (its
+# MCAP index grows with every chunk); a stall of the machine near the end stepped several processes
+# by 10-40 MB once, which the rate ignores. A node keeping each admitted 320x200 frame would grow by
+# about 0.19 MB x 4 frames/s = 45 MB/min.
+MAX_TREND_MB_PER_MIN = 5.0
+# Whatever the machine does, no process may end the soak this much above its start.
+MAX_GROWTH_MB = 120.0
+
+
+@pytest.mark.parametrize('rate', [2, 5])
+def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_path, rate):
+    started = time.monotonic()
+    soak = Process([find_executable('weed_eval', 'soak'), '--rate', rate, '--duration', SOAK_S,
+                    '--sample-period', SAMPLE_PERIOD_S, '--output', tmp_path], env)
+    status = soak.wait(SOAK_TIMEOUT_S)
+    assert (tmp_path / 'soak.json').is_file(), soak.output[-5000:]
+    report = json.loads((tmp_path / 'soak.json').read_text())
+    print(f"\n{(tmp_path / 'soak.md').read_text()}(soak at {rate}x took {time.monotonic() - started:.0f} s)")
+    assert status == 0 and report['status'] == 0 and report['restarted'] == [], soak.output[-3000:]
+
+    # The player kept the rate, the stages could not: the frame gate dropped captures at the entrance,
+    # held at most one frame inside, and the latency of what came out did not grow.
+    assert report['input_rate_fps'] >= 0.8 * 10 * rate
+    frames = report['frames']
+    assert frames['dropped_at_gate'] > 0 and frames['reached'] > 0
+    # Every admitted frame came out, but perhaps the first: on the robot's QoS (best effort) an image
+    # subscriber that has just matched may miss its first message (seen once, at the detector).
+    assert frames['lost_inside'] == int(frames['first_admitted_lost'])
+    assert report['gate_in_flight_max'] == 1
+    assert report['latency_trend']['grew'] is False
+
+    # Memory flat, per process.
+    assert len(report['rss']) == 11
+    for row in report['rss']:
+        assert row['samples'] >= SOAK_S // SAMPLE_PERIOD_S - 2, row
+        assert row['trend_kb_per_min'] / 1024 <= MAX_TREND_MB_PER_MIN, row
+        assert (row['end_kb'] - row['start_kb']) / 1024 <= MAX_GROWTH_MB, row
+
+    # Nothing lost by the recorder: each pipeline topic holds as many messages as its publisher counted,
+    # and the bag everything the recorder received.
+    for row in report['messages']:
+        assert row['published'] and row['lost'] == 0, row
+    assert report['recorder']['received'] == report['recorder']['recorded']

@@ -1,0 +1,533 @@
+"""pipeline-bench: what the node graph costs on top of its stages' own compute (the paper's Table 10).
+
+    ./ws run weed_eval pipeline-bench --bag BAG --backend sgbm|raft --output DIR
+        [--rate R] [--processing-scale S] [--torch-threads N] [--drain S] [--json]
+
+It runs the replay graph once on BAG with the robot's QoS (each image subscriber keeps only
+the newest frame, so a stage that falls behind drops frames instead of queueing them), then
+reads the bag the graph recorded (DIR/bag):
+
+- End-to-end latency of each frame: the recorder's receipt time of the /weeds/targets message
+  minus its receipt time of the /camera/left/image_rect message with the same header stamp.
+  One observer takes both times on one clock, so no clocks have to agree: it spans the frame's
+  capture (the player publishing it, before the frame gate) to its targets being published,
+  give or take the difference of the two hops to the recorder. (The graph's own recorder leaves
+  the camera's topics out; the benchmark records the left image of every capture, admitted or
+  not, so that the latency starts at the source.)
+- Each stage's own compute time: the median over its last frames that the node reported in its
+  last /diagnostics status (detector and disparity: the algorithm alone; WLS: the solve;
+  localizer: representative depth, 3D point, hand-eye and tracking, the paper's "Calc.").
+- Table 10 as the paper has it: Det., disparity, WLS, Calc., Total (their sum) and FPS =
+  1000 / Total. The "No WLS" row takes the same run's stage times without WLS (the graph ran
+  with it). Beside them what the graph adds: the critical path, max(Det., disparity) + WLS +
+  Calc. (detector and disparity run in parallel processes), and the transport overhead =
+  end-to-end median - critical path: messages, serialisation and copies, stamp pairing, time
+  waiting for a busy stage, and the CPU the graph's other processes (player, recorder, report)
+  take from the stages.
+
+Rate. At the bag's rate (`--rate 1`, the default: the camera's own rate, the robot's case) a
+2-core CPU is slower than the camera: the frame gate admits one frame at a time and drops the
+captures that come while it is in the pipeline, so the latency does not grow over the run (the
+output compares the median of its first and last third of frames) and the detector and disparity
+branches work on the same frame (the output counts where frames were lost: at the gate or
+later). A rate slow enough that each frame is done before the next one
+is played drops nothing and gives the latency without waiting: pick a frame period above the
+critical path (1280x800 SGBM on a busy 2-core CPU took about 4.5 s: `--rate 0.02`, a frame
+every 5 s at the bag's 10 Hz, dropped nothing).
+
+The player waits `--drain` seconds after the last frame before the graph stops; a frame still
+inside a stage then counts as dropped. At the bag's rate the last frame may wait for a whole
+pass of the slowest stage before its own: give it twice the slowest stage time (RAFT-Stereo on
+a 2-core CPU: `--drain 90`).
+
+The graph is the replay graph with the robot's QoS; the player plays only the camera's topics
+(a simulated bag's ground truth is more bytes than its images and no robot has it).
+
+Writes DIR/bench.json (every figure, the hardware and the run's settings), DIR/table10.md (our
+rows beside the paper's) and DIR/latency.png, and prints the table (`--json`: bench.json instead).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from weed_bag.errors import BagError
+from weed_bag.reader import BagReader
+from weed_graph.config import GraphConfig, GraphConfigError
+from weed_graph.supervisor import GraphRunner
+from weed_bringup.pipeline import BACKENDS, PLAYER, RECORDER, PipelineOptions, pipeline_graph
+from weed_common.cdr import header_stamp_ns
+
+LEFT = '/stereo/left/image_rect'
+# The player publishes the bag's camera topics under /camera/ (the frame gate's inputs): its left
+# image's receipt is a capture's start, admitted or not.
+CAPTURED = '/camera/left/image_rect'
+LEFT_INFO = '/stereo/left/camera_info'
+# What the camera publishes; a simulated bag's ground truth (more bytes than the images) is not played.
+CAMERA_TOPICS = (LEFT, '/stereo/right/image_rect', LEFT_INFO, '/stereo/right/camera_info')
+TARGETS = '/weeds/targets'
+DIAGNOSTICS = '/diagnostics'
+# Where a frame can be lost on its way to the targets, in pipeline order: the frame gate admits it to
+# /stereo/left/image_rect or drops it.
+STAGE_TOPICS = (LEFT, '/detections', '/stereo/disparity', '/stereo/disparity_refined', TARGETS)
+# Recorder arguments that keep, of the camera's topics, the left image only: the capture times, admitted
+# or not (argparse: the last --exclude given, after the graph file's).
+RECORD_CAPTURES = ['--exclude', '^/camera/(?!left/image_rect$)']
+OBSERVER = ("capture to targets published: the recorder's receipt time of /weeds/targets minus that of "
+            f'{CAPTURED} with the same stamp, one observer on one clock')
+
+
+@dataclass(frozen=True)
+class Stage:
+    column: str      # Table 10's column
+    node: str        # the node's fully qualified name (its /diagnostics status name)
+    key: str         # its NodeDiagnostics.duration key
+
+
+DETECTOR = Stage('Det.', '/detector', 'compute')
+DISPARITY = Stage('disparity', '/disparity', 'compute')
+WLS = Stage('WLS', '/wls_refiner', 'refine')
+CALC = Stage('Calc.', '/localizer', 'localize')
+STAGES = (DETECTOR, DISPARITY, WLS, CALC)
+
+
+@dataclass(frozen=True)
+class Row:
+    hardware: str
+    model: str
+    det_ms: float
+    disparity_ms: float
+    wls_ms: float
+    calc_ms: float
+
+    @property
+    def total_ms(self) -> float:
+        return self.det_ms + self.disparity_ms + self.wls_ms + self.calc_ms
+
+    @property
+    def fps(self) -> float:
+        return 1000.0 / self.total_ms
+
+    def as_dict(self) -> dict[str, Any]:
+        return {'hardware': self.hardware, 'model': self.model, 'det_ms': self.det_ms,
+                'disparity_ms': self.disparity_ms, 'wls_ms': self.wls_ms, 'calc_ms': self.calc_ms,
+                'total_ms': round(self.total_ms, 2), 'fps': round(self.fps, 2)}
+
+
+# The paper's Table 10 (RAFT-Stereo as the disparity stage), ms.
+PAPER_ROWS = (
+    Row('RTX 4060 (paper)', 'No WLS', 8.00, 168.40, 0.0, 1.12),
+    Row('RTX 4060 (paper)', 'WLS', 8.00, 168.40, 7.85, 1.12),
+    Row('EAT230 (paper)', 'No WLS', 19.60, 718.60, 0.0, 2.45),
+    Row('EAT230 (paper)', 'WLS', 19.60, 718.60, 18.40, 2.45),
+)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog='pipeline-bench', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--bag', required=True, help='bag to replay (stereo images and camera_info)')
+    parser.add_argument('--backend', choices=BACKENDS, default='sgbm', help='disparity backend')
+    parser.add_argument('--output', required=True, help='output folder (the recorded bag and the reports)')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help="playback speed factor (default 1: the camera's rate; slower: nothing drops)")
+    parser.add_argument('--processing-scale', type=float, default=None,
+                        help="the disparity node's processing_scale (default: its own, 1.0; 0.5 for the "
+                             'shipped RAFT-Stereo weights on 1280x800, trained at 640x400)')
+    parser.add_argument('--torch-threads', type=int, default=None,
+                        help="torch CPU threads of the detector and of RAFT-Stereo (default: the nodes' own, 2); "
+                             'the two run in parallel, so 2 each oversubscribe a 2-core CPU')
+    parser.add_argument('--drain', type=float, default=10.0,
+                        help='seconds the graph keeps running after the last frame (default 10)')
+    parser.add_argument('--json', action='store_true', help='print bench.json instead of the table')
+    return parser.parse_args(argv)
+
+
+# --- the run ------------------------------------------------------------------------------------
+def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
+    overrides: dict[str, dict[str, Any]] = {'detector': {}, 'disparity': {}}
+    if args.processing_scale is not None:
+        overrides['disparity']['processing_scale'] = args.processing_scale
+    if args.torch_threads is not None:
+        overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
+    graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
+                                           lossless=False, overrides=overrides))
+    # The player's own --hold comes first in its arguments; argparse takes the last one given.
+    graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
+    record_captures(graph)
+    return graph
+
+
+def record_captures(graph: GraphConfig) -> None:
+    """The recorder also takes the camera's left image (each capture's receipt, admitted or not); the
+    player then waits for three subscribers there: the frame gate, the topic monitor and the recorder."""
+    graph.node(RECORDER).arguments += RECORD_CAPTURES
+    graph.node(PLAYER).arguments += ['--expect-subscribers', f'{CAPTURED}:=3']
+
+
+# --- what the recording says --------------------------------------------------------------------
+def first_receipt_by_stamp(recorded: BagReader, topic: str) -> dict[int, int]:
+    """Header stamp -> the recorder's receipt time (ns) of the first message with that stamp."""
+    found: dict[int, int] = {}
+    if topic not in recorded.topics:
+        return found
+    for message in recorded.messages([topic]):
+        found.setdefault(header_stamp_ns(message.data), message.log_time_ns)
+    return found
+
+
+def played_stamps(input_bag: BagReader) -> list[int]:
+    return sorted(header_stamp_ns(m.data) for m in input_bag.messages([LEFT]))
+
+
+def last_status_values(recorded: BagReader) -> dict[str, dict[str, str]]:
+    """Node name -> the key/values of its last /diagnostics status."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    last: dict[str, dict[str, str]] = {}
+    for message in recorded.messages([DIAGNOSTICS]):
+        for status in deserialize_message(message.data, DiagnosticArray).status:
+            last[status.name] = {v.key: v.value for v in status.values}
+    return last
+
+
+def stage_medians(statuses: dict[str, dict[str, str]]) -> dict[Stage, float]:
+    medians = {}
+    for stage in STAGES:
+        value = statuses.get(stage.node, {}).get(f'{stage.key} median (ms)')
+        if value is None:
+            raise BagError(f'{stage.node} reported no "{stage.key} median (ms)" on {DIAGNOSTICS}: '
+                           f'no frame reached it')
+        medians[stage] = float(value)
+    return medians
+
+
+def image_size(input_bag: BagReader) -> tuple[int, int]:
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import CameraInfo
+
+    info = deserialize_message(next(input_bag.messages([LEFT_INFO])).data, CameraInfo)
+    return info.width, info.height
+
+
+# --- figures --------------------------------------------------------------------------------------
+def median_ms(values_ms: list[float]) -> float:
+    return round(statistics.median(values_ms), 2)
+
+
+def latency_trend(latencies_ms: list[float], critical_ms: float) -> dict[str, Any]:
+    """Median of the first and the last third of the frames: queueing shows as growth, dropping does not.
+
+    Keeping only the newest frame bounds a frame's wait for busy stages to about one pass through
+    them, so a growth of more than one critical path is frames queueing.
+    """
+    third = len(latencies_ms) // 3
+    if third == 0:
+        return {'first_third_median_ms': None, 'last_third_median_ms': None, 'grew': None,
+                'note': 'fewer than 3 frames: too few to tell'}
+    first, last = median_ms(latencies_ms[:third]), median_ms(latencies_ms[-third:])
+    return {'first_third_median_ms': first, 'last_third_median_ms': last, 'grew': last - first > critical_ms}
+
+
+def frame_rate(receipts_ns: list[int]) -> float | None:
+    """Frames per second between the first and the last of `receipts_ns`."""
+    if len(receipts_ns) < 2:
+        return None
+    return round((len(receipts_ns) - 1) / ((max(receipts_ns) - min(receipts_ns)) / 1e9), 2)
+
+
+def frame_counts(played: list[int], reached: dict[str, dict[int, int]]) -> dict[str, Any]:
+    """Where frames were lost: at the frame gate (admitted to /stereo/left/image_rect or not), at a busy
+    stage (never detected, or no disparity), or in pairing.
+
+    The WLS node pairs a frame's detections, disparity and image by stamp, each input from a short
+    queue: a frame that has both detections and disparity but no refined disparity was lost there.
+    """
+    n_reached = sum(1 for s in played if s in reached[TARGETS])
+    detected, disparity, refined = (reached[t] for t in STAGE_TOPICS[1:4])
+    both = [s for s in played if s in detected and s in disparity]
+    return {'played': len(played), 'reached_targets': n_reached, 'dropped': len(played) - n_reached,
+            'reached_each_stage': {t: sum(1 for s in played if s in reached[t]) for t in STAGE_TOPICS},
+            'detected_with_disparity': len(both),
+            'lost_pairing_at_wls': sum(1 for s in both if s not in refined)}
+
+
+def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[int, int]],
+             medians: dict[Stage, float]) -> dict[str, dict[str, float]]:
+    """Where a frame's time goes, between the recorder's receipts: each segment's median over the frames,
+    and what it adds beyond its stage's compute (the hop in, conversions, publishing).
+
+    Per frame the last three segments add up to its end-to-end latency (their medians need not). The
+    join (the later of detector and disparity) also takes the spread of the two: a frame waits for
+    whichever is slower this time, so its median exceeds the larger of the two medians.
+    """
+    if not frames:   # the recorder missed a message of every frame that reached the targets
+        return {}
+    admitted, detected, disparity, refined, targets = (reached[t] for t in STAGE_TOPICS)
+    joined = {s: max(detected[s], disparity[s]) for s in frames}
+    spans = {
+        'capture -> admitted by the frame gate': (0.0, [admitted[s] - left[s] for s in frames]),
+        'capture -> /detections': (medians[DETECTOR], [detected[s] - left[s] for s in frames]),
+        'capture -> /stereo/disparity': (medians[DISPARITY], [disparity[s] - left[s] for s in frames]),
+        'capture -> the later of the two': (max(medians[DETECTOR], medians[DISPARITY]),
+                                            [joined[s] - left[s] for s in frames]),
+        'the later -> /stereo/disparity_refined': (medians[WLS], [refined[s] - joined[s] for s in frames]),
+        '/stereo/disparity_refined -> /weeds/targets': (medians[CALC], [targets[s] - refined[s] for s in frames]),
+    }
+    result = {}
+    for name, (compute_ms, spans_ns) in spans.items():
+        median = statistics.median(spans_ns) / 1e6
+        result[name] = {'median_ms': round(median, 2), 'beyond_compute_ms': round(median - compute_ms, 2)}
+    return result
+
+
+def measure(input_bag: BagReader, recorded: BagReader) -> dict[str, Any]:
+    return measure_frames(played_stamps(input_bag), recorded)
+
+
+def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
+    """The figures of a run whose source played the frames stamped `played` (sorted): a bag once, or
+    a looped bag as one long recording (`bag play --loop --restamp`)."""
+    left = first_receipt_by_stamp(recorded, CAPTURED)
+    reached = {topic: first_receipt_by_stamp(recorded, topic) for topic in STAGE_TOPICS}
+    targets = reached[TARGETS]
+    measured = [s for s in played if s in targets and s in left]
+    latencies_ms = [(targets[s] - left[s]) / 1e6 for s in measured]
+    if not latencies_ms:
+        raise BagError(f'no played frame reached {TARGETS}: a stage may still have been busy when the graph '
+                       f'stopped (give --drain more) or failed (see the graph log above)')
+    medians = stage_medians(last_status_values(recorded))
+    critical = max(medians[DETECTOR], medians[DISPARITY]) + medians[WLS] + medians[CALC]
+    end_to_end = median_ms(latencies_ms)
+    return {
+        'stages_median_ms': {stage.column: medians[stage] for stage in STAGES},
+        'end_to_end_ms': {'median': end_to_end, 'max': round(max(latencies_ms), 2), 'frames': len(latencies_ms),
+                          'measured_as': OBSERVER},
+        'critical_path_ms': round(critical, 2),
+        'transport_overhead': {'ms': round(end_to_end - critical, 2),
+                               'percent_of_end_to_end': round(100 * (end_to_end - critical) / end_to_end, 1)},
+        'segments': segments([s for s in measured if all(s in reached[t] for t in STAGE_TOPICS)], left, reached,
+                             medians),
+        'frames': frame_counts(played, reached),
+        'input_rate_fps': frame_rate([left[s] for s in played if s in left]),
+        'output_rate_fps': frame_rate([targets[s] for s in played if s in targets]),
+        'latency_trend': latency_trend(latencies_ms, critical),
+        # Capture times on the bag's clock, from its first frame: gaps are the dropped frames.
+        'per_frame': [{'capture_s': round((s - played[0]) / 1e9, 3), 'latency_ms': round(v, 2)}
+                      for s, v in zip(measured, latencies_ms)],
+        'dropped_capture_s': [round((s - played[0]) / 1e9, 3) for s in played if s not in targets],
+    }
+
+
+def our_rows(figures: dict[str, Any], label: str) -> list[Row]:
+    stages = figures['stages_median_ms']
+    with_wls = Row(label, 'WLS', stages[DETECTOR.column], stages[DISPARITY.column], stages[WLS.column],
+                   stages[CALC.column])
+    return [Row(label, 'No WLS (same run, WLS time left out)', with_wls.det_ms, with_wls.disparity_ms, 0.0,
+                with_wls.calc_ms), with_wls]
+
+
+# --- the run's settings and hardware -----------------------------------------------------------
+def cpu_model() -> str:
+    try:
+        lines = Path('/proc/cpuinfo').read_text().splitlines()
+    except OSError:
+        return 'unknown'
+    return next((line.split(':', 1)[1].strip() for line in lines if line.startswith('model name')), 'unknown')
+
+
+def configured(graph: GraphConfig, node: str, package: str, config: str, name: str) -> Any:
+    """A node parameter's value in this run: the graph's override, else its package config's default."""
+    if name in graph.node(node).parameters:
+        return graph.node(node).parameters[name]
+    from ament_index_python.packages import get_package_share_directory
+
+    path = Path(get_package_share_directory(package)) / 'config' / config
+    return yaml.safe_load(path.read_text())[node]['ros__parameters'].get(name)
+
+
+def settings(args: argparse.Namespace, graph: GraphConfig, input_bag: BagReader) -> dict[str, Any]:
+    width, height = image_size(input_bag)
+    disparity = {name: configured(graph, 'disparity', 'stereo_depth', 'disparity.yaml', name)
+                 for name in ('backend', 'processing_scale', 'iterations')}
+    if args.backend != 'raft':
+        del disparity['iterations']
+    return {
+        'bag': str(input_bag.path), 'image_size': [width, height], 'rate': args.rate,
+        'bag_frame_rate_fps': frame_rate([m.log_time_ns for m in input_bag.messages([LEFT])]),
+        'backend': args.backend, 'disparity': disparity, 'drain_s': args.drain,
+        'hardware': {
+            'cpu': cpu_model(), 'cores': os.cpu_count(),
+            'torch_threads': {'detector': configured(graph, 'detector', 'weed_detector', 'detector.yaml', 'threads'),
+                              'disparity': configured(graph, 'disparity', 'stereo_depth', 'disparity.yaml',
+                                                      'threads')},
+            # Other work on the machine slows every stage: the load beside the run says how much there was.
+            'load_average_1min_at_start': load_average(),
+        },
+    }
+
+
+def load_average() -> float:
+    return round(os.getloadavg()[0], 2)
+
+
+def hardware_label(report: dict[str, Any]) -> str:
+    width, height = report['image_size']
+    return (f"this CPU ({report['hardware']['cores']} cores, {report['backend'].upper()} {width}x{height}, "
+            f"rate {report['rate']:g})")
+
+
+# --- outputs --------------------------------------------------------------------------------------
+def table_lines(rows: list[Row]) -> list[str]:
+    lines = ['| hardware | model | Det. (ms) | disparity (ms) | WLS (ms) | Calc. (ms) | Total (ms) | FPS |',
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |']
+    lines += [f'| {r.hardware} | {r.model} | {r.det_ms:.2f} | {r.disparity_ms:.2f} | {r.wls_ms:.2f} | '
+              f'{r.calc_ms:.2f} | {r.total_ms:.2f} | {r.fps:.2f} |' for r in rows]
+    return lines
+
+
+def overhead_lines(report: dict[str, Any]) -> list[str]:
+    e2e, frames = report['end_to_end_ms'], report['frames']
+    overhead = report['transport_overhead']
+    per_stage = ', '.join(f'{topic} {count}' for topic, count in frames['reached_each_stage'].items())
+    return [
+        f"- End-to-end latency ({e2e['measured_as']}): median {e2e['median']:.1f} ms, max {e2e['max']:.1f} ms "
+        f"over {e2e['frames']} frames",
+        f"- Critical path, max(Det., disparity) + WLS + Calc. (detector and disparity run in parallel "
+        f"processes): {report['critical_path_ms']:.1f} ms",
+        f"- Transport overhead, end-to-end median - critical path: {overhead['ms']:.1f} ms "
+        f"({overhead['percent_of_end_to_end']:.1f} % of end-to-end)",
+        "- Per segment, between the recorder's receipts (median over the frames; in parentheses what it adds to "
+        "its stage's compute; per frame the last three add up to its end-to-end latency):",
+        *(f"  - {name}: {v['median_ms']:.1f} ms ({v['beyond_compute_ms']:+.1f})"
+          for name, v in report['segments'].items()),
+        f"- Frames: {frames['played']} played, {frames['reached_targets']} reached {TARGETS}, "
+        f"{frames['dropped']} dropped (reached each stage: {per_stage}; {frames['detected_with_disparity']} had "
+        f"detections and disparity, {frames['lost_pairing_at_wls']} of them lost in the WLS node's stamp pairing)",
+        f"- Rate: {fps_text(report['input_rate_fps'])} frames/s in (bag rate x {report['rate']:g}), "
+        f"{fps_text(report['output_rate_fps'])} frames/s out",
+        f"- Latency over the run: {growth(report['latency_trend'])}",
+    ]
+
+
+def growth(trend: dict[str, Any]) -> str:
+    if trend['grew'] is None:
+        return trend['note']
+    verdict = ('grew by more than a critical path: frames queued' if trend['grew'] else
+               'did not grow by more than a critical path: no frames queued')
+    return (f"median of the first third {trend['first_third_median_ms']:.1f} ms, of the last third "
+            f"{trend['last_third_median_ms']:.1f} ms; {verdict}")
+
+
+def fps_text(value: float | None) -> str:
+    return 'n/a' if value is None else f'{value:.2f}'
+
+
+def markdown(report: dict[str, Any], ours: list[Row]) -> str:
+    hardware = report['hardware']
+    lines = [
+        f"### Table 10, per-stage times (ms), beside the paper's: {report['backend'].upper()} on "
+        f"{hardware['cpu']}, {hardware['cores']} cores (load average {hardware['load_average_1min_at_start']:g} "
+        f"at the start, {hardware['load_average_1min_at_end']:g} at the end)",
+        '',
+        *table_lines([*PAPER_ROWS, *ours]),
+        '',
+        "Stage times: each node's median compute time over its last frames (its /diagnostics); Total = their "
+        "sum, FPS = 1000 / Total. The paper's disparity stage is RAFT-Stereo. Our \"No WLS\" row is the same "
+        "run's stage times without WLS.",
+        '',
+        *overhead_lines(report),
+    ]
+    return '\n'.join(lines) + '\n'
+
+
+def plot(report: dict[str, Any], path: Path) -> None:
+    """Per-frame end-to-end latency over the run against the critical path, and the stage medians stacked."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    capture_s = [frame['capture_s'] for frame in report['per_frame']]
+    latencies = [frame['latency_ms'] for frame in report['per_frame']]
+    critical = report['critical_path_ms']
+    stages = report['stages_median_ms']
+    figure, (over_run, stacked) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={'width_ratios': [2, 1]})
+    over_run.plot(capture_s, latencies, 'o-', label='end-to-end (capture to /weeds/targets)')
+    dropped = report['dropped_capture_s']
+    if dropped:
+        over_run.plot(dropped, [0] * len(dropped), 'x', color='tab:gray', clip_on=False, label='dropped frame')
+    over_run.axhline(critical, color='tab:red', linestyle='--', label=f'critical path compute {critical:.0f} ms')
+    over_run.set(xlabel="capture time (s from the bag's first frame)", ylabel='ms',
+                 ylim=(0, 1.3 * max(*latencies, critical)),
+                 title=f"{report['backend'].upper()}, rate {report['rate']:g}")
+    over_run.legend(loc='best', fontsize='small')
+    parallel = max(stages[DETECTOR.column], stages[DISPARITY.column])
+    parts = [(f'max(Det., disparity) {parallel:.0f}', parallel), (f"WLS {stages[WLS.column]:.0f}", stages[WLS.column]),
+             (f"Calc. {stages[CALC.column]:.1f}", stages[CALC.column])]
+    bottom = 0.0
+    for label, value in parts:
+        stacked.bar(0, value, bottom=bottom, label=label)
+        bottom += value
+    stacked.bar(1, report['end_to_end_ms']['median'], color='tab:gray', label='end-to-end median')
+    stacked.set_xticks([0, 1], ['critical path', 'end-to-end'])
+    stacked.set(ylabel='ms', ylim=(0, 1.5 * max(bottom, report['end_to_end_ms']['median'])),
+                title='stage medians vs end-to-end')
+    stacked.legend(fontsize='small')
+    figure.tight_layout()
+    figure.savefig(path, dpi=100)
+    plt.close(figure)
+
+
+def write_outputs(report: dict[str, Any], ours: list[Row], output: Path) -> str:
+    (output / 'bench.json').write_text(json.dumps(report, indent=2) + '\n')
+    table = markdown(report, ours)
+    (output / 'table10.md').write_text(table)
+    plot(report, output / 'latency.png')
+    return table
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    output = Path(args.output)
+    try:
+        input_bag = BagReader(args.bag)
+        input_bag.check_topics(CAMERA_TOPICS)
+    except BagError as exc:
+        print(f'pipeline-bench: error: {exc}', file=sys.stderr)
+        return 1
+    output.mkdir(parents=True, exist_ok=True)
+    try:
+        graph = bench_graph(args, output)
+    except GraphConfigError as exc:
+        print(f'pipeline-bench: error: {exc}', file=sys.stderr)
+        return 2
+    report = settings(args, graph, input_bag)
+    print(f"pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames at rate {args.rate:g}, "
+          f'{args.backend}: running the graph (its nodes log below)', flush=True)
+    status = GraphRunner(graph).run()
+    report['hardware']['load_average_1min_at_end'] = load_average()
+    print(f'pipeline-bench: graph done (status {status}); reading {output / "bag"}', flush=True)
+    try:
+        report.update(measure(input_bag, BagReader(output / 'bag')))
+    except BagError as exc:
+        print(f'pipeline-bench: error: {exc}', file=sys.stderr)
+        return status or 1
+    ours = our_rows(report, hardware_label(report))
+    report['table10'] = [row.as_dict() for row in ours]
+    table = write_outputs(report, ours, output)
+    print(json.dumps(report, indent=2) if args.json else table)
+    print(f'pipeline-bench: wrote {output}/bench.json, table10.md, latency.png')
+    return status
+
+
+def entry_point() -> None:
+    sys.exit(main())
