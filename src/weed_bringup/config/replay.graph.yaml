@@ -15,7 +15,7 @@ shutdown_timeout: 10.0
 parameters: [{use_sim_time: true}]
 nodes:
   - name: bag_player
-    package: weed_bringup
+    package: weed_bag
     executable: bag
     # The camera's topics go to the frame gate (/camera/...); the bag's other topics (ground truth)
     # play under their own names. Waits for its subscribers: on the camera's topics the topic monitor
@@ -95,7 +95,7 @@ nodes:
     parameters: [topic_monitor.yaml]
     shutdown_order: 50
   - name: bag_recorder
-    package: weed_bringup
+    package: weed_bag
     executable: bag
     # Not the camera's topics: the admitted frames are on /stereo/..., in a lossless replay every one.
     arguments: [record, --all, --exclude, '^/camera/', --output, $(env WEEDBOT_OUTPUT)/bag, --no-progress]

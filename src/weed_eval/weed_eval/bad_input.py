@@ -42,7 +42,7 @@ from weed_bag.reader import BagReader
 from weed_bag.types import message_definition
 from weed_bag.writer import BagWriter
 from weed_bringup.pipeline import PLAYER as PLAYER_NODE, RECORDER
-from weed_eval.pipeline_bench import CAMERA_TOPICS, last_status_values
+from weed_eval.recorded_run import CAMERA_TOPICS, last_status_values
 from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.markdown import markdown_table

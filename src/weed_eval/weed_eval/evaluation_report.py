@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from weed_common.ament import find_executable
-from weed_eval.pipeline_bench import cpu_model
+from weed_eval.machine import cpu_model
 
 _IMAGE_LINK = re.compile(r'(!\[[^\]]*\]\()([^)]+)(\))')
 

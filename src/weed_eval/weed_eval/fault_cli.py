@@ -50,7 +50,7 @@ from weed_eval.fault_injection import (
 from weed_graph.config import GraphConfig
 from weed_graph.supervisor import GraphRunner
 from weed_bringup.pipeline import DEFAULT_BAG, workspace_root, PLAYER, RECORDER, PipelineOptions, pipeline_graph
-from weed_eval.pipeline_bench import (
+from weed_eval.recorded_run import (
     CAMERA_TOPICS, CAPTURED, LEFT, TARGETS, first_receipt_by_stamp, last_status_values, measure_frames,
     record_captures,
 )

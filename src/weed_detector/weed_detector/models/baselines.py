@@ -9,7 +9,8 @@ Input/output contract (as `yolo.Detector`'s input; outputs already decoded and N
 - eval mode, `forward(images)`: per image a (K, 6) tensor of rows x_min, y_min, x_max, y_max
   (input pixels), score, class (our class index), at most `MAX_DETECTIONS`, best first.
 
-No weights are downloaded: every builder passes `weights=None, weights_backbone=None`, so
+torchvision is imported by the builders only: the detector node running one of our YOLO models does not
+load it. No weights are downloaded: every builder passes `weights=None, weights_backbone=None`, so
 backbones train from random initialisation with plain (not frozen) BatchNorm, all layers.
 Class 0 of torchvision's softmax detectors (SSD, Faster R-CNN) is their background, so our
 class k is their class k + 1; RetinaNet's sigmoid classifier has no background class.
@@ -21,11 +22,6 @@ from typing import Callable
 
 import torch
 from torch import nn
-from torchvision.models.detection import (RetinaNet, fasterrcnn_mobilenet_v3_large_fpn,
-                                          ssdlite320_mobilenet_v3_large)
-from torchvision.models.detection.anchor_utils import AnchorGenerator
-from torchvision.models.detection.backbone_utils import mobilenet_backbone
-from torchvision.models.detection.transform import GeneralizedRCNNTransform
 
 from weed_detector.models.yolo import WEED_CLASSES
 
@@ -71,6 +67,9 @@ class BaselineConfig:
 def ssdlite_mobilenet_v3(num_classes: int, image_size: int) -> nn.Module:
     """torchvision's SSDlite320-MobileNetV3-Large at `image_size` (its builder fixes 320; the
     default boxes are relative to the input, so only the resizing changes)."""
+    from torchvision.models.detection import ssdlite320_mobilenet_v3_large
+    from torchvision.models.detection.transform import GeneralizedRCNNTransform
+
     network = ssdlite320_mobilenet_v3_large(weights=None, weights_backbone=None, num_classes=num_classes + 1,
                                             score_thresh=SCORE_FLOOR, detections_per_img=MAX_DETECTIONS)
     transform = network.transform
@@ -81,6 +80,8 @@ def ssdlite_mobilenet_v3(num_classes: int, image_size: int) -> nn.Module:
 
 def faster_rcnn_mobilenet_v3_fpn(num_classes: int, image_size: int) -> nn.Module:
     """torchvision's Faster R-CNN with a MobileNetV3-Large FPN backbone, not resizing an S x S input."""
+    from torchvision.models.detection import fasterrcnn_mobilenet_v3_large_fpn
+
     return fasterrcnn_mobilenet_v3_large_fpn(weights=None, weights_backbone=None, num_classes=num_classes + 1,
                                              min_size=image_size, max_size=image_size,
                                              box_score_thresh=SCORE_FLOOR, box_detections_per_img=MAX_DETECTIONS,
@@ -91,6 +92,10 @@ def retinanet_mobilenet_v3_fpn(num_classes: int, image_size: int) -> nn.Module:
     """RetinaNet (torchvision's heads and focal loss) on the MobileNetV3-Large FPN backbone of the
     Faster R-CNN above: torchvision's only RetinaNet builder uses ResNet-50 (32 M parameters,
     5.9 s a training step here), out of reach of the budget our models train with."""
+    from torchvision.models.detection import RetinaNet
+    from torchvision.models.detection.anchor_utils import AnchorGenerator
+    from torchvision.models.detection.backbone_utils import mobilenet_backbone
+
     backbone = mobilenet_backbone(backbone_name='mobilenet_v3_large', weights=None, fpn=True, trainable_layers=6)
     levels = 3  # two backbone stages and FPN's max-pooled extra level
     anchors = AnchorGenerator((RETINANET_ANCHOR_SIZES,) * levels, (ASPECT_RATIOS,) * levels)
