@@ -3,10 +3,17 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+import sys
 
 import pytest
 
 from weed_common.testing import kill_leftovers, reserved_domain_id, ros_env
+
+# No test process loads triton (torch's GPU kernel compiler, which no test uses). torch imports it with
+# torch._dynamo, and it imports that on an optimizer's first step (any training test); triton's LLVM
+# in a process where Mesa's llvmpipe is loaded (the simulator's renderer, through moderngl) crashes it
+# with a segmentation fault. Without triton, rendering after an optimizer step works in one process.
+sys.modules.setdefault('triton', None)
 
 
 @pytest.fixture(autouse=True)

@@ -13,8 +13,8 @@ inputs give a byte-identical bag.
 from __future__ import annotations
 
 import argparse
-import shutil
 from pathlib import Path
+import shutil
 
 import cv2
 import numpy as np
@@ -23,7 +23,7 @@ from stereo_msgs.msg import DisparityImage
 
 from weed_bag.writer import BagWriter
 from weed_sim.camera import StereoCamera
-from weed_sim.export import LEFT_FRAME, RELIABLE, RIGHT_FRAME, camera_info, image_message
+from weed_sim.export import camera_info, image_message, LEFT_FRAME, RELIABLE, RIGHT_FRAME
 
 FRAMES = 10
 PERIOD_NS = 100_000_000

@@ -13,9 +13,9 @@ src/stereo_depth/test/data/raft/official_<preset>.npy.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import types
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -50,7 +50,8 @@ def main() -> None:
     args.output.mkdir(parents=True, exist_ok=True)
     for name, (height, width, iters, seed) in PARITY_CASES.items():
         model = official_model(args.official, name)
-        left, right = (torch.from_numpy(image).permute(2, 0, 1)[None].float() for image in seeded_pair(height, width, seed))
+        left, right = (torch.from_numpy(image).permute(2, 0, 1)[None].float()
+                       for image in seeded_pair(height, width, seed))
         with torch.inference_mode():
             _, flow_up = model(left, right, iters=iters, test_mode=True)
         path = args.output / f'official_{name}.npy'

@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='rosbag2 bags with MCAP storage: reader, writer, player, recorder and the bag record|play|info command.',
+    description=('rosbag2 bags with MCAP storage: reader, writer, player, recorder and the bag record|play|info '
+                 'command.'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'bag = weed_bag.cli:entry_point',

@@ -21,5 +21,5 @@ setup(
     description='MCS-YOLOv8 and YOLOv8n in plain torch.',
     license='Apache-2.0',
     entry_points={'console_scripts': ['weed-detector = weed_detector.cli:entry_point',
-                                    'detector_node = weed_detector.node:main']},
+                                      'detector_node = weed_detector.node:main']},
 )

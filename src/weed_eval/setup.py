@@ -14,7 +14,8 @@ setup(
     zip_safe=True,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='Measuring and reliability tools of the weedbot graph: paper tables, pointing trials, benchmarks, bad input, faults, soak, the evaluation report.',
+    description=('Measuring and reliability tools of the weedbot graph: paper tables, pointing trials, benchmarks, '
+                 'bad input, faults, soak, the evaluation report.'),
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'pipeline-bench = weed_eval.pipeline_bench:entry_point',

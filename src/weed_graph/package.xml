@@ -8,8 +8,12 @@
   <license>Apache-2.0</license>
 
   <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
   <exec_depend>weed_common</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <test_depend>ament_flake8</test_depend>
+  <test_depend>ament_pep257</test_depend>
   <test_depend>weed_bag</test_depend>
   <test_depend>python3-pytest</test_depend>
 

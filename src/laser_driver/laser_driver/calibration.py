@@ -24,8 +24,10 @@ from scipy.optimize import least_squares
 from scipy.spatial.transform import Rotation
 
 from laser_driver.geometry import PanTiltGeometry
+from weed_common.stereo import RectifiedStereo
 
 SPOT_MIN_CONTRAST = 20.0   # red-excess (8-bit levels) the spot must reach over the laser-off frame
+MAX_ROW_DIFFERENCE_PX = 2.0  # a rectified pair sees one spot on one row; further apart, they are not one spot
 
 
 @dataclass(frozen=True)
@@ -59,14 +61,13 @@ def find_spot(laser_on: np.ndarray, laser_off: np.ndarray) -> tuple[float, float
     return float(np.sum(cols * weights) / weights.sum()), float(np.sum(rows * weights) / weights.sum())
 
 
-def triangulate(left_uv: tuple[float, float], right_uv: tuple[float, float], fx: float, fy: float,
-                cx: float, cy: float, baseline_m: float) -> np.ndarray | None:
-    """The 3D point (left optical frame, m) of a rectified correspondence; None unless in front."""
-    disparity = left_uv[0] - right_uv[0]
-    if disparity <= 0 or abs(left_uv[1] - right_uv[1]) > 2.0:
+def triangulate(left_uv: tuple[float, float], right_uv: tuple[float, float],
+                stereo: RectifiedStereo) -> np.ndarray | None:
+    """The 3D point (left optical frame, m) of a spot found in both views; None unless on one row and in front."""
+    if abs(left_uv[1] - right_uv[1]) > MAX_ROW_DIFFERENCE_PX:
         return None
-    z = fx * baseline_m / disparity
-    return np.array([(left_uv[0] - cx) / fx * z, (left_uv[1] - cy) / fy * z, z])
+    point = stereo.triangulate(left_uv, right_uv)
+    return point if np.all(np.isfinite(point)) else None
 
 
 def _beam_residuals(params: np.ndarray, observations: Sequence[SpotObservation]) -> np.ndarray:
@@ -95,6 +96,7 @@ def fit(observations: Sequence[SpotObservation], initial: np.ndarray | None = No
     return LaserCalibration(matrix, float(result.x[6]), float(np.sqrt(np.mean(distances ** 2))), len(observations))
 
 
-def angle_grid(pan_range: tuple[float, float], tilt_range: tuple[float, float], steps: int) -> list[tuple[float, float]]:
-    """steps x steps commanded angles spanning the ranges, row by row."""
+def angle_grid(pan_range: tuple[float, float], tilt_range: tuple[float, float],
+               steps: int) -> list[tuple[float, float]]:
+    """A grid of steps x steps commanded angles spanning the ranges, row by row."""
     return [(float(p), float(t)) for t in np.linspace(*tilt_range, steps) for p in np.linspace(*pan_range, steps)]

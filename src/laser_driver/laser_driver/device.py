@@ -16,20 +16,18 @@ FAULT frames the device sends on its own are collected as they arrive and handed
 """
 from __future__ import annotations
 
+from collections import deque
+from dataclasses import dataclass, replace
 import math
 import select
 import threading
 import time
-from collections import deque
-from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import serial
 
-from laser_driver.protocol import (
-    PROTOCOL_VERSION, SEQ_MODULUS, Command, Frame, FrameError, LineDecoder, NakReason, encode, format_real,
-    parse_flag, parse_int, parse_real,
-)
+from laser_driver.protocol import (Command, encode, format_real, Frame, FrameError, LineDecoder, NakReason, parse_flag,
+                                   parse_int, parse_real, PROTOCOL_VERSION, SEQ_MODULUS)
 
 IDEMPOTENT = frozenset({Command.HB, Command.STATUS, Command.STOP, Command.DISARM, Command.AIM})
 # A NAK for these reasons means the frame was damaged in transit, so a retry is worth it.
@@ -163,7 +161,7 @@ class LaserDevice:
         self._stats = LinkStats()
 
     # --- the port ----------------------------------------------------------------------------
-    def open(self) -> None:
+    def open(self) -> None:  # noqa: A003 (pyserial's name for it, beside close())
         """Open the port (no-op if open) and drop whatever was waiting in it. Raises LinkLost."""
         with self._lock:
             if self._serial is not None:

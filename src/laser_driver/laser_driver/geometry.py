@@ -23,9 +23,9 @@ the offsets are the angles the device reports when the beam points along the fra
 """
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+import math
 
 import numpy as np
 

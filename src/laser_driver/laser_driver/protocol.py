@@ -1,22 +1,22 @@
-"""The laser unit's serial line protocol: frames, checksums, argument formats, a streaming decoder.
+r"""The laser unit's serial line protocol: frames, checksums, argument formats, a streaming decoder.
 
 A frame is one ASCII line (doc/PROTOCOL.md is the full specification):
 
-    $<seq>,<CMD>[,<arg>...]*<CRC>\\n
+    $<seq>,<CMD>[,<arg>...]*<CRC>\n
 
 `seq` is a decimal 0..65535 chosen by the sender, CMD 1..8 upper-case letters, each argument
 printable ASCII without `$`, `*` and `,` (it may be empty), and CRC the CRC-16/CCITT-FALSE of
 the bytes between `$` and `*` as exactly 4 upper-case hex digits. A frame is at most
-MAX_FRAME_LENGTH bytes including `$` and the line end; a `\\r` before the `\\n` is tolerated.
+MAX_FRAME_LENGTH bytes including `$` and the line end; a `\r` before the `\n` is tolerated.
 
 This module knows no device state: `device.py` (host) and `simulator.py` (device) build on it.
 """
 from __future__ import annotations
 
-import enum
-import re
 from collections.abc import Callable
 from dataclasses import dataclass
+import enum
+import re
 
 PROTOCOL_VERSION = 1
 MAX_FRAME_LENGTH = 128          # bytes, from '$' to '\n' inclusive
@@ -125,7 +125,7 @@ def crc16(data: bytes) -> int:
 
 
 def encode(frame: Frame) -> bytes:
-    """The frame's bytes, '$' to '\\n'. Raises FrameError if it exceeds MAX_FRAME_LENGTH."""
+    r"""The frame's bytes, '$' to '\n'. Raises FrameError if it exceeds MAX_FRAME_LENGTH."""
     body = ','.join((str(frame.seq), frame.command, *frame.args)).encode('ascii')
     data = b'$' + body + b'*' + f'{crc16(body):04X}'.encode('ascii') + b'\n'
     if len(data) > MAX_FRAME_LENGTH:
@@ -175,9 +175,9 @@ def decode(line: bytes) -> Frame:
 
 
 class LineDecoder:
-    """Turns a byte stream, in chunks of any size, into frames and errors, in order.
+    r"""Turns a byte stream, in chunks of any size, into frames and errors, in order.
 
-    A frame runs from '$' to '\\n'. Bytes outside frames (line noise, a boot banner) come out
+    A frame runs from '$' to '\n'. Bytes outside frames (line noise, a boot banner) come out
     as one FrameError per run, blank line ends excepted; a '$' inside a frame abandons the
     partial frame (an error) and starts a new one; a frame that grows beyond MAX_FRAME_LENGTH
     is an error and everything up to its line end is skipped. `line_filter`, if given, sees

@@ -13,8 +13,12 @@ Two layers:
 from __future__ import annotations
 
 import argparse
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 import math
 import os
+from pathlib import Path
 import random
 import select
 import signal
@@ -22,15 +26,9 @@ import sys
 import threading
 import time
 import tty
-from collections import deque
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
 
-from laser_driver.protocol import (
-    PROTOCOL_VERSION, Command, FaultCode, Frame, FrameError, LineDecoder, NakReason, encode, format_flag,
-    format_real, parse_int, parse_real, text_arg,
-)
+from laser_driver.protocol import (Command, encode, FaultCode, format_flag, format_real, Frame, FrameError, LineDecoder,
+                                   NakReason, parse_int, parse_real, PROTOCOL_VERSION, text_arg)
 
 SETTLE_TOLERANCE_RAD = 1e-3      # an axis within this of its target has settled
 MAX_FIRE_MS = 65535              # largest FIRE argument accepted (then capped to the max on-time)

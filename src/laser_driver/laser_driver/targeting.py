@@ -11,9 +11,9 @@ the slower one sets the time.
 """
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+import itertools
 
 import numpy as np
 
@@ -38,9 +38,12 @@ def predict(position: np.ndarray, velocity: np.ndarray, stamp_ns: int, at_ns: in
 
 def shot_middle_ns(now_ns: int, pointing: tuple[float, float], angles: tuple[float, float], slew_rate_rad_s: float,
                    overhead_s: float, dwell_s: float) -> int:
-    """When a shot aimed now at `angles` will be half done: the slew from `pointing` at the device's
-    rate, the driver's overhead until it sees the axes settled and fires, then half the dwell. A
-    moving target is aimed where it will be then, so it is missed by the least over the shot."""
+    """When a shot aimed now at `angles` will be half done.
+
+    That is after the slew from `pointing` at the device's rate, the driver's overhead until it sees
+    the axes settled and fires, then half the dwell. A moving target is aimed where it will be then,
+    so it is missed by the least over the shot.
+    """
     slew_s = angular_distance(pointing, angles) / slew_rate_rad_s
     return now_ns + int((slew_s + overhead_s + dwell_s / 2) * 1e9)
 

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 import signal
 import time
-from pathlib import Path
 
 import pytest
 

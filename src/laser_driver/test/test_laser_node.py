@@ -1,16 +1,18 @@
-"""The laser driver node against the device simulator over a real pseudo-terminal: lifecycle
-and arming, one shot per target at the right angles, and the laser going off on every way the
-node can stop or lose its inputs (SIGINT, SIGTERM, kill -9, e-stop, stale targets, lost port)."""
+"""The laser driver node against the device simulator over a real pseudo-terminal.
+
+Lifecycle and arming, one shot per target at the right angles, and the laser going off on every way
+the node can stop or lose its inputs (SIGINT, SIGTERM, kill -9, e-stop, stale targets, lost port).
+"""
 from __future__ import annotations
 
+from pathlib import Path
 import signal
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from std_msgs.msg import Bool
+import yaml
 
 from laser_driver.geometry import PanTiltGeometry
 from laser_driver.node import PARAMETERS
@@ -74,7 +76,8 @@ def test_each_target_is_shot_once_at_its_angles(env, ros_domain_id, device):
     expected = [geometry.angles_for(TARGETS[i]) for i in TARGETS]
     for angles in pointing:
         assert min(np.hypot(angles[0] - e[0], angles[1] - e[1]) for e in expected) < 2e-3
-    assert {min(range(2), key=lambda k: np.hypot(a[0] - expected[k][0], a[1] - expected[k][1])) for a in pointing} == {0, 1}
+    nearest = {min(range(2), key=lambda k: np.hypot(a[0] - expected[k][0], a[1] - expected[k][1])) for a in pointing}
+    assert nearest == {0, 1}
     assert any(s.armed and s.lifecycle_state == 3 for s in states) and any(s.firing for s in states)
     assert node.stop() == 0
     assert not device.laser_on and not device.armed
@@ -109,7 +112,8 @@ def test_estop_and_stale_targets_disarm(env, ros_domain_id, device):
     node.wait_for_line('armed')
     with DiagnosticsPeer() as peer:
         targets = peer.publisher(WeedTargetArray, '/weeds/targets')
-        peer.spin_until(lambda: any(e.on for e in device.laser_log), each=lambda: targets.publish(targets_message(peer)))
+        peer.spin_until(lambda: any(e.on for e in device.laser_log),
+                        each=lambda: targets.publish(targets_message(peer)))
         peer.spin_until(lambda: not device.armed, timeout=3.0)    # no targets for 0.4 s: disarmed
         node.wait_for_line('laser off and disarmed: target data stale')
     assert node.stop() == 0

@@ -3,10 +3,8 @@ from __future__ import annotations
 
 import pytest
 
-from laser_driver.protocol import (
-    MAX_FRAME_LENGTH, FaultCode, Frame, FrameError, LineDecoder, NakReason, crc16, decode, encode, parse_int,
-    parse_real, text_arg,
-)
+from laser_driver.protocol import (crc16, decode, encode, FaultCode, Frame, FrameError, LineDecoder, MAX_FRAME_LENGTH,
+                                   NakReason, parse_int, parse_real, text_arg)
 
 AIM = Frame(42, 'AIM', ('0.300000', '-0.150000'))
 

@@ -1,5 +1,6 @@
-"""doc/PROTOCOL.md's examples are what the device really sends: each transcript is replayed on the model,
-and on the Arduino sketch compiled for this PC.
+"""The examples of doc/PROTOCOL.md are what the device really sends.
+
+Each transcript is replayed on the model, and on the Arduino sketch compiled for this PC.
 
 A transcript line is `<time_s> > <host frame>`, `<time_s> < <device frame>` or
 `<time_s> ! <estop|interlock> <state>`. Host lines go through the device's own stream decoder
@@ -13,15 +14,15 @@ number and checksum must be valid and every numeric field equal to the model's.
 """
 from __future__ import annotations
 
+from collections import deque
+from pathlib import Path
 import re
 import shutil
 import subprocess
-from collections import deque
-from pathlib import Path
 
 import pytest
 
-from laser_driver.protocol import Frame, LineDecoder, crc16, decode, encode
+from laser_driver.protocol import crc16, decode, encode, Frame, LineDecoder
 from laser_driver.simulator import DeviceLimits, DeviceModel
 
 PACKAGE = Path(__file__).resolve().parent.parent

@@ -5,10 +5,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from localizer.geometry import RectifiedCamera
 from localizer.hand_eye import HandEye
-from localizer.target_depth import DepthOptions, TargetDepth, measure_target
+from localizer.target_depth import DepthOptions, measure_target, TargetDepth
 from localizer.tracking import Measurement, Track, Tracker, TrackerOptions
+from weed_common.stereo import RectifiedStereo
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,7 @@ class Localizer:
         self.depth_options = depth_options
         self.tracker = Tracker(tracker_options)
 
-    def process(self, stamp_ns: int, disparity: np.ndarray, camera: RectifiedCamera,
+    def process(self, stamp_ns: int, disparity: np.ndarray, camera: RectifiedStereo,
                 detections: list[Detection], guide: np.ndarray | None = None) -> FrameResult:
         """guide: the (H, W, 3) RGB left image, for telling plant from soil by colour (target_depth)."""
         if disparity.shape != (camera.height, camera.width):

@@ -25,7 +25,6 @@ from std_msgs.msg import ColorRGBA
 from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
 
-from localizer.geometry import RectifiedCamera
 from localizer.hand_eye import HandEye, HandEyeError
 from localizer.localize import Detection, FrameResult, Localizer
 from localizer.target_depth import DepthOptions
@@ -36,7 +35,9 @@ from weed_common.images import ImageError, image_to_numpy, to_rgb
 from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer, stamp_ns
+from weed_common.stereo import RectifiedStereo
+from weed_common.sync import stamp_ns
+from weed_common.synced_inputs import SyncedInput, SyncedInputs
 from weed_msgs.msg import WeedDetectionArray, WeedTarget, WeedTargetArray
 
 DEPTH = DepthOptions()
@@ -97,7 +98,6 @@ class LocalizerNode(Node):
                                   alpha=p['tracking.alpha'], beta=p['tracking.beta'],
                                   match_class=p['tracking.match_class'])
         self.localizer = Localizer(hand_eye, depth, tracking)
-        self.sync = StampSynchronizer(4, 0, p['sync_queue_size'])
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('laser frame', hand_eye.parent_frame)
         self.targets_pub = self.create_publisher(WeedTargetArray, 'weeds/targets', publisher_qos(),
@@ -106,24 +106,15 @@ class LocalizerNode(Node):
                                                qos_overriding_options=overridable())
         self.markers_pub = self.create_publisher(MarkerArray, 'weeds/markers', publisher_qos(),
                                                  qos_overriding_options=overridable())
-        inputs = [(DisparityImage, 'stereo/disparity_refined', sensor_qos(depth=2)),
-                  (WeedDetectionArray, 'detections', publisher_qos()),
-                  (CameraInfo, 'stereo/left/camera_info', sensor_qos(depth=2)),
-                  (Image, 'stereo/left/image_rect', sensor_qos(depth=2))]
-        for index, (kind, topic, qos) in enumerate(inputs):
-            self.create_subscription(kind, topic, lambda msg, index=index: self.on_input(index, msg), qos,
-                                     qos_overriding_options=overridable())
+        self.inputs = SyncedInputs(self, self.diagnostics, [
+            SyncedInput(DisparityImage, 'stereo/disparity_refined', sensor_qos(depth=2), 'disparities in'),
+            SyncedInput(WeedDetectionArray, 'detections', publisher_qos(), 'detections in'),
+            SyncedInput(CameraInfo, 'stereo/left/camera_info', sensor_qos(depth=2), 'camera_infos in'),
+            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in'),
+        ], self.on_frame, queue_size=p['sync_queue_size'])
+        self.inputs.subscribe()
         self.get_logger().info(f'hand-eye from {path} ({hand_eye.child_frame} -> {hand_eye.parent_frame}), '
                                'waiting for refined disparity and detections')
-
-    def on_input(self, index: int, msg) -> None:
-        self.diagnostics.count(('disparities', 'detections', 'camera_infos', 'images')[index] + ' in')
-        complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        drops = self.sync.take_drops()
-        if drops:
-            self.diagnostics.count('unpaired inputs dropped', drops)
-        if complete is not None:
-            self.on_frame(*complete[1])
 
     def on_frame(self, disparity_msg: DisparityImage, detections_msg: WeedDetectionArray, info: CameraInfo,
                  image: Image) -> None:
@@ -140,7 +131,7 @@ class LocalizerNode(Node):
         try:
             disparity = image_to_numpy(disparity_msg.image)
             guide = to_rgb(image) if image.encoding != 'mono8' else None
-            camera = RectifiedCamera.from_projection(info.width, info.height, info.p, disparity_msg.t)
+            camera = RectifiedStereo.from_left_camera_info(info, disparity_msg.t)
         except (ImageError, ValueError) as exc:
             self.diagnostics.error('bad input', f'dropped a frame: {exc}')
             return

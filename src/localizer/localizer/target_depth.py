@@ -33,14 +33,13 @@ aim point is the box centre at that depth ('box' method).
 """
 from __future__ import annotations
 
-import math
-
 from dataclasses import dataclass
+import math
 
 import cv2
 import numpy as np
 
-from localizer.geometry import RectifiedCamera, box_pixel_slices
+from weed_common.stereo import box_pixel_slices, RectifiedStereo
 
 ROBUST_SIGMA = 1.4826  # MAD to standard deviation for a normal distribution
 
@@ -120,9 +119,9 @@ def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions())
     return plane
 
 
-def measure_target(disparity: np.ndarray, box, camera: RectifiedCamera,
+def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
                    options: DepthOptions = DepthOptions(), guide: np.ndarray | None = None) -> TargetDepth | None:
-    """Representative depth and aim point of the plant in `box` (edge coordinates, see geometry).
+    """Representative depth and aim point of the plant in `box` (edge coordinates, see weed_common.stereo).
 
     disparity: (H, W) left-view disparity in px of `camera`'s images, NaN or <= 0 where invalid.
     guide: the (H, W, 3) RGB left image, for the vegetation mask (optional).
@@ -133,7 +132,7 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedCamera,
     if rows.start >= rows.stop or cols.start >= cols.stop:
         return None
     ring = max(options.min_ring_px, int(round(options.ring_fraction * max(rows.stop - rows.start,
-                                                                            cols.stop - cols.start))))
+                                                                          cols.stop - cols.start))))
     outer_rows = slice(max(rows.start - ring, 0), min(rows.stop + ring, height))
     outer_cols = slice(max(cols.start - ring, 0), min(cols.stop + ring, width))
     v, u = np.mgrid[outer_rows, outer_cols]
@@ -177,7 +176,7 @@ def _box_centre(box) -> tuple[float, float]:
     return (x_min + x_max) / 2 - 0.5, (y_min + y_max) / 2 - 0.5
 
 
-def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: RectifiedCamera) -> TargetDepth | None:
+def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: RectifiedStereo) -> TargetDepth | None:
     if not box_valid.any():
         return None
     z = points[box_valid][:, 2]
@@ -187,8 +186,10 @@ def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: Rectifie
 
 
 def vegetation_mask(rgb: np.ndarray, options: DepthOptions = DepthOptions()) -> np.ndarray | None:
-    """Pixels of an RGB region whose excess green is above the region's Otsu threshold; None if
-    the region does not split into two classes of distinct greenness."""
+    """Pixels of an RGB region whose excess green is above the region's Otsu threshold.
+
+    None if the region does not split into two classes of distinct greenness.
+    """
     values = rgb.astype(np.float32)
     total = values.sum(axis=2) + 1e-6
     excess_green = (2 * values[..., 1] - values[..., 0] - values[..., 2]) / total   # in [-1, 2]
@@ -223,7 +224,7 @@ def _boxed_component(mask: np.ndarray, box_rows: slice, box_cols: slice) -> np.n
     return (labels == best) & mask
 
 
-def box_median_depth(disparity: np.ndarray, box, camera: RectifiedCamera) -> float | None:
+def box_median_depth(disparity: np.ndarray, box, camera: RectifiedStereo) -> float | None:
     """The plain median depth of the box's valid pixels: the reference the accuracy script compares to."""
     rows, cols = box_pixel_slices(box, *disparity.shape[::-1])
     depth = camera.depth_from_disparity(disparity[rows, cols])

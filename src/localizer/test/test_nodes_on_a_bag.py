@@ -1,24 +1,26 @@
-"""The WLS refiner and localizer nodes together on replayed simulator bags: one refined disparity and
-one targets/poses/markers message per frame with the capture stamp, targets near the truth, stable
-track ids, the belt's velocity; and the refusal of a bad hand-eye file."""
+"""The WLS refiner and localizer nodes together on replayed simulator bags.
+
+One refined disparity and one targets/poses/markers message per frame with the capture stamp, targets
+near the truth, stable track ids, the belt's velocity; and the refusal of a bad hand-eye file.
+"""
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
+from geometry_msgs.msg import PoseArray
 import numpy as np
 import pytest
-import yaml
-from geometry_msgs.msg import PoseArray
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 from visualization_msgs.msg import Marker, MarkerArray
+import yaml
 
-from weed_eval.accuracy import camera_of, sgbm_for
 from localizer.hand_eye import HandEye
-from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
 from localizer.node import default_hand_eye_file
+from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
+from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
 from weed_bag import BagReader
 from weed_bag.writer import BagWriter
 from weed_common.ament import find_executable
@@ -26,10 +28,10 @@ from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
 from weed_sim.bag_frames import read_frames
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 
 BAGS = Path(__file__).resolve().parents[3] / 'bags'
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
-CROP_CLASS = 65535
 RELIABLE = [{'history': 1, 'depth': 10, 'reliability': 1, 'durability': 2, 'liveliness': 1}]
 OUTPUTS = ['/stereo/disparity_refined', '/weeds/targets', '/weeds/poses', '/weeds/markers']
 
@@ -50,26 +52,33 @@ def test_yaml_defaults_match_the_declared_parameters():
 
 
 def input_bag(source: Path, out: Path) -> list:
-    """A bag of what the two nodes consume: left image and camera_info from `source`, SGBM disparity
-    of each pair (as the disparity node computes it), and the true weeds as detections (score 0.9)."""
+    """A bag of what the two nodes consume.
+
+    Left image and camera_info from `source`, SGBM disparity of each pair (as the disparity node
+    computes it), and the true weeds as detections (score 0.9).
+    """
     frames = list(read_frames(source))
-    estimator = sgbm_for(camera_of(frames[0]))
-    types = {'/stereo/left/image_rect': 'sensor_msgs/msg/Image', '/stereo/left/camera_info': 'sensor_msgs/msg/CameraInfo',
-             '/stereo/disparity': 'stereo_msgs/msg/DisparityImage', '/detections': 'weed_msgs/msg/WeedDetectionArray'}
+    # SGBM as the disparity node runs it by default: a search range reaching 0.2 m.
+    estimator = SgbmEstimator(SgbmConfig(num_disparities=search_range(frames[0].stereo, 0.2)))
+    types = {'/stereo/left/image_rect': 'sensor_msgs/msg/Image',
+             '/stereo/left/camera_info': 'sensor_msgs/msg/CameraInfo',
+             '/stereo/disparity': 'stereo_msgs/msg/DisparityImage',
+             '/detections': 'weed_msgs/msg/WeedDetectionArray'}
     with BagWriter(out) as bag:
         for name, type_name in types.items():
             bag.add_topic(name, type_name, RELIABLE)
         for frame in frames:
             left = frame.messages['/stereo/left/image_rect']
-            camera = camera_of(frame)
+            camera = frame.stereo
             disparity = DisparityImage(header=left.header, f=camera.fx, t=camera.baseline_m, delta_d=1 / 16,
                                        image=numpy_to_image(estimator(frame.left, frame.right), '32FC1', left.header),
                                        min_disparity=0.0, max_disparity=float(estimator.config.num_disparities - 1))
             detections = WeedDetectionArray(header=left.header, image_width=camera.width, image_height=camera.height)
             for t in frame.messages['/ground_truth/targets'].targets:
-                if t.class_id != CROP_CLASS:
+                if t.class_id != CROP_TARGET_CLASS_ID:
                     detections.detections.append(WeedDetection(class_id=t.class_id, label=t.label, score=0.9,
-                                                               x_min=t.x_min, y_min=t.y_min, x_max=t.x_max, y_max=t.y_max))
+                                                               x_min=t.x_min, y_min=t.y_min,
+                                                               x_max=t.x_max, y_max=t.y_max))
             for name, message in (('/stereo/left/image_rect', left),
                                   ('/stereo/left/camera_info', frame.messages['/stereo/left/camera_info']),
                                   ('/stereo/disparity', disparity), ('/detections', detections)):
@@ -123,7 +132,8 @@ def test_static_bag_gives_one_output_per_frame_with_targets_near_the_truth(env, 
     for frame, targets, poses, markers in zip(frames, *(recorded[t] for t in OUTPUTS[1:])):
         assert targets.header.stamp == poses.header.stamp == frame.messages['/stereo/left/image_rect'].header.stamp
         assert targets.laser_frame_id == poses.header.frame_id == 'laser_link'
-        truth = {t.track_id: t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_CLASS}
+        truth = {t.track_id: t for t in frame.messages['/ground_truth/targets'].targets
+                 if t.class_id != CROP_TARGET_CLASS_ID}
         assert len(targets.targets) == len(truth) == 6
         ids.append(sorted(t.track_id for t in targets.targets))
         for target, pose in zip(targets.targets, poses.poses):

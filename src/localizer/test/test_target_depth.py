@@ -4,26 +4,29 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localizer.geometry import RectifiedCamera
 from localizer.target_depth import box_median_depth, fit_ground_plane, measure_target
+from weed_common.stereo import RectifiedStereo
 
-CAMERA = RectifiedCamera(width=320, height=200, fx=190.0, fy=190.0, cx=159.5, cy=99.5, baseline_m=0.02)
+CAMERA = RectifiedStereo(width=320, height=200, fx=190.0, fy=190.0, cx=159.5, cy=99.5, baseline_m=0.02)
 
 
 def plane_depth(normal: np.ndarray, point: np.ndarray) -> np.ndarray:
     """Depth map of a plane: each pixel's ray meets normal . (X - point) = 0."""
     v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
-    rays = np.stack([(u - CAMERA.cx) / CAMERA.fx, (v - CAMERA.cy) / CAMERA.fy, np.ones(u.shape)], axis=-1)
+    rays = CAMERA.ray(u, v)
     return (point @ normal) / (rays @ normal)
 
 
 def to_disparity(depth: np.ndarray) -> np.ndarray:
-    return (CAMERA.fx * CAMERA.baseline_m / depth).astype(np.float32)
+    return CAMERA.disparity_from_depth(depth).astype(np.float32)
 
 
 def scene(tilt: float = 0.0, noise_px: float = 0.0, seed: int = 0):
-    """Ground at 0.30 m (optionally tilted about x), a 30 mm-high plant disc at (160, 100) of radius
-    12 px (a quarter of its box), and a taller neighbour reaching into the plant's box corner."""
+    """A plant on the ground beside a taller neighbour.
+
+    Ground at 0.30 m (optionally tilted about x), a 30 mm-high plant disc at (160, 100) of radius
+    12 px (a quarter of its box), and a taller neighbour reaching into the plant's box corner.
+    """
     normal = np.array([0.0, -np.sin(tilt), -np.cos(tilt)])   # towards the camera
     ground = plane_depth(normal, np.array([0.0, 0.0, 0.30]))
     depth = ground.copy()

@@ -41,13 +41,13 @@ def _measure(job: dict, threads: int, repeats: int) -> dict:
     cv2.setNumThreads(threads)
     left, right = _pair(job['width'], job['height'])
     if job['backend'] == 'sgbm':
-        from stereo_depth.sgbm import SgbmEstimator
+        from stereo_depth.sgbm import search_range, SgbmEstimator
+        from weed_common.stereo import OAK_D_SR
 
-        # The OAK-D-SR's search range for 0.2 m (fx 760 px at 1280, 20 mm baseline), at this width.
-        search = 16 * int(np.ceil(760 * 0.02 / 0.2 * job['width'] / 1280 / 16))
-        estimator = SgbmEstimator(num_disparities=search)
+        # The OAK-D-SR's search range for 0.2 m, at this size.
+        estimator = SgbmEstimator(num_disparities=search_range(OAK_D_SR.resized(job['width'], job['height']), 0.2))
     else:
-        from stereo_depth.raft import RAFTStereoEstimator, build, preset  # torch only here: SGBM's memory is its own
+        from stereo_depth.raft import build, preset, RAFTStereoEstimator  # torch only here: SGBM's memory is its own
 
         estimator = RAFTStereoEstimator(build(preset(job['preset'])).eval(), iters=job['iters'], threads=threads)
     return {**job, 'seconds': median_seconds(estimator, left, right, repeats),

@@ -6,7 +6,8 @@ Conventions (OpenCV and ROS):
   (metres), so a right camera beside the left one has T[0] < 0;
 - rectification R1/R2 (rotations into the common rectified frame) and projections
   P1/P2 from cv2.stereoRectify, in the standard ROS layout: left P[3] = 0, right
-  P[3] = -fx * B with the baseline B > 0 in metres.
+  P[3] = -fx * B with the baseline B > 0 in metres; the rectified pair they describe is
+  weed_common.stereo's `RectifiedStereo` (`StereoCalibration.stereo`).
 
 Output files are ROS camera_calibration_parsers YAML (left.yaml, right.yaml: what a
 camera_info_manager or CameraInfo publisher reads) plus stereo.yaml (RMS, per-view
@@ -15,14 +16,16 @@ dicts, converted to messages in the nodes.
 """
 from __future__ import annotations
 
-import logging
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+import logging
 from pathlib import Path
 
 import cv2
 import numpy as np
 import yaml
+
+from weed_common.stereo import RectifiedStereo
 
 log = logging.getLogger(__name__)
 
@@ -116,7 +119,7 @@ Board = Chessboard | CharucoBoardSpec
 
 @dataclass(frozen=True)
 class CameraModel:
-    """One camera's calibration as ROS CameraInfo holds it (row-major K, D, R, P)."""
+    """One raw camera's calibration as ROS CameraInfo holds it (row-major K, D, R, P)."""
 
     width: int
     height: int
@@ -126,11 +129,6 @@ class CameraModel:
     p: np.ndarray  # 3x4 projection in the rectified frame
     name: str = 'camera'
     distortion_model: str = 'plumb_bob'
-
-    def rectified(self) -> CameraModel:
-        """The model of this camera's rectified image: no distortion, R = I, K = P[:, :3]."""
-        return CameraModel(self.width, self.height, self.p[:, :3].copy(), np.zeros_like(self.d), np.eye(3),
-                           self.p.copy(), self.name, self.distortion_model)
 
     def camera_info_fields(self) -> dict:
         """sensor_msgs/CameraInfo field values (lists of floats), for a node to build the message."""
@@ -170,7 +168,7 @@ class CameraModel:
     def from_yaml(cls, data: dict) -> CameraModel:
         try:
             fields = {key: data[key]['data'] for key in ('camera_matrix', 'distortion_coefficients',
-                                                        'rectification_matrix', 'projection_matrix')}
+                                                         'rectification_matrix', 'projection_matrix')}
             return cls.from_camera_info_fields(
                 data['image_width'], data['image_height'], fields['camera_matrix'],
                 fields['distortion_coefficients'], fields['rectification_matrix'], fields['projection_matrix'],
@@ -192,17 +190,12 @@ class StereoCalibration:
     board: str = ''
 
     @property
-    def fx(self) -> float:
-        """Focal length of the rectified pair (px)."""
-        return float(self.right.p[0, 0])
-
-    @property
-    def baseline_m(self) -> float:
-        """Distance between the optical centres along the rectified x axis (m, positive)."""
-        return float(-self.right.p[0, 3] / self.right.p[0, 0])
+    def stereo(self) -> RectifiedStereo:
+        """The rectified pair the projections P1, P2 describe (intrinsics, baseline along its x axis)."""
+        return RectifiedStereo.from_projections(self.left.width, self.left.height, self.left.p, self.right.p)
 
     def summary(self) -> dict:
-        return {'rms_px': self.rms_px, 'baseline_m': self.baseline_m, 'fx_px': self.fx,
+        return {'rms_px': self.rms_px, 'baseline_m': self.stereo.baseline_m, 'fx_px': self.stereo.fx,
                 'image_width': self.left.width, 'image_height': self.left.height, 'board': self.board,
                 'views_used': len(self.per_view_errors_px), 'views_skipped': list(self.skipped),
                 'per_view_errors_px': {name: [float(e) for e in errors]
@@ -227,7 +220,7 @@ def detect_pairs(views: Iterable[tuple[str, np.ndarray, np.ndarray]], board: Boa
                              f'{right.shape[1]}x{right.shape[0]} images differ in size')
         this_size = (left.shape[1], left.shape[0])
         if size is not None and this_size != size:
-            raise ValueError(f'{name}: {this_size[0]}x{this_size[1]} differs from the first pair\'s '
+            raise ValueError(f"{name}: {this_size[0]}x{this_size[1]} differs from the first pair's "
                              f'{size[0]}x{size[1]}')
         size = this_size
         left_hit, right_hit = board.detect(_grey(left)), board.detect(_grey(right))

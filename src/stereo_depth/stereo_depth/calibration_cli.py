@@ -1,8 +1,8 @@
-"""`stereo-calibrate`: calibrate a stereo pair from board images, write ROS CameraInfo YAML.
+r"""`stereo-calibrate`: calibrate a stereo pair from board images, write ROS CameraInfo YAML.
 
-    stereo-calibrate --left 'calib/left*.jpg' --right 'calib/right*.jpg' \\
+    stereo-calibrate --left 'calib/left*.jpg' --right 'calib/right*.jpg' \
         --inner-corners 9x6 --square-size 0.025 --output calib/
-    stereo-calibrate --left 'l/*.png' --right 'r/*.png' --charuco 5x7 --square-size 0.04 \\
+    stereo-calibrate --left 'l/*.png' --right 'r/*.png' --charuco 5x7 --square-size 0.04 \
         --marker-size 0.03 --dictionary DICT_5X5_100 --output calib/
 
 Pairs are matched by sorted file name order. Writes OUTPUT/left.yaml, right.yaml (the
@@ -13,10 +13,10 @@ from __future__ import annotations
 import argparse
 import glob
 import logging
-import sys
 from pathlib import Path
+import sys
 
-from stereo_depth.calibration import CharucoBoardSpec, Chessboard, calibrate_stereo, save_calibration
+from stereo_depth.calibration import calibrate_stereo, CharucoBoardSpec, Chessboard, save_calibration
 from stereo_depth.stereo_data import read_image
 
 
@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--alpha', type=float, default=0.0,
                         help='rectification scaling: 0 = only valid pixels, 1 = all source pixels (default 0)')
     parser.add_argument('--fix-intrinsics', action='store_true',
-                        help='keep each camera\'s own intrinsics in the stereo step (default: refine jointly)')
+                        help="keep each camera's own intrinsics in the stereo step (default: refine jointly)")
     parser.add_argument('--camera-names', nargs=2, default=['left', 'right'], metavar=('LEFT', 'RIGHT'),
                         help='camera_name fields of the YAML files')
     return parser
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     lefts, rights = sorted(glob.glob(args.left)), sorted(glob.glob(args.right))
     try:
         if not lefts or not rights:
-            raise ValueError(f"no images match {args.left if not lefts else args.right}")
+            raise ValueError(f'no images match {args.left if not lefts else args.right}')
         if len(lefts) != len(rights):
             raise ValueError(f'{len(lefts)} left and {len(rights)} right images: pairs need equal counts')
         if args.inner_corners:
@@ -76,8 +76,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     files = save_calibration(calibration, args.output)
     print(f'{len(calibration.per_view_errors_px)} pairs used, {len(calibration.skipped)} skipped; '
-          f'RMS {calibration.rms_px:.3f} px, baseline {calibration.baseline_m * 1000:.2f} mm, '
-          f'fx {calibration.fx:.1f} px')
+          f'RMS {calibration.rms_px:.3f} px, baseline {calibration.stereo.baseline_m * 1000:.2f} mm, '
+          f'fx {calibration.stereo.fx:.1f} px')
     for name, (left_error, right_error) in calibration.per_view_errors_px.items():
         print(f'  {name}: {left_error:.3f} / {right_error:.3f} px')
     print('wrote ' + ', '.join(map(str, files)))

@@ -28,9 +28,10 @@ from stereo_depth import oakd
 from stereo_depth.rectification import StereoRectifier
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import numpy_to_image
-from weed_common.node_main import StartupError, main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.node_main import main_for, StartupError
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos
+from weed_common.stereo import RectifiedStereo
 
 PARAMETERS = [
     Parameter('device_id', '', "Device to open: mxid, name or IP address; '' = the first one found.", read_only=True),
@@ -57,17 +58,14 @@ PARAMETERS = [
 ]
 
 
-def camera_info_msg(geometry: oakd.RectifiedStereo, side: str, header: Header) -> CameraInfo:
+def camera_info_msg(geometry: RectifiedStereo, side: str, header: Header) -> CameraInfo:
     """Rectified CameraInfo in the standard ROS layout for `side` ('left' or 'right')."""
-    projection = geometry.projection(side)
-    return CameraInfo(header=header, width=geometry.width, height=geometry.height, distortion_model='plumb_bob',
-                      d=[0.0] * 5, k=projection[:, :3].ravel().tolist(), r=np.eye(3).ravel().tolist(),
-                      p=projection.ravel().tolist())
+    return CameraInfo(header=header, **geometry.camera_info_fields(side))
 
 
-def disparity_msg(disparity: np.ndarray, geometry: oakd.RectifiedStereo, max_disparity_px: float,
+def disparity_msg(disparity: np.ndarray, geometry: RectifiedStereo, max_disparity_px: float,
                   delta_d: float, header: Header) -> DisparityImage:
-    """DisparityImage (32FC1, d = x_l - x_r, Z = f*T/d) of the left view."""
+    """The DisparityImage (32FC1, d = x_l - x_r, Z = f*T/d) of the left view."""
     msg = DisparityImage(header=header, image=numpy_to_image(disparity.astype(np.float32), '32FC1', header),
                          f=geometry.fx, t=geometry.baseline_m, min_disparity=0.0,
                          max_disparity=float(max_disparity_px), delta_d=float(delta_d))
@@ -97,7 +95,7 @@ class CameraNode(Node):
         self.diagnostics.set_value('device', f'{self.device.getDeviceId()} ({self.device.getProductName()})')
         images = 'rgb8, host-rectified' if self.rectifier else 'mono8, device-rectified'
         self.diagnostics.set_value('images', images)
-        qos = dict(qos_profile=publisher_qos(depth=2), qos_overriding_options=overridable())
+        qos = {'qos_profile': publisher_qos(depth=2), 'qos_overriding_options': overridable()}
         self.image_publishers = {side: self.create_publisher(Image, f'stereo/{side}/image_rect', **qos)
                                  for side in ('left', 'right')}
         self.info_publishers = {side: self.create_publisher(CameraInfo, f'stereo/{side}/camera_info', **qos)

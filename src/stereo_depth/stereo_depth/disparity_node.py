@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import time
 
-import cv2
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
@@ -21,14 +20,15 @@ from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.estimator import DisparityEstimator
 from stereo_depth.sgbm import SgbmConfig, SgbmEstimator, search_range
+from stereo_depth.stage import DisparityStage
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import ImageError, numpy_to_image, to_rgb
 from weed_common.node_main import StartupError, main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer, stamp_ns
-
-SGBM_QUANTUM_PX = 1 / 16  # OpenCV's fixed-point step; RAFT-Stereo's float output is reported with the same
+from weed_common.stereo import RectifiedStereo
+from weed_common.sync import stamp_ns
+from weed_common.synced_inputs import SyncedInput, SyncedInputs
 
 PARAMETERS = [
     Parameter('backend', 'sgbm', 'Disparity estimator: raft (RAFT-Stereo) or sgbm (OpenCV StereoSGBM).',
@@ -68,43 +68,27 @@ PARAMETERS = [
 ]
 
 
-class CameraModel:
-    """What the node needs of a rectified pair's CameraInfo: size, fx and the baseline."""
-
-    def __init__(self, left: CameraInfo, right: CameraInfo) -> None:
-        self.width, self.height = left.width, left.height
-        if (right.width, right.height) != (self.width, self.height):
-            raise ValueError(f'left camera_info is {left.width}x{left.height}, right {right.width}x{right.height}')
-        self.fx = float(right.p[0])
-        if not self.fx > 0:
-            raise ValueError(f'right camera_info P[0] (fx) is {self.fx}')
-        self.baseline_m = -float(right.p[3]) / self.fx
-        if not self.baseline_m > 0:
-            raise ValueError(f'right camera_info P[3] = {right.p[3]} must be -fx*B < 0 (the ROS layout); '
-                             'a positive value usually means the left and right infos are swapped')
-
-
 class DisparityNode(Node):
     def __init__(self) -> None:
         super().__init__('disparity')
         self.params = declare_parameters(self, PARAMETERS)
-        self.scale = self.params['processing_scale']
-        self.estimator: DisparityEstimator | None = None
-        if self.params['backend'] == 'raft':
-            self.estimator = self._raft()
-        self.model: CameraModel | None = None
-        self.model_source: tuple | None = None
-        self.sync = StampSynchronizer(4, round(self.params['sync_tolerance_ms'] * 1e6), self.params['sync_queue_size'])
+        raft = self._raft() if self.params['backend'] == 'raft' else None
+        # RAFT-Stereo is loaded once, whatever the geometry; SGBM's search range follows each calibration.
+        backend = self._sgbm if raft is None else (lambda stereo: raft)
+        self.stage = DisparityStage(backend, self.params['processing_scale'])
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('backend', self.params['backend'])
         self.publisher = self.create_publisher(DisparityImage, 'stereo/disparity', publisher_qos(),
                                                qos_overriding_options=overridable())
-        inputs = [(Image, 'stereo/left/image_rect'), (Image, 'stereo/right/image_rect'),
-                  (CameraInfo, 'stereo/left/camera_info'), (CameraInfo, 'stereo/right/camera_info')]
-        for index, (kind, topic) in enumerate(inputs):
-            self.create_subscription(kind, topic, lambda msg, index=index: self.on_input(index, msg),
-                                     sensor_qos(depth=1), qos_overriding_options=overridable())
-        self.get_logger().info(f"{self.params['backend']} disparity at scale {self.scale:g}, waiting for images")
+        self.inputs = SyncedInputs(self, self.diagnostics, [
+            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=1), 'left images in'),
+            SyncedInput(Image, 'stereo/right/image_rect', sensor_qos(depth=1), 'right images in'),
+            SyncedInput(CameraInfo, 'stereo/left/camera_info', sensor_qos(depth=1)),
+            SyncedInput(CameraInfo, 'stereo/right/camera_info', sensor_qos(depth=1)),
+        ], self.on_capture, tolerance_ns=round(self.params['sync_tolerance_ms'] * 1e6),
+            queue_size=self.params['sync_queue_size'], dropped_as='unpaired frames dropped')
+        self.inputs.subscribe()
+        self.get_logger().info(f"{self.params['backend']} disparity at scale {self.stage.scale:g}, waiting for images")
 
     def _raft(self) -> DisparityEstimator:
         from stereo_depth.raft import RAFTStereoEstimator  # torch only for this backend
@@ -118,47 +102,32 @@ class DisparityNode(Node):
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load RAFT-Stereo weights '{weights}': {exc}") from None
 
-    def _sgbm(self, model: CameraModel) -> SgbmEstimator:
-        """The SGBM matcher for this camera: its search range reaches min_depth_m at the processing scale."""
+    def _sgbm(self, stereo: RectifiedStereo) -> SgbmEstimator:
+        """The SGBM matcher for images of `stereo` (the matching size): its search range reaches min_depth_m."""
         search = self.params['sgbm.num_disparities']
         if search == 0:
-            search = search_range(model.fx, model.baseline_m, self.params['min_depth_m'], self.scale)
+            search = search_range(stereo, self.params['min_depth_m'])
         options = {name.removeprefix('sgbm.'): value for name, value in self.params.items()
                    if name.startswith('sgbm.') and name != 'sgbm.num_disparities'}
         estimator = SgbmEstimator(SgbmConfig(num_disparities=search, **options))
         self.diagnostics.set_value('sgbm search (px)', str(search))
         self.get_logger().info(f'SGBM search range {search} px at the processing scale '
-                               f'(fx {model.fx:.1f} px, baseline {model.baseline_m * 1000:.1f} mm)')
+                               f'({stereo.width}x{stereo.height}, fx {stereo.fx:.1f} px, '
+                               f'baseline {stereo.baseline_m * 1000:.1f} mm)')
         return estimator
 
-    def on_input(self, index: int, msg: Image | CameraInfo) -> None:
-        """Offer a left/right image (0, 1) or camera_info (2, 3) to the synchroniser."""
-        if index < 2:
-            self.diagnostics.count(('left', 'right')[index] + ' images in')
-        complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        drops = self.sync.take_drops()
-        if drops:
-            self.diagnostics.count('unpaired frames dropped', drops)
-        if complete is not None:
-            left, right, left_info, right_info = complete[1]
-            if self._update_camera(left_info, right_info):
-                self.on_pair(left, right)
+    def on_capture(self, left: Image, right: Image, left_info: CameraInfo, right_info: CameraInfo) -> None:
+        """A pair with the camera_info of its stamp: adopt the calibration, then match the pair."""
+        if self._update_camera(left_info, right_info):
+            self.on_pair(left, right)
 
     def _update_camera(self, left_info: CameraInfo, right_info: CameraInfo) -> bool:
         """Adopt the pair's camera_info (once per calibration); False when it is unusable."""
-        source = (left_info.width, left_info.height, tuple(left_info.p), right_info.width, right_info.height,
-                  tuple(right_info.p))
-        if source == self.model_source:
-            return True
         try:
-            self.model = CameraModel(left_info, right_info)
+            self.stage.set_camera(left_info, right_info)
         except ValueError as exc:
-            self.model = self.model_source = None
             self.diagnostics.error('bad camera_info', f'dropped a pair: unusable camera_info: {exc}')
             return False
-        self.model_source = source
-        if self.params['backend'] == 'sgbm':
-            self.estimator = self._sgbm(self.model)
         return True
 
     def on_pair(self, left_msg: Image, right_msg: Image) -> None:
@@ -167,14 +136,13 @@ class DisparityNode(Node):
         except ImageError as exc:
             self.diagnostics.error('bad images', f'dropped a pair: {exc}')
             return
-        if left.shape != right.shape or left.shape[:2] != (self.model.height, self.model.width):
-            self.diagnostics.error('size mismatch', f'dropped a pair: left {left.shape[1]}x{left.shape[0]}, right '
-                                   f'{right.shape[1]}x{right.shape[0]}, camera_info '
-                                   f'{self.model.width}x{self.model.height}')
+        problem = self.stage.size_problem(left, right)
+        if problem:
+            self.diagnostics.error('size mismatch', f'dropped a pair: {problem}')
             return
         started = time.perf_counter()
         try:
-            disparity = self._estimate(left, right)
+            disparity = self.stage(left, right)
         except ValueError as exc:
             self.diagnostics.error('bad images', f'dropped a pair: {exc}')
             return
@@ -185,30 +153,13 @@ class DisparityNode(Node):
         self.diagnostics.latency(stamp_ns(left_msg.header))
         self.diagnostics.duration('compute', elapsed_ms)
 
-    def _estimate(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
-        """Full-resolution disparity in input pixels, matching at `processing_scale`."""
-        if self.scale == 1.0:
-            return self.estimator(left, right)
-        height, width = left.shape[:2]
-        size = (max(16, round(width * self.scale)), max(16, round(height * self.scale)))
-        small = self.estimator(*(cv2.resize(image, size, interpolation=cv2.INTER_AREA) for image in (left, right)))
-        factor = width / size[0]
-        # Nearest-neighbour: interpolating would smear NaN holes and blend across depth edges.
-        return cv2.resize(small, (width, height), interpolation=cv2.INTER_NEAREST) * np.float32(factor)
-
     def _message(self, disparity: np.ndarray, left_msg: Image) -> DisparityImage:
-        model = self.model
-        msg = DisparityImage(header=left_msg.header, f=model.fx, t=model.baseline_m,
+        stereo, values = self.stage.stereo, self.stage.output_range()
+        msg = DisparityImage(header=left_msg.header, f=stereo.fx, t=stereo.baseline_m,
                              image=numpy_to_image(disparity.astype(np.float32, copy=False), '32FC1',
                                                   left_msg.header),
-                             delta_d=SGBM_QUANTUM_PX / self.scale)
-        if isinstance(self.estimator, SgbmEstimator):
-            config = self.estimator.config
-            msg.min_disparity = float(config.min_disparity) / self.scale
-            msg.max_disparity = float(config.min_disparity + config.num_disparities - 1) / self.scale
-        else:
-            msg.min_disparity, msg.max_disparity = 0.0, float(model.width)
-        msg.valid_window.width, msg.valid_window.height = model.width, model.height
+                             min_disparity=values.min_px, max_disparity=values.max_px, delta_d=values.delta_px)
+        msg.valid_window.width, msg.valid_window.height = stereo.width, stereo.height
         return msg
 
 

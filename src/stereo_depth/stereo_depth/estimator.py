@@ -1,5 +1,4 @@
-"""The contract every disparity backend keeps, so nodes, evaluation and the WLS refiner
-can take any of them.
+"""The contract every disparity backend keeps, so nodes, evaluation and the WLS refiner can take any of them.
 
 Input: a rectified pair as two HxWx3 uint8 RGB images (or HxW uint8 grey) of equal
 size. Output: HxW float32 left-view disparity in pixels of the input images, positive,

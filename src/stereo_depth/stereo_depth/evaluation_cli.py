@@ -15,13 +15,13 @@ inside its non-occluded mask.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import sys
-import time
 from collections.abc import Callable, Iterable
 from itertools import islice
+import json
+import os
 from pathlib import Path
+import sys
+import time
 
 import cv2
 import numpy as np
@@ -29,7 +29,7 @@ import numpy as np
 from stereo_depth.estimator import DisparityEstimator
 from stereo_depth.metrics import disparity_metrics, mean_metrics
 from stereo_depth.sgbm import SgbmEstimator
-from stereo_depth.stereo_data import StereoSample, open_dataset
+from stereo_depth.stereo_data import open_dataset, StereoSample
 
 ERROR_SCALE_PX = 4.0  # error images saturate here: bad-3 px and worse look the same
 
@@ -129,7 +129,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--weights', help='RAFT-Stereo checkpoint (ours or an official .pth)')
     parser.add_argument('--iters', type=int, default=32, help='RAFT-Stereo update iterations (default %(default)s)')
     parser.add_argument('--device', default='cpu', help='torch device for RAFT-Stereo (default %(default)s)')
-    parser.add_argument('--threads', type=int, default=2, help='torch CPU threads for RAFT-Stereo (default %(default)s)')
+    parser.add_argument('--threads', type=int, default=2,
+                        help='torch CPU threads for RAFT-Stereo (default %(default)s)')
     parser.add_argument('--num-disparities', type=int, default=0,
                         help='SGBM search range (px, multiple of 16); 0 = per scene from its data set (default)')
     parser.add_argument('--shared-data', type=Path, default=None,

@@ -13,8 +13,9 @@ Both give the same geometry: the stereo-right camera's intrinsics, scaled to the
 size, as the common camera matrix of both rectified images (depthai's rectification:
 `initUndistortRectifyMap` of each camera's own intrinsics and distortion, rotations R1/R2
 from the stored calibration, the right camera matrix as the new one for both sides).
-`rectified_stereo` rebuilds that geometry from a `CalibrationHandler`; `host_camera_models`
-gives each raw camera's K, D, R, P in it, and `host_rectifier` their remap tables
+`rectified_stereo` rebuilds that geometry (weed_common.stereo's `RectifiedStereo`) from a
+`CalibrationHandler`, `rectifying_rotations` the stored R1/R2; `host_camera_models` gives each
+raw camera's K, D, R, P in it, and `host_rectifier` their remap tables
 (stereo_depth.rectification). The device's own SGBM disparity (optional, for
 comparison) needs StereoDepth in either path; in the colour path it is fed a second,
 GRAY8 output of the same two Camera nodes (one capture, two outputs), so it sees the
@@ -27,11 +28,11 @@ steady clock (`dai.Clock.now()`), already corrected for the device-host clock of
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 import datetime
 import os
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import cv2
 import depthai as dai
@@ -39,6 +40,7 @@ import numpy as np
 
 from stereo_depth.calibration import CameraModel
 from stereo_depth.rectification import StereoRectifier
+from weed_common.stereo import RectifiedStereo
 
 LEFT_SOCKET = dai.CameraBoardSocket.CAM_B
 RIGHT_SOCKET = dai.CameraBoardSocket.CAM_C
@@ -181,46 +183,15 @@ def disparity_to_numpy(frame: dai.ImgFrame, fractional_bits: int) -> np.ndarray:
 
 # --- calibration --------------------------------------------------------------------
 
-@dataclass(frozen=True)
-class RectifiedStereo:
-    """Geometry of the device-rectified pair at one output size.
-
-    `camera_matrix` (3x3, px) is shared by both rectified images; `baseline_m` > 0 is
-    the distance between the optical centres in metres, the right camera lying at
-    +baseline along the rectified x axis of the left one. `left_rotation` and
-    `right_rotation` take each raw camera's rays into the rectified frame (R1, R2).
-    """
-
-    width: int
-    height: int
-    camera_matrix: np.ndarray
-    baseline_m: float
-    left_rotation: np.ndarray = field(repr=False)
-    right_rotation: np.ndarray = field(repr=False)
-
-    @property
-    def fx(self) -> float:
-        return float(self.camera_matrix[0, 0])
-
-    def projection(self, side: str) -> np.ndarray:
-        """3x4 P of the rectified `side` ('left' or 'right'): [K | t] with t = (-fx*B, 0, 0) on the right."""
-        if side not in ('left', 'right'):
-            raise ValueError(f"side must be 'left' or 'right', got {side!r}")
-        projection = np.zeros((3, 4))
-        projection[:, :3] = self.camera_matrix
-        if side == 'right':
-            projection[0, 3] = -self.fx * self.baseline_m
-        return projection
-
-
 def rectified_stereo(calibration: dai.CalibrationHandler, width: int, height: int,
                      left: dai.CameraBoardSocket = LEFT_SOCKET,
                      right: dai.CameraBoardSocket = RIGHT_SOCKET) -> RectifiedStereo:
     """The rectified geometry the device's StereoDepth produces from `calibration`.
 
-    Intrinsics come scaled from the calibration's resolution to width x height (by
-    depthai's own `getCameraIntrinsics`); the baseline is the calibrated (not the
-    design) translation, converted from centimetres to metres. Raises ValueError when
+    Both rectified images share the `right` camera's intrinsics, scaled from the calibration's
+    resolution to width x height (by depthai's own `getCameraIntrinsics`); the baseline is the
+    calibrated (not the design) translation, converted from centimetres to metres, the right
+    camera lying at +baseline along the rectified x axis of the left one. Raises ValueError when
     the calibration lacks a camera, or when `right` is not to the right of `left`
     (swapped sockets would flip the sign of every disparity).
     """
@@ -234,15 +205,21 @@ def rectified_stereo(calibration: dai.CalibrationHandler, width: int, height: in
     if stored != (left, right):
         raise ValueError(f'the calibration rectifies {stored[0].name}/{stored[1].name} as its stereo pair, '
                          f'not {left.name}/{right.name}')
-    r1 = np.array(calibration.getStereoLeftRectificationRotation())
-    r2 = np.array(calibration.getStereoRightRectificationRotation())
+    r1, _ = rectifying_rotations(calibration)
     # Right optical centre in left camera coordinates, then in the rectified frame.
     right_centre = r1 @ (-rotation.T @ translation)
     baseline = float(np.linalg.norm(translation))
     if baseline <= 0 or right_centre[0] <= 0:
         raise ValueError(f'{right.name} is not to the right of {left.name} in the calibration '
                          f'(its centre is at x = {right_centre[0] * 1000:.1f} mm); swapped sockets?')
-    return RectifiedStereo(width, height, camera_matrix, baseline, r1, r2)
+    return RectifiedStereo(width, height, camera_matrix[0, 0], camera_matrix[1, 1], camera_matrix[0, 2],
+                           camera_matrix[1, 2], baseline)
+
+
+def rectifying_rotations(calibration: dai.CalibrationHandler) -> tuple[np.ndarray, np.ndarray]:
+    """R1, R2 of the calibration's stereo pair: each raw camera's rays into the rectified frame."""
+    return (np.array(calibration.getStereoLeftRectificationRotation()),
+            np.array(calibration.getStereoRightRectificationRotation()))
 
 
 def host_camera_models(calibration: dai.CalibrationHandler, width: int, height: int,
@@ -258,7 +235,7 @@ def host_camera_models(calibration: dai.CalibrationHandler, width: int, height: 
     """
     geometry = rectified_stereo(calibration, width, height, left, right)
     models = []
-    for side, socket, rotation in (('left', left, geometry.left_rotation), ('right', right, geometry.right_rotation)):
+    for side, socket, rotation in zip(('left', 'right'), (left, right), rectifying_rotations(calibration)):
         lens = calibration.getDistortionModel(socket)
         if lens != dai.CameraModel.Perspective:
             # OpenCV's perspective maps take the rational model; another lens model would need

@@ -2,8 +2,8 @@
 
 The maps come from each camera's K, D, R, P: from a `StereoCalibration` or straight
 from raw CameraInfo fields, so the same code serves the calibration command's output
-and a camera that publishes its own calibration. The rectified images are described
-by `CameraModel.rectified()`: D zero, R identity, K = P[:, :3], P unchanged.
+and a camera that publishes its own calibration. The rectified images are the pair
+`StereoRectifier.stereo` (weed_common.stereo) describes: D zero, R identity, K = P[:, :3].
 """
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from stereo_depth.calibration import CameraModel, StereoCalibration
+from weed_common.stereo import RectifiedStereo
 
 
 @dataclass(frozen=True)
@@ -39,12 +40,17 @@ class RectifyMap:
 
 
 class StereoRectifier:
-    """Rectifies left/right pairs of a calibrated rig."""
+    """Rectifies left/right pairs of a calibrated rig into the rectified pair `stereo`.
+
+    ValueError when the two calibrations are of different sizes, or their projections are not
+    one rectified pair in the ROS layout (weed_common.stereo).
+    """
 
     def __init__(self, left: CameraModel, right: CameraModel) -> None:
         if (left.width, left.height) != (right.width, right.height):
             raise ValueError(f'left calibration is for {left.width}x{left.height}, '
                              f'right for {right.width}x{right.height}')
+        self.stereo = RectifiedStereo.from_projections(left.width, left.height, left.p, right.p)
         self.left, self.right = RectifyMap.for_camera(left), RectifyMap.for_camera(right)
 
     @classmethod
@@ -53,6 +59,3 @@ class StereoRectifier:
 
     def rectify(self, left: np.ndarray, right: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         return self.left.apply(left), self.right.apply(right)
-
-    def rectified_cameras(self) -> tuple[CameraModel, CameraModel]:
-        return self.left.camera.rectified(), self.right.camera.rectified()

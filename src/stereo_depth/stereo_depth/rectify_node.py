@@ -4,11 +4,12 @@ Subscribes `left/image_raw`, `right/image_raw` (sensor_msgs/Image, any encoding
 weed_common.images reads) and `left/camera_info`, `right/camera_info` (the raw
 calibration: K, D, R, P, as a camera driver or a calibration file gives them).
 Publishes `left/image_rect`, `right/image_rect` (same encoding) and
-`left/camera_info_rect`, `right/camera_info_rect` (D zero, R identity, K = P[:, :3],
-P unchanged: left P[3] = 0, right P[3] = -fx * B), each with its input image's header.
+`left/camera_info_rect`, `right/camera_info_rect` (the rectified pair the calibration's P
+describe, weed_common.stereo: D zero, R identity, K = P[:, :3], left P[3] = 0, right
+P[3] = -fx * B), each with its input image's header.
 Left and right frames are paired by stamp; a frame without a partner, a pair without
-both camera_infos, a size that disagrees with the calibration: logged, counted on
-/diagnostics, dropped.
+both camera_infos, a size that disagrees with the calibration: counted on /diagnostics
+(the errors also logged), dropped.
 """
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ from weed_common.images import ImageError, image_to_numpy, numpy_to_image
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer, stamp_ns
+from weed_common.sync import stamp_ns
+from weed_common.synced_inputs import SyncedInput, SyncedInputs
 
 SIDES = ('left', 'right')
 INTERPOLATIONS = {'nearest': cv2.INTER_NEAREST, 'linear': cv2.INTER_LINEAR, 'cubic': cv2.INTER_CUBIC}
@@ -45,19 +47,10 @@ def camera_model_from_msg(msg: CameraInfo, name: str) -> CameraModel:
                                                msg.distortion_model, name)
 
 
-def camera_info_msg(camera: CameraModel, header) -> CameraInfo:
-    fields = camera.camera_info_fields()
-    msg = CameraInfo(header=header, width=fields['width'], height=fields['height'],
-                     distortion_model=fields['distortion_model'])
-    msg.d, msg.k, msg.r, msg.p = fields['d'], fields['k'], fields['r'], fields['p']
-    return msg
-
-
 class RectifyNode(Node):
     def __init__(self) -> None:
         super().__init__('rectify')
         self.params = declare_parameters(self, PARAMETERS)
-        self.sync = StampSynchronizer(2, int(self.params['sync_tolerance_s'] * 1e9), self.params['queue_size'])
         self.infos: dict[str, CameraInfo | None] = {side: None for side in SIDES}
         self.rectifier: StereoRectifier | None = None
         self.rectifier_key: tuple | None = None
@@ -68,9 +61,13 @@ class RectifyNode(Node):
         self.info_publishers = {side: self.create_publisher(CameraInfo, f'{side}/camera_info_rect', publisher_qos(),
                                                             qos_overriding_options=overridable())
                                 for side in SIDES}
-        for index, side in enumerate(SIDES):
-            self.create_subscription(Image, f'{side}/image_raw', self._image_callback(index), sensor_qos(depth=5),
-                                     qos_overriding_options=overridable())
+        self.images = SyncedInputs(
+            self, self.diagnostics,
+            [SyncedInput(Image, f'{side}/image_raw', sensor_qos(depth=5), f'{side} images in') for side in SIDES],
+            self.on_pair, tolerance_ns=int(self.params['sync_tolerance_s'] * 1e9), queue_size=self.params['queue_size'],
+            dropped_as='unpaired frames dropped')
+        self.images.subscribe()
+        for side in SIDES:
             self.create_subscription(CameraInfo, f'{side}/camera_info', self._info_callback(side),
                                      sensor_qos(depth=1), qos_overriding_options=overridable())
         self.get_logger().info('rectifying left/image_raw + right/image_raw with their camera_info')
@@ -79,21 +76,6 @@ class RectifyNode(Node):
         def on_info(msg: CameraInfo) -> None:
             self.infos[side] = msg
         return on_info
-
-    def _image_callback(self, index: int):
-        def on_image(msg: Image) -> None:
-            self.diagnostics.count(f'{SIDES[index]} images in')
-            paired = self.sync.add(index, stamp_ns(msg.header), msg)
-            self._report_drops()
-            if paired is not None:
-                self.on_pair(*paired[1])
-        return on_image
-
-    def _report_drops(self) -> None:
-        new = self.sync.take_drops()
-        if new:
-            self.diagnostics.error('unpaired frames dropped', f'dropped {new} frame(s) without a partner of '
-                                   f'matching stamp ({self.sync.counters.dropped} so far)')
 
     def _rectifier(self) -> StereoRectifier | None:
         missing = [side for side in SIDES if self.infos[side] is None]
@@ -128,9 +110,10 @@ class RectifyNode(Node):
         except (ValueError, ImageError) as exc:
             self.diagnostics.error('bad pairs', f'dropped a pair: {exc}')
             return
-        for side, msg, pixels, camera in zip(SIDES, (left, right), rectified, rectifier.rectified_cameras()):
+        for side, msg, pixels in zip(SIDES, (left, right), rectified):
             self.image_publishers[side].publish(numpy_to_image(pixels, msg.encoding, msg.header))
-            self.info_publishers[side].publish(camera_info_msg(camera, msg.header))
+            info = CameraInfo(header=msg.header, **rectifier.stereo.camera_info_fields(side))
+            self.info_publishers[side].publish(info)
         self.diagnostics.count('pairs out')
         self.diagnostics.latency(stamp_ns(left.header))
         self.diagnostics.set_value('compute (ms)', f'{(time.perf_counter() - started) * 1000:.1f}')

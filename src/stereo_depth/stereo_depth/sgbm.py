@@ -9,23 +9,23 @@ every non-positive disparity (no finite depth) is NaN.
 """
 from __future__ import annotations
 
-import math
-
 from dataclasses import dataclass, replace
+import math
 
 import cv2
 import numpy as np
 
 from stereo_depth.estimator import check_pair
+from weed_common.stereo import RectifiedStereo
 
 MODES = {'sgbm': cv2.STEREO_SGBM_MODE_SGBM, 'hh': cv2.STEREO_SGBM_MODE_HH,
          '3way': cv2.STEREO_SGBM_MODE_SGBM_3WAY, 'hh4': cv2.STEREO_SGBM_MODE_HH4}
 _FIXED_POINT = 16.0  # OpenCV stores disparity in 1/16 px
 
 
-def search_range(fx_px: float, baseline_m: float, min_depth_m: float, scale: float = 1.0) -> int:
-    """SGBM's num_disparities that reaches `min_depth_m`: d = fx * B / Z at `scale` of the image, in steps of 16."""
-    nearest_px = fx_px * baseline_m / min_depth_m * scale
+def search_range(stereo: RectifiedStereo, min_depth_m: float) -> int:
+    """The SGBM num_disparities that reaches `min_depth_m` in images of `stereo`'s size, in steps of 16 px."""
+    nearest_px = float(stereo.disparity_from_depth(min_depth_m))
     return max(16, 16 * math.ceil(nearest_px / 16))
 
 

@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from stereo_depth import calibration_cli
-from stereo_depth.calibration import (CameraModel, CharucoBoardSpec, Chessboard, calibrate_stereo, load_calibration,
+from stereo_depth.calibration import (calibrate_stereo, CameraModel, CharucoBoardSpec, Chessboard, load_calibration,
                                       save_calibration)
 
 SQUARE_M = 0.025  # the sample board's real square size is not published; any value scales T alike
@@ -60,16 +60,16 @@ def test_real_chessboard_pairs_calibrate_like_plain_opencv(calibration, pairs):
     # Tolerance 1 %: measured differences 0.06 % in fx and 0.2 % in baseline (83.45 vs 83.61 mm).
     assert calibration.left.k[0, 0] == pytest.approx(k1[0, 0], rel=0.01)
     assert calibration.right.k[0, 0] == pytest.approx(k2[0, 0], rel=0.01)
-    assert calibration.baseline_m == pytest.approx(np.linalg.norm(translation), rel=0.01)
-    assert calibration.baseline_m == pytest.approx(np.linalg.norm(calibration.translation), rel=1e-6)
+    assert calibration.stereo.baseline_m == pytest.approx(np.linalg.norm(translation), rel=0.01)
+    assert calibration.stereo.baseline_m == pytest.approx(np.linalg.norm(calibration.translation), rel=1e-6)
 
 
 def test_ros_layout_and_baseline_sign(calibration):
     left_p, right_p = calibration.left.p, calibration.right.p
     assert left_p[0, 3] == 0.0
     assert right_p[0, 3] < 0  # right P[3] = -fx * B with B > 0
-    assert right_p[0, 3] == pytest.approx(-calibration.fx * calibration.baseline_m)
-    assert calibration.baseline_m > 0 and calibration.translation[0] < 0  # X_r = R X_l + T: right is at +x
+    assert right_p[0, 3] == pytest.approx(-calibration.stereo.fx * calibration.stereo.baseline_m)
+    assert calibration.stereo.baseline_m > 0 and calibration.translation[0] < 0  # X_r = R X_l + T: right is at +x
     assert left_p[1, 2] == right_p[1, 2]  # one rectified image row for both views
 
 
@@ -83,13 +83,14 @@ def test_yaml_files_are_camera_calibration_parsers_format_and_load_back(calibrat
     assert right['projection_matrix']['rows'] == 3 and right['projection_matrix']['cols'] == 4
     assert right['distortion_model'] == 'plumb_bob' and len(right['distortion_coefficients']['data']) == 5
     summary = yaml.safe_load((tmp_path / 'stereo.yaml').read_text())
-    assert summary['baseline_m'] == pytest.approx(calibration.baseline_m)
-    assert set(summary['per_view_errors_px']) == {name for name in calibration.per_view_errors_px}
+    assert summary['baseline_m'] == pytest.approx(calibration.stereo.baseline_m)
+    assert set(summary['per_view_errors_px']) == set(calibration.per_view_errors_px)
     loaded = load_calibration(tmp_path)
     for original, back in ((calibration.left, loaded.left), (calibration.right, loaded.right)):
         for a, b in ((original.k, back.k), (original.d, back.d), (original.r, back.r), (original.p, back.p)):
             np.testing.assert_allclose(a, b, rtol=1e-12)
-    assert loaded.rms_px == calibration.rms_px and loaded.baseline_m == pytest.approx(calibration.baseline_m)
+    assert loaded.rms_px == calibration.rms_px
+    assert loaded.stereo.baseline_m == pytest.approx(calibration.stereo.baseline_m)
 
 
 def test_camera_info_fields_round_trip(calibration):
@@ -154,7 +155,7 @@ def test_charuco_board_on_a_rendered_rig_recovers_its_geometry():
     assert result.rms_px < 0.3
     assert result.left.k[0, 0] == pytest.approx(600.0, rel=0.01)
     assert result.right.k[0, 0] == pytest.approx(600.0, rel=0.01)
-    assert result.baseline_m == pytest.approx(0.06, rel=0.01)
+    assert result.stereo.baseline_m == pytest.approx(0.06, rel=0.01)
     assert result.right.p[0, 3] < 0
 
 

@@ -1,23 +1,22 @@
 """The camera node's messages, and the node itself on a machine without an OAK device."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 import numpy as np
 import pytest
-import yaml
 from std_msgs.msg import Header
+import yaml
 
-from stereo_depth import oakd
-from stereo_depth.camera_node import PARAMETERS, camera_info_msg, disparity_msg
+from stereo_depth.camera_node import camera_info_msg, disparity_msg, PARAMETERS
 from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy
+from weed_common.stereo import RectifiedStereo
 from weed_common.testing import Process
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'camera.yaml'
-K = np.array([[762.0, 0.0, 636.0], [0.0, 761.0, 398.0], [0.0, 0.0, 1.0]])
-GEOMETRY = oakd.RectifiedStereo(1280, 800, K, 0.020, np.eye(3), np.eye(3))
+GEOMETRY = RectifiedStereo(width=1280, height=800, fx=762.0, fy=761.0, cx=636.0, cy=398.0, baseline_m=0.020)
 
 
 def header(frame_id: str) -> Header:
@@ -38,7 +37,7 @@ def test_camera_info_is_the_standard_rectified_layout_with_a_negative_right_tx()
     for info in (left, right):
         assert (info.width, info.height) == (1280, 800)
         np.testing.assert_allclose(np.reshape(info.k, (3, 3)), np.reshape(info.p, (3, 4))[:, :3])
-        np.testing.assert_allclose(np.reshape(info.k, (3, 3)), K)
+        np.testing.assert_allclose(np.reshape(info.k, (3, 3)), [[762.0, 0.0, 636.0], [0.0, 761.0, 398.0], [0, 0, 1]])
         assert list(info.d) == [0.0] * 5 and info.distortion_model == 'plumb_bob'
         np.testing.assert_allclose(np.reshape(info.r, (3, 3)), np.eye(3))
     assert left.p[3] == 0.0

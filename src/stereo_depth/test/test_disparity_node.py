@@ -1,16 +1,19 @@
-"""The disparity node on a replayed bag (one disparity per stereo pair, the left stamp, close to
-the ground truth), and its refusals: unusable camera_info, mismatched pairs, missing weights."""
+"""The disparity node on a replayed bag, and its refusals.
+
+On a bag: one disparity per stereo pair, the left stamp, close to the ground truth. Refused: unusable
+camera_info, mismatched pairs, missing weights.
+"""
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 import numpy as np
 import pytest
-import yaml
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
+import yaml
 
 from stereo_depth.disparity_node import PARAMETERS
 from weed_bag import BagReader
@@ -39,7 +42,8 @@ def replay(env, tmp_path, *arguments: str) -> tuple[list, list, list]:
     """The bundled bag through a disparity node: its left images, true and output disparities.
 
     The player stays until the node has published the last pair's disparity (its queue is
-    lossless here), however slow the machine is."""
+    lossless here), however slow the machine is.
+    """
     node = start_node(env, *LOSSLESS, *arguments)
     node.wait_for_line('waiting for images', timeout=60)
     bag = find_executable('weed_bag', 'bag')
@@ -63,7 +67,7 @@ def replay(env, tmp_path, *arguments: str) -> tuple[list, list, list]:
 # 0.23 px; at scale 0.5 (160x100 matched, disparities doubled back) 0.883 and 0.36 px.
 @pytest.mark.parametrize('scale, median_error_bound', [(1.0, 0.4), (0.5, 0.6)])
 def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, scale,
-                                                                           median_error_bound):
+                                                                            median_error_bound):
     lefts, truths, outputs = replay(env, tmp_path, f'processing_scale:={scale}')
     right_info = deserialize_message(next(BagReader(BAG).messages(['/stereo/right/camera_info'])).data, CameraInfo)
     assert len(outputs) == len(lefts) == 3
@@ -92,7 +96,7 @@ def test_raft_with_the_shipped_weights_on_a_replayed_bag(env, tmp_path):
 
 
 class BadCamera:
-    """Publishes 64x48 left / 64x40 right pairs (a size mismatch) with a chosen right camera_info."""
+    """Publishes 64x48 left / 64x40 right pairs (a size mismatch): a rectified left camera_info, a chosen right one."""
 
     def __init__(self, peer: DiagnosticsPeer) -> None:
         self.peer = peer
@@ -103,7 +107,8 @@ class BadCamera:
     def publish(self, right_info: CameraInfo) -> None:
         self.stamp += 1
         for side, height in (('left', 48), ('right', 40)):
-            info = right_info if side == 'right' else CameraInfo(width=64, height=48)
+            info = right_info if side == 'right' else CameraInfo(width=64, height=48,
+                                                                 p=[100.0, 0, 32, 0, 0, 100, 24, 0, 0, 0, 1, 0])
             info.header.stamp.nanosec = self.stamp
             self.infos[side].publish(info)
             image = numpy_to_image(np.zeros((height, 64, 3), np.uint8), 'rgb8')

@@ -5,7 +5,6 @@ import json
 
 import cv2
 import numpy as np
-import pytest
 
 from stereo_depth import evaluation_cli
 from stereo_depth.stereo_data import cones, open_dataset, simulator

@@ -1,6 +1,7 @@
 """OAK-D-SR conversions on depthai's own host-side objects: no device needed."""
 from __future__ import annotations
 
+from dataclasses import astuple
 import datetime
 
 import cv2
@@ -73,13 +74,12 @@ def test_the_baseline_sign_triangulates_a_point_at_its_true_depth():
     x_right = geometry.projection('right') @ point
     disparity = x_left[0] / x_left[2] - x_right[0] / x_right[2]
     assert disparity == pytest.approx(762.0 * 0.020 / 0.30)  # 50.8 px, positive (d = x_l - x_r)
-    assert geometry.fx * geometry.baseline_m / disparity == pytest.approx(0.30)
+    assert geometry.depth_from_disparity(disparity) == pytest.approx(0.30)
 
 
 def test_intrinsics_scale_to_the_output_resolution():
     geometry = oakd.rectified_stereo(make_calibration(), 640, 400)
-    fx, fy, cx, cy = (geometry.camera_matrix[0, 0], geometry.camera_matrix[1, 1],
-                      geometry.camera_matrix[0, 2], geometry.camera_matrix[1, 2])
+    fx, fy, cx, cy = geometry.fx, geometry.fy, geometry.cx, geometry.cy
     assert (fx, fy, cx, cy) == pytest.approx((381.0, 380.5, 318.0, 199.0))  # half of 1280x800's
     assert geometry.projection('right')[0, 3] == pytest.approx(-381.0 * 0.020)
     assert geometry.baseline_m == pytest.approx(0.020, abs=1e-6)  # the baseline does not scale
@@ -169,7 +169,7 @@ def test_host_rectified_points_share_rows_and_give_their_depth_back(width, heigh
     geometry = oakd.rectified_stereo(calibration, width, height)
     scene_rectified = spot_scene(geometry)
     # The same points in each raw camera's frame, imaged through its own scaled intrinsics and distortion.
-    scene_left = scene_rectified @ geometry.left_rotation  # R1^T applied to each row
+    scene_left = scene_rectified @ oakd.rectifying_rotations(calibration)[0]  # R1^T applied to each row
     raw, raw_pixels = {}, {}
     for side, socket, d, r, t in (('left', S.CAM_B, D_LEFT, np.eye(3), np.zeros(3)),
                                   ('right', S.CAM_C, D_RIGHT, rotation, translation_m)):
@@ -185,7 +185,7 @@ def test_host_rectified_points_share_rows_and_give_their_depth_back(width, heigh
 
     row_error = np.abs(found['left'][:, 1] - found['right'][:, 1])
     disparity = found['left'][:, 0] - found['right'][:, 0]
-    depth_error = np.abs(geometry.fx * geometry.baseline_m / disparity / scene_rectified[:, 2] - 1)
+    depth_error = np.abs(geometry.depth_from_disparity(disparity) / scene_rectified[:, 2] - 1)
     # Measured at 1280x800 / 640x400 (disparities 19-77 / 10-38 px): rows within 0.033 / 0.053 px, depth within
     # 0.24 / 0.29 %, spot centres within 0.027 / 0.030 px of where the CameraInfo puts them.
     assert row_error.max() < 0.5
@@ -198,11 +198,10 @@ def test_host_rectified_points_share_rows_and_give_their_depth_back(width, heigh
 def test_the_host_rectified_cameras_are_the_camera_info_geometry():
     calibration = distorted_calibration()[0]
     device = oakd.rectified_stereo(calibration, 640, 400)
-    left, right = oakd.host_rectifier(calibration, 640, 400).rectified_cameras()
-    np.testing.assert_allclose(left.p, device.projection('left'))
-    np.testing.assert_allclose(right.p, device.projection('right'))
-    np.testing.assert_allclose(left.k, device.camera_matrix)
-    assert right.p[0, 3] < 0 and list(right.d) == [0.0] * 14
+    rectifier = oakd.host_rectifier(calibration, 640, 400)
+    np.testing.assert_allclose(astuple(rectifier.stereo), astuple(device), rtol=1e-12)
+    np.testing.assert_allclose(rectifier.left.camera.p, device.projection('left'))
+    np.testing.assert_allclose(rectifier.right.camera.p, device.projection('right'))
 
 
 def test_an_nv12_frame_becomes_a_rectified_rgb8_image_with_its_colours():

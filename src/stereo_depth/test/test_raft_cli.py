@@ -5,11 +5,11 @@ import subprocess
 import sys
 
 import numpy as np
+from PIL import Image
 import pytest
 import torch
-from PIL import Image
 
-from stereo_depth.raft import RAFTStereoEstimator, preset, save
+from stereo_depth.raft import preset, RAFTStereoEstimator, save
 from stereo_depth.raft.cli import entry_point
 from stereo_depth.raft.testing import seeded_model, seeded_pair, seeded_state_dict
 

@@ -8,14 +8,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from stereo_depth.raft import RAFTStereoConfig, build, preset, raft_stereo_middlebury, raft_stereo_realtime
+from stereo_depth.raft import build, preset, raft_stereo_middlebury, raft_stereo_realtime, RAFTStereoConfig
 from stereo_depth.raft.correlation import CorrelationPyramid
 from stereo_depth.raft.padding import Padding
 
 DATA = Path(__file__).parent / 'data' / 'raft'
 
 
-@pytest.mark.parametrize('spec_name, builder', [('default', raft_stereo_middlebury), ('realtime', raft_stereo_realtime)])
+@pytest.mark.parametrize('spec_name, builder',
+                         [('default', raft_stereo_middlebury), ('realtime', raft_stereo_realtime)])
 def test_state_dict_is_the_official_layout(spec_name, builder):
     # spec_*.json: copies of /work/shared/spec/raft-stereo-checkpoint/ (official commit 6068c1a, DataParallel keys).
     spec = json.loads((DATA / f'spec_{spec_name}.json').read_text())

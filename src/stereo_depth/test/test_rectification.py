@@ -51,13 +51,13 @@ def test_maps_from_camera_info_fields_equal_those_from_the_calibration(calibrati
 
 
 def test_rectified_cameras_are_distortion_free_with_k_from_p(calibration):
-    left, right = StereoRectifier.from_calibration(calibration).rectified_cameras()
-    for camera, raw in ((left, calibration.left), (right, calibration.right)):
-        np.testing.assert_array_equal(camera.d, np.zeros(5))
-        np.testing.assert_array_equal(camera.r, np.eye(3))
-        np.testing.assert_array_equal(camera.k, raw.p[:, :3])
-        np.testing.assert_array_equal(camera.p, raw.p)
-    assert left.p[0, 3] == 0 and right.p[0, 3] == pytest.approx(-right.p[0, 0] * calibration.baseline_m)
+    stereo = StereoRectifier.from_calibration(calibration).stereo
+    for side, raw in (('left', calibration.left), ('right', calibration.right)):
+        info = stereo.camera_info_fields(side)
+        assert info['d'] == [0.0] * 5 and info['r'] == np.eye(3).ravel().tolist()
+        np.testing.assert_allclose(np.reshape(info['k'], (3, 3)), raw.p[:, :3], rtol=1e-12)
+        np.testing.assert_allclose(np.reshape(info['p'], (3, 4)), raw.p, rtol=1e-12)
+    assert stereo.projection('left')[0, 3] == 0 and stereo.projection('right')[0, 3] < 0
 
 
 def test_an_identity_calibration_leaves_images_unchanged():

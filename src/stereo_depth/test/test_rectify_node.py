@@ -3,15 +3,14 @@ from __future__ import annotations
 
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import CameraInfo, Image
 
 from stereo_depth.calibration import CameraModel
 from stereo_depth.rectification import RectifyMap
-from stereo_depth.rectify_node import camera_info_msg
 from weed_common.ament import find_executable
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.qos import publisher_qos
@@ -88,7 +87,7 @@ class Harness:
 
     def publish_infos(self, cameras: dict[str, CameraModel]) -> None:
         for side in SIDES:
-            self.infos[side].publish(camera_info_msg(cameras[side], Image().header))
+            self.infos[side].publish(CameraInfo(**cameras[side].camera_info_fields()))
 
     def total(self, key: str) -> int:
         return int(self.counts.get(f'{key} total', 0))
@@ -109,7 +108,7 @@ def test_rectified_pairs_with_input_headers_and_every_fault_counted(env, harness
     node.wait_for_line('rectifying left/image_raw')
     cameras = raw_cameras()
     harness.spin_until(lambda: all(p.get_subscription_count() for p in [*harness.images.values(),
-                                                                          *harness.infos.values()])
+                                                                        *harness.infos.values()])
                        and all(s.get_publisher_count() for s in harness.subscriptions))
 
     # A pair before any camera_info: dropped and counted.
@@ -138,7 +137,8 @@ def test_rectified_pairs_with_input_headers_and_every_fault_counted(env, harness
             assert info.header.frame_id == image.header.frame_id
             assert (info.width, info.height) == (WIDTH, HEIGHT)
             assert list(info.d) == [0.0] * 5 and list(info.r) == list(np.eye(3).ravel())
-            assert list(info.k) == list(cameras[side].p[:, :3].ravel()) and list(info.p) == list(cameras[side].p.ravel())
+            assert list(info.k) == list(cameras[side].p[:, :3].ravel())
+            assert list(info.p) == list(cameras[side].p.ravel())
     right_p = harness.received['/right/camera_info_rect'][10].p
     assert harness.received['/left/camera_info_rect'][10].p[3] == 0.0
     assert right_p[3] == pytest.approx(-right_p[0] * BASELINE_M)  # standard layout: right P[3] = -fx * B < 0

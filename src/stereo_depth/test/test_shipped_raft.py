@@ -1,6 +1,9 @@
-"""The RAFT-Stereo weights the package ships: what they say about themselves, and their error on
-Motorcycle and Cones (real, never seen in training) and on a simulated frame, with the bad-2 px
-figures measured for weights/MODEL_CARD.md as bounds."""
+"""The RAFT-Stereo weights the package ships.
+
+What they say about themselves, and their error on Motorcycle and Cones (real, never seen in
+training) and on a simulated frame, with the bad-2 px figures measured for weights/MODEL_CARD.md
+as bounds.
+"""
 from __future__ import annotations
 
 from pathlib import Path
@@ -9,7 +12,7 @@ import numpy as np
 import pytest
 
 from stereo_depth.metrics import disparity_metrics
-from stereo_depth.raft import RAFTStereoEstimator, load
+from stereo_depth.raft import load, RAFTStereoEstimator
 from stereo_depth.raft.checkpoint import shipped_weights
 from stereo_depth.stereo_data import cones, motorcycle
 from weed_sim.bag_frames import read_frames

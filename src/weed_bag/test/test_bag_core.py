@@ -3,19 +3,19 @@ from __future__ import annotations
 
 import shutil
 
-import pytest
-from weed_bag.testing import RELIABLE, write_string_bag
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 from sensor_msgs.msg import Image
 
 from weed_bag import BagError, BagReader, BagWriter, read_metadata
 from weed_bag.metadata import dump_qos_profiles, parse_qos_profiles
+from weed_bag.testing import RELIABLE, write_string_bag
 from weed_bag.types import message_definition, type_hash
 
 
@@ -107,7 +107,7 @@ def test_readable_by_rosbags_and_by_mcap(tmp_path, bundled_bag):
 
 
 def test_reads_bags_in_rosbag2_jazzy_layout(tmp_path):
-    """rosbags writes metadata version 9 and channels as rosbag2 does for Jazzy."""
+    """The rosbags library writes metadata version 9 and channels as rosbag2 does for Jazzy."""
     store = get_typestore(Stores.ROS2_JAZZY)
     path = tmp_path / 'jazzy'
     image = Image(height=1, width=4, encoding='mono8', step=4, data=bytes([1, 2, 3, 4]))

@@ -1,19 +1,19 @@
 """bag record and bag play as real processes over Fast DDS, and their error lines."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
-from rosgraph_msgs.msg import Clock
-from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
+from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
 from weed_bag import BagReader
+from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
 from weed_common.cdr import same_payload
 from weed_common.testing import Process
 

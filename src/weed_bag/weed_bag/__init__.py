@@ -6,7 +6,7 @@ ros2msg with the full dependent definitions, message encoding cdr). Messages sta
 serialized bytes throughout: recording and playing never deserialise them.
 """
 from weed_bag.errors import BagError
-from weed_bag.metadata import BagMetadata, FileInfo, TopicInfo, read_metadata
+from weed_bag.metadata import BagMetadata, FileInfo, read_metadata, TopicInfo
 from weed_bag.reader import BagMessage, BagReader
 from weed_bag.writer import BagWriter
 

@@ -11,8 +11,8 @@ import sys
 import threading
 
 import rclpy
-from rclpy.signals import SignalHandlerOptions
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
 
 from weed_bag.errors import BagError
 from weed_bag.player import BagPlayer, PlayOptions
@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('-l', '--loop', action='store_true', help='play again from the start when done')
     play.add_argument('--restamp', action='store_true',
                       help='with --loop: play each pass one pass later in time (header stamps and /clock shifted by '
-                           'the bag\'s length and one frame interval), so that nodes which pair or order frames by '
+                           "the bag's length and one frame interval), so that nodes which pair or order frames by "
                            'stamp take the looped bag for one long recording')
     play.add_argument('--start-offset', type=float, default=0.0, help='skip this many seconds of the bag')
     play.add_argument('--duration', type=float, default=0.0, help='play only this many seconds (0: all)')

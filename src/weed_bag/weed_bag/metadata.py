@@ -6,8 +6,8 @@ which Humble rejects. Reading accepts both, so bags from `ros2 bag record` play 
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
+import os
 from pathlib import Path
 from typing import Any
 
@@ -77,7 +77,7 @@ def dump_qos_profiles(profiles: list[dict[str, Any]]) -> str:
 @dataclass
 class TopicInfo:
     name: str
-    type: str
+    type: str  # noqa: A003 (rosbag2's name for it, in metadata.yaml and in ros2 bag info)
     serialization_format: str = 'cdr'
     offered_qos_profiles: list[dict[str, Any]] = field(default_factory=list)
     type_description_hash: str = ''

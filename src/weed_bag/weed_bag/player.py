@@ -1,10 +1,10 @@
 """The bag player node: publishes a bag's stored bytes with their recorded timing."""
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
 
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -17,7 +17,6 @@ from weed_bag.reader import BagReader
 from weed_bag.types import message_class
 from weed_common.cdr import CdrError, has_header, header_stamp_ns, with_header_stamp_ns
 from weed_common.qos import publisher_qos
-
 
 SUBSCRIBERS_SETTLE_S = 0.5
 
@@ -264,8 +263,11 @@ class BagPlayer(Node):
 
 
 def pass_length_ns(log_times_ns: list[int]) -> int:
-    """How long one pass of a looped bag lasts: from its first message to its last, and one typical
-    interval more (the median between its distinct log times), so the next pass starts a frame later."""
+    """How long one pass of a looped bag lasts.
+
+    From its first message to its last, and one typical interval more (the median between its distinct log
+    times), so the next pass starts a frame later.
+    """
     if len(log_times_ns) < 2:
         raise ValueError('--restamp needs messages at two or more times in the played part of the bag')
     intervals = sorted(b - a for a, b in zip(log_times_ns, log_times_ns[1:]))

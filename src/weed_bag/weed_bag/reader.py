@@ -1,10 +1,10 @@
 """Read the serialized messages of a rosbag2 MCAP bag (ours or rosbag2's own)."""
 from __future__ import annotations
 
-import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+import struct
 
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -12,7 +12,7 @@ from mcap.records import Channel, McapRecord, Message, Schema
 from mcap.stream_reader import StreamReader
 
 from weed_bag.errors import BagError
-from weed_bag.metadata import METADATA_FILE, BagMetadata, FileInfo, TopicInfo, parse_qos_profiles, read_metadata
+from weed_bag.metadata import BagMetadata, FileInfo, METADATA_FILE, parse_qos_profiles, read_metadata, TopicInfo
 
 
 @dataclass(frozen=True)
@@ -133,8 +133,10 @@ class BagReader:
 
     @staticmethod
     def _records_before_damage(file: Path) -> Iterator[McapRecord]:
-        """The records of a damaged file from its start, ending quietly where the damage begins
-        (a chunk cut short is lost whole: its messages are compressed together)."""
+        """The records of a damaged file from its start, ending quietly where the damage begins.
+
+        A chunk cut short is lost whole: its messages are compressed together.
+        """
         with file.open('rb') as stream:
             try:
                 yield from StreamReader(stream).records
@@ -165,8 +167,10 @@ class BagReader:
         start_ns: int | None = None,
         end_ns: int | None = None,
     ) -> Iterator[BagMessage]:
-        """Messages in log-time order (a salvaged file's in file order), optionally only `topics` and log
-        times in [start, end)."""
+        """Messages in log-time order (a salvaged file's in file order).
+
+        Optionally only those on `topics`, and only log times in [start, end).
+        """
         wanted = None if topics is None else list(topics)
         if wanted is not None:
             self.check_topics(wanted)

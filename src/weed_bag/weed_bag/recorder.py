@@ -1,10 +1,10 @@
 """The bag recorder node: subscribes to topics as serialized bytes and writes a bag."""
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import re
 import sys
 import time
-from dataclasses import dataclass, field
 
 from rclpy.node import Node
 

@@ -35,4 +35,3 @@ def messages_by_topic(path: Path) -> dict[str, list[bytes]]:
     for message in BagReader(path).messages():
         found.setdefault(message.topic, []).append(message.data)
     return found
-

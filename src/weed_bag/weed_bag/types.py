@@ -9,10 +9,10 @@ from __future__ import annotations
 import functools
 import importlib
 import json
-import re
 from pathlib import Path
+import re
 
-from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 
 from weed_bag.errors import BagError
 

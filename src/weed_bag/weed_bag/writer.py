@@ -1,15 +1,15 @@
 """Write a rosbag2 bag with MCAP storage from serialized messages."""
 from __future__ import annotations
 
-import threading
 from collections.abc import Sequence
 from pathlib import Path
+import threading
 from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
 from weed_bag.errors import BagError
-from weed_bag.metadata import BagMetadata, FileInfo, TopicInfo, dump_qos_profiles, write_metadata
+from weed_bag.metadata import BagMetadata, dump_qos_profiles, FileInfo, TopicInfo, write_metadata
 from weed_bag.types import message_definition, type_hash
 
 COMPRESSIONS = {'none': CompressionType.NONE, 'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4}
@@ -118,7 +118,7 @@ class BagWriter:
             known = self._topics.get(name)
             if known is not None:
                 if known.type != type_name:
-                    raise BagError(f"topic {name} is already in the bag as {known.type}, not {type_name}")
+                    raise BagError(f'topic {name} is already in the bag as {known.type}, not {type_name}')
                 return
             topic = TopicInfo(
                 name=name, type=type_name, serialization_format=serialization_format,

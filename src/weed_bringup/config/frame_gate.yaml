@@ -4,6 +4,11 @@ frame_gate:
     # passes, a lossless replay). 1 suits a CPU whose stages share two cores; more lets the stages
     # work on different frames at once on a bigger machine.
     max_in_flight: 1
+    # Complete captures held, oldest first, while max_in_flight frames are in the pipeline; each goes
+    # in as a frame comes out, and one beyond this many is dropped. 0 = none: a capture that finds the
+    # pipeline full is dropped (the robot: a frame that waited would be stale); a lossless replay
+    # waits instead.
+    max_waiting: 0
     # A frame whose targets have not come out after this long (steady clock) no longer counts as in
     # flight, so a frame lost downstream cannot close the gate for good. Longer than a frame's slowest
     # pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough that a lost frame stops

@@ -1,10 +1,16 @@
-# Replay QoS for the pipeline's subscribers: every frame is processed (reliable, 10 deep)
-# instead of only the newest (the robot's sensor-data default, which drops stale frames).
-# The nodes that pair inputs by stamp (WLS refiner, localizer) keep more of each while they
-# wait: SGBM finishes a short bag's frames long before the detector does, and a queue of 4
-# would push out disparities whose detections are still coming. The frame gate's camera inputs are
-# lossless too, and it passes every capture (max_in_flight 0: no limit) instead of admitting one
-# frame at a time: without this file (the robot, pipeline-bench) its default, 1, applies.
+# Replay QoS: every frame reaches every stage, whatever the CPU load (on the robot and in
+# pipeline-bench, without this file, image subscribers keep only the newest frame and the gate
+# admits one frame at a time). Three rules make it so:
+# - Subscribers are reliable and 10 deep, and the frame gate admits at most 10 frames into the
+#   pipeline (max_in_flight): no stage's input queue can then overflow, however slow the stage.
+#   Captures that come while 10 are inside wait in the gate (max_waiting) instead of being dropped.
+# - The stages' outputs are transient-local and their subscribers take the publishers' durability
+#   (best_available: the stages subscribe once a publisher exists, weed_common.synced_inputs): a
+#   subscriber that matches a stage after it published a frame (discovery on a loaded machine
+#   can take seconds) still gets the frame. The gate's outputs need not be: the gate opens only
+#   once they have all their subscribers (expect_subscribers, replay.graph.yaml).
+# - The synchronisers (stamp pairing) keep 100 messages per input: a capture's messages wait for
+#   each other however far one stage runs ahead of another.
 /**:
   ros__parameters:
     sync_queue_size: 100
@@ -25,10 +31,29 @@
         subscription: {reliability: reliable, depth: 10}
       /stereo/right/camera_info:
         subscription: {reliability: reliable, depth: 10}
+      /detections:
+        publisher: {durability: transient_local, depth: 10}
+        subscription: {reliability: reliable, depth: 10, durability: best_available}
       /stereo/disparity:
-        subscription: {reliability: reliable, depth: 10}
+        publisher: {durability: transient_local, depth: 10}
+        subscription: {reliability: reliable, depth: 10, durability: best_available}
       /stereo/disparity_refined:
-        subscription: {reliability: reliable, depth: 10}
+        publisher: {durability: transient_local, depth: 10}
+        subscription: {reliability: reliable, depth: 10, durability: best_available}
+      /weeds/targets:
+        publisher: {durability: transient_local, depth: 10}
+        subscription: {reliability: reliable, depth: 10, durability: best_available}
+      /weeds/poses:
+        publisher: {durability: transient_local, depth: 10}
+      /weeds/markers:
+        publisher: {durability: transient_local, depth: 10}
 frame_gate:
   ros__parameters:
-    max_in_flight: 0
+    max_in_flight: 10
+    # Held in memory: a long bag at full resolution that plays much faster than the pipeline runs
+    # wants a lower --rate. Beyond this many, captures are dropped and counted (frames dropped (busy)).
+    max_waiting: 1000
+    # Only a frame that some stage dropped (bad input) stays in flight without targets; a newer
+    # frame's targets release it. This is for the last frames of a bag: as long as the player holds
+    # for the last frame's targets (--hold, replay.graph.yaml).
+    release_after_s: 60.0

@@ -3,9 +3,10 @@
 # `./ws main` fills WEEDBOT_BAG, WEEDBOT_OUTPUT and WEEDBOT_RATE; by hand:
 #   WEEDBOT_BAG=bags/sim_static_300mm WEEDBOT_OUTPUT=/tmp/out ./ws graph $(./ws python -c \
 #     "from ament_index_python import get_package_share_directory as s; print(s('weed_bringup'))")/config/replay.graph.yaml
-# A replay shows every frame: the image subscribers are made lossless here (reliable, 10 deep) and
-# the frame gate passes every capture (lossless.yaml), where on the robot they keep only the newest
-# frame and the gate admits one frame at a time (pipeline.py leaves lossless.yaml out there).
+# A replay shows every frame, whatever the CPU load (lossless.yaml: reliable queues the gate cannot
+# overfill, captures waiting in the gate, stage outputs kept for late subscribers), where on the robot
+# the image subscribers keep only the newest frame and the gate admits one frame at a time
+# (pipeline.py leaves lossless.yaml out there).
 # The source (player or camera) publishes /camera/...; the frame gate forwards admitted captures to
 # /stereo/..., what the pipeline reads.
 shutdown_timeout: 10.0
@@ -20,10 +21,12 @@ nodes:
     # The camera's topics go to the frame gate (/camera/...); the bag's other topics (ground truth)
     # play under their own names. Waits for its subscribers: on the camera's topics the topic monitor
     # (at once) and the gate, which subscribes only once the slowest starters behind it are there (its
-    # expect_subscribers); on the others one (the recorder, or the monitor). Then
-    # 1.5 s more for the nodes' connections among themselves (the detector's first detections must
-    # find the WLS node already matched). After the last frame it stays until the localizer has
-    # published that frame's targets (at most 60 s), then 2 s more for the laser to shoot them.
+    # expect_subscribers); on the others one (the recorder, or the monitor). Then 1.5 s more for the
+    # nodes' connections among themselves, which the replays in robot mode (pipeline-bench, faults,
+    # soak: volatile topics) need for their first frames; a lossless replay does not depend on it
+    # (lossless.yaml keeps each stage's outputs for a subscriber that matches late). After the last
+    # frame it stays until the localizer has published that frame's targets (at most 60 s), then 2 s
+    # more for the laser to shoot them.
     arguments: [play, $(env WEEDBOT_BAG),
                 --remap, '/stereo/left/image_rect:=/camera/left/image_rect',
                 '/stereo/right/image_rect:=/camera/right/image_rect',

@@ -209,6 +209,28 @@ def test_no_limit_passes_every_whole_capture_and_never_a_partial_one(env, ros_do
     assert gate.stop() == 0, gate.output
 
 
+def test_a_lossless_gate_holds_the_captures_that_find_the_pipeline_full_and_lets_them_in_as_frames_come_out(
+        env, ros_domain_id):
+    gate = start_gate(env, 'max_in_flight:=2', 'max_waiting:=100', 'release_after_s:=60.0')
+    with DiagnosticsPeer() as peer:
+        fake = FakeCameraAndPipeline(peer)
+        fake.wait_connected(gate)
+        stamps = [4000 * SECOND + i * SECOND // 30 for i in range(8)]
+        for stamp in stamps:                          # faster than the pipeline: 30 Hz
+            fake.capture(stamp)
+            fake.spin_for(0.02)
+        values = wait_for_counts(peer, {'captures in': 8, 'frames forwarded': 2})
+        assert sorted(fake.forwarded) == stamps[:2] and values['frames waiting'] == '6'
+        for stamp in stamps:                          # the pipeline puts out one frame at a time, in order
+            peer.spin_until(lambda stamp=stamp: stamp in fake.forwarded, explain=lambda: f'{sorted(fake.forwarded)}')
+            fake.complete(stamp)
+        values = wait_for_counts(peer, {'frames forwarded': 8, 'frames completed': 8, 'frames dropped (busy)': 0})
+        assert fake.forwarded_whole() == stamps
+        assert sorted(stamps, key=fake.first_receipt.get) == stamps    # forwarded in capture order
+        assert values['frames waiting'] == '0' and values['frames in flight'] == '0'
+    assert gate.stop() == 0, gate.output
+
+
 def test_an_invalid_limit_is_refused_at_start(env):
     gate = start_gate(env, 'max_in_flight:=-1')
     assert gate.wait(30) == 2

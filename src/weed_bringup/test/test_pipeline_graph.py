@@ -1,10 +1,13 @@
 """The pipeline graph adapted to a run: live camera, real laser, backend, QoS, overrides."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import yaml
 
 from weed_bringup.pipeline import PipelineOptions, pipeline_graph
+from weed_graph.config import load_graph
 
 CAMERA_TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')
 
@@ -83,9 +86,15 @@ def test_the_source_publishes_to_the_frame_gate_which_feeds_the_pipeline(tmp_pat
 
 def test_a_replay_gate_passes_every_frame_losslessly_the_robots_one_frame_at_a_time(tmp_path):
     replay = gate_parameters(pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path)).node('frame_gate'))
-    assert replay['max_in_flight'] == 0
     for topic in CAMERA_TOPICS:
         assert replay['qos_overrides'][f'/camera/{topic}']['subscription'] == {'reliability': 'reliable', 'depth': 10}
+    # Captures wait rather than drop, and no more frames go in than any lossless queue holds: none overflows.
+    limit = replay['max_in_flight']
+    assert limit >= 1 and replay['max_waiting'] > 0
+    for topic, entities in replay['qos_overrides'].items():
+        assert all(limit <= qos['depth'] for qos in entities.values()), topic
+        if 'publisher' in entities:   # a stage's output: kept for a subscriber that matches late
+            assert entities['publisher']['durability'] == 'transient_local', topic
     for options in (PipelineOptions(output=tmp_path, bag=tmp_path, lossless=False),
                     PipelineOptions(output=tmp_path, bag=None, lossless=False)):
         robot = gate_parameters(pipeline_graph(options).node('frame_gate'))

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,8 +21,8 @@ from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
+from stereo_msgs.msg import DisparityImage
 
-from weed_eval.accuracy import box_iou
 from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
 from weed_common.ament import find_executable
@@ -28,7 +30,7 @@ from weed_bringup.pipeline import DEFAULT_BAG
 from weed_common.cdr import same_payload
 from weed_common.sync import stamp_ns
 from weed_common.testing import Process, reserved_domain_id, ros_env
-from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
+from weed_msgs.msg import LaserState, WeedDetectionArray, WeedTarget, WeedTargetArray
 
 CONVEYOR_BAG = BUNDLED_BAGS / 'sim_conveyor'
 CROP_CLASS = 65535
@@ -37,6 +39,11 @@ CROP_CLASS = 65535
 MIN_IOU = 0.5
 # Generous: a loaded machine (another test run beside this one) slows every node, and no test asserts timing.
 REPLAY_TIMEOUT_S = 240.0
+# What each stage publishes per frame, with the frame's capture stamp.
+STAGE_OUTPUTS = {'/detections': WeedDetectionArray, '/stereo/disparity': DisparityImage,
+                 '/stereo/disparity_refined': DisparityImage, '/weeds/targets': WeedTargetArray}
+# Busy processes beside the loaded replay: one per core of the 2-core machines this runs on.
+BUSY_PROCESSES = 2
 
 
 @dataclass
@@ -68,10 +75,15 @@ class Replay:
         return {value.key: value.value for array in self.recorded_as('/diagnostics', DiagnosticArray)
                 for status in array.status if status.name == node for value in status.values}
 
+    def stage_stamps(self, topic: str) -> list[int]:
+        """The capture stamps of what a stage published on `topic`, in the order the recorder got them."""
+        return [stamp_ns(message.header) for message in self.recorded_as(topic, STAGE_OUTPUTS[topic])]
+
     def frame_losses(self) -> str:
-        """Where frames went missing, for a failure message: a synchroniser's drops, or the graph stopping
-        before the detector was done (its /diagnostics lag up to a second behind)."""
-        counters = {'/detector': 'detection arrays out total', '/wls_refiner': 'unpaired inputs dropped total',
+        """Where frames went missing, for a failure message: a synchroniser's drops, the gate's, or the graph
+        stopping before the detector was done (its /diagnostics lag up to a second behind)."""
+        counters = {'/frame_gate': 'frames dropped (busy) total', '/detector': 'detection arrays out total',
+                    '/disparity': 'unpaired frames dropped total', '/wls_refiner': 'unpaired inputs dropped total',
                     '/localizer': 'unpaired inputs dropped total'}
         return ', '.join(f'{node} {key}: {self.diagnostics(node).get(key, 0)}' for node, key in counters.items())
 
@@ -100,8 +112,15 @@ def conveyor_replay(tmp_path_factory) -> Replay:
 
 
 @pytest.fixture(scope='module')
-def conveyor_replay_again(tmp_path_factory) -> Replay:
-    return replay(tmp_path_factory.mktemp('conveyor_again'), CONVEYOR_BAG)
+def conveyor_replay_under_load(tmp_path_factory) -> Replay:
+    """The conveyor replay again, with a busy process per core beside it (as another test run would be)."""
+    busy = [subprocess.Popen([sys.executable, '-c', 'while True: pass']) for _ in range(BUSY_PROCESSES)]
+    try:
+        return replay(tmp_path_factory.mktemp('conveyor_loaded'), CONVEYOR_BAG)
+    finally:
+        for process in busy:
+            process.kill()
+            process.wait()
 
 
 @pytest.fixture(scope='module')
@@ -112,6 +131,16 @@ def hand_eye() -> HandEye:
 
 def box_of(target: WeedTarget) -> tuple[float, float, float, float]:
     return target.x_min, target.y_min, target.x_max, target.y_max
+
+
+def box_iou(a, b) -> float:
+    """Intersection over union of two (x_min, y_min, x_max, y_max) boxes, as weed_eval.accuracy's (which this
+    package's tests cannot import: weed_eval depends on weed_bringup)."""
+    width = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    height = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = width * height
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
 
 
 def xyz(point) -> np.ndarray:
@@ -169,8 +198,7 @@ class FrameAccuracy:
 
 
 def frame_accuracies(replay: Replay, hand_eye: HandEye) -> list[FrameAccuracy]:
-    """Per published frame, in stamp order. Judged frame by frame, so that a bound holds whichever frames
-    came out (a loaded machine loses some: see test_conveyor_replay_gives_one_target_array_per_frame)."""
+    """Per published frame (every frame of the bag: a replay is lossless), in stamp order."""
     truth = replay.true_weeds()
     frames = []
     for stamp, array in sorted(replay.target_arrays().items()):
@@ -237,16 +265,8 @@ def test_static_replay_finds_the_weeds_where_they_are(static_replay, hand_eye):
             assert np.sum(errors > 30.0) <= 1, frame
 
 
-def test_conveyor_replay_gives_one_target_array_per_frame(conveyor_replay):
-    # A replay is lossless: every frame comes out, with its capture stamp, however slow a stage is.
-    published = sorted(conveyor_replay.target_arrays())
-    frames = conveyor_replay.frame_stamps()
-    assert published == frames, f'{len(published)} of {len(frames)} frames came out; {conveyor_replay.frame_losses()}'
-
-
 # Measured on sim_conveyor (belt at 50 mm/s along the camera's x, 6 frames at 10 Hz, 3 weeds a frame, one
-# plant swapped at frame 3) with all 6 frames out (larger sync queues; runs of the main command published
-# 1 to 5 of them, identical frame by frame): weeds found 3, 2, 2, 3, 2, 3 a frame (a small Canada thistle
+# plant swapped at frame 3), all 6 frames out: weeds found 3, 2, 2, 3, 2, 3 a frame (a small Canada thistle
 # is missed), one class wrong (frame 0: the thistle taken for a shepherd's purse). 3D error, the same in
 # the camera and laser frames: median 7.8 mm over the 6 frames, 11.8, 15.8, 17.4, 7.4, 6.3 and 7.4 mm per
 # frame, max 21.0 mm (a shepherd's purse cut by the image's top edge).
@@ -260,9 +280,9 @@ def test_conveyor_replay_finds_the_moving_weeds_where_they_were_at_capture(conve
             assert np.max(errors) <= 30.0, frame
 
 
-# Measured, over the frames runs published (4, 5, 4, 6, 5 of 6): re-sightings of a weed under the track id
-# of its previous sighting 6/6, 8/9, 6/6, 10/11, 7/8 (the thistle, after its misclassified frame 0, starts a
-# new track); tracks seen 3+ times: x velocity 37-70 mm/s, the belt's 50 mm/s.
+# Measured over the 6 frames, the same in four runs: re-sightings of a weed under the track id of its
+# previous sighting 10/11 (the thistle, after its misclassified frame 0, starts a new track); the three
+# tracks seen 3+ times: x velocity 45, 37 and 59 mm/s, the belt's 50 mm/s.
 def test_conveyor_tracks_keep_their_ids_and_move_with_the_belt(conveyor_replay, hand_eye):
     frames = frame_accuracies(conveyor_replay, hand_eye)
     losses = f'{len(frames)} frames came out; {conveyor_replay.frame_losses()}'
@@ -307,23 +327,38 @@ def targets_of(array: WeedTargetArray) -> dict[str, np.ndarray]:
 
 # Measured: the frames both runs published were bit-identical (detector and SGBM on the CPU, WLS and the
 # localizer are deterministic); tolerances of 1 um and 1e-3 px only allow for a platform's rounding.
-def test_replaying_the_conveyor_twice_gives_the_same_targets_in_each_frame(conveyor_replay, conveyor_replay_again):
-    first, second = conveyor_replay.target_arrays(), conveyor_replay_again.target_arrays()
-    shared = sorted(set(first) & set(second))
-    assert shared
+def test_a_loaded_machine_changes_no_target_of_the_conveyor_replay(conveyor_replay, conveyor_replay_under_load):
+    first, second = conveyor_replay.target_arrays(), conveyor_replay_under_load.target_arrays()
+    assert sorted(first) == sorted(second) == conveyor_replay.frame_stamps(), 'the runs published different frames'
     tolerances = {'classes': 0, 'scores': 1e-6, 'boxes': 1e-3, 'camera': 1e-6, 'laser': 1e-6, 'depths': 1e-6}
-    for stamp in shared:
+    for stamp in first:
         a, b = targets_of(first[stamp]), targets_of(second[stamp])
         for key, tolerance in tolerances.items():
             assert a[key].shape == b[key].shape, (stamp, key)
             np.testing.assert_allclose(a[key], b[key], rtol=0, atol=tolerance, err_msg=f'{key} at {stamp} ns')
 
 
-def test_replaying_the_conveyor_twice_gives_the_same_frames_and_track_ids(conveyor_replay, conveyor_replay_again):
+def test_a_loaded_machine_changes_no_track_of_the_conveyor_replay(conveyor_replay, conveyor_replay_under_load):
     # Track ids and velocities depend on every frame before: the same only if both runs saw the same frames.
-    first, second = conveyor_replay.target_arrays(), conveyor_replay_again.target_arrays()
+    first, second = conveyor_replay.target_arrays(), conveyor_replay_under_load.target_arrays()
     assert sorted(first) == sorted(second), 'the runs published different frames'
     for stamp, array in first.items():
         assert [t.track_id for t in array.targets] == [t.track_id for t in second[stamp].targets], stamp
         np.testing.assert_allclose([xyz(t.velocity) for t in array.targets],
                                    [xyz(t.velocity) for t in second[stamp].targets], rtol=0, atol=1e-6)
+
+
+def test_a_loaded_machine_loses_no_frame_at_any_stage(conveyor_replay, conveyor_replay_under_load):
+    # Lossless means lossless: each stage publishes every frame once, in capture order, with busy processes
+    # beside the graph as without them; no synchroniser and not the gate dropped a message.
+    frames = conveyor_replay.frame_stamps()
+    drop_counters = {'/frame_gate': ('unpaired messages dropped total', 'frames dropped (busy) total'),
+                     '/disparity': ('unpaired frames dropped total',),
+                     '/wls_refiner': ('unpaired inputs dropped total',),
+                     '/localizer': ('unpaired inputs dropped total',)}
+    for run in (conveyor_replay, conveyor_replay_under_load):
+        for topic in STAGE_OUTPUTS:
+            assert run.stage_stamps(topic) == frames, f'{run.output}: {topic}; {run.frame_losses()}'
+        for node, keys in drop_counters.items():
+            diagnostics = run.diagnostics(node)
+            assert all(int(diagnostics.get(key, 0)) == 0 for key in keys), (run.output, node, diagnostics)

@@ -4,16 +4,20 @@ Subscribes, as raw bytes (never deserialised), `camera/left/image_rect`, `camera
 (sensor_msgs/Image), `camera/left/camera_info` and `camera/right/camera_info` (sensor_msgs/CameraInfo),
 groups them by header stamp into captures, and forwards a complete capture's four messages unchanged
 to `stereo/left/image_rect`, `stereo/right/image_rect`, `stereo/left/camera_info` and
-`stereo/right/camera_info` when fewer than `max_in_flight` frames are in the pipeline; otherwise it
-drops the whole capture. A frame is in flight from its forwarding until `weeds/targets`
-(weed_msgs/WeedTargetArray, stamped with the capture stamp) publishes its stamp, which releases it
-and any older frames, or until `release_after_s` passes on the steady clock.
+`stereo/right/camera_info` when fewer than `max_in_flight` frames are in the pipeline; otherwise the
+capture waits, oldest first, if fewer than `max_waiting` do (a lossless replay), or is dropped whole
+(the robot). A frame is in flight from its forwarding until `weeds/targets` (weed_msgs/WeedTargetArray,
+stamped with the capture stamp) publishes its stamp, which releases it and any older frames, or until
+`release_after_s` passes on the steady clock; each release lets the oldest waiting capture in.
 
 Why: every image subscriber behind it keeps only its newest frame. When the stages are slower than
 the camera, the detector and the disparity node each pick their own newest frame, different ones,
 and the stamp pairing downstream almost never completes (pipeline-bench: 1 of 30 frames reached
 weeds/targets). Admitting a frame only when the pipeline has room gives every stage the same frame.
-With no limit (`max_in_flight: 0`, the lossless replay) it still counts the frames in flight.
+In a lossless replay (lossless.yaml) the limit is what keeps every frame: no stage's input queue can
+hold more frames than are in flight, so with `max_in_flight` no larger than those queues none
+overflows, however slow a stage is; the captures the player sends meanwhile wait in the gate.
+With no limit (`max_in_flight: 0`) it still counts the frames in flight.
 
 The gate subscribes to the camera only once its outputs have `expect_subscribers` subscribers: a
 bag player waits for its own subscribers, which are the gate alone, so the gate waits in its place
@@ -22,6 +26,7 @@ be lost to a replay that must show every frame.
 """
 from __future__ import annotations
 
+from collections import deque
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -33,7 +38,7 @@ from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, declare_parameters
 from weed_common.qos import overridable, publisher_events, publisher_qos, sensor_qos, subscription_events
-from weed_common.sync import StampSynchronizer
+from weed_common.synced_inputs import subscribe_overridable, SyncedInput, SyncedInputs
 from weed_msgs.msg import WeedTargetArray
 
 # (parameter key, input topic, output topic, type), in the order a capture is forwarded: the left
@@ -55,6 +60,10 @@ PARAMETERS = [
               'complete capture passes, a lossless replay). 1 suits a CPU whose stages share two cores; more lets '
               'the stages work on different frames at once on a bigger machine.', minimum=0, maximum=100,
               read_only=True),
+    Parameter('max_waiting', 0, 'Complete captures held, oldest first, while max_in_flight frames are in the '
+              'pipeline; each goes in as a frame comes out, and one beyond this many is dropped. 0 = none: a capture '
+              'that finds the pipeline full is dropped (the robot: a frame that waited would be stale); a lossless '
+              'replay waits instead.', minimum=0, maximum=10000, read_only=True),
     Parameter('release_after_s', 10.0, "A frame whose targets have not come out after this long (steady clock) "
               'no longer counts as in flight, so a frame lost downstream cannot close the gate for good. Longer '
               "than a frame's slowest pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough "
@@ -109,11 +118,11 @@ class FrameGate(Node):
     def __init__(self) -> None:
         super().__init__('frame_gate')
         self.params = declare_parameters(self, PARAMETERS)
-        self.sync = StampSynchronizer(len(STREAMS), 0, self.params['sync_queue_size'])
         self.in_flight = InFlight(self.params['max_in_flight'], round(self.params['release_after_s'] * 1e9))
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('max in flight', self.params['max_in_flight'] or 'no limit')
-        self.diagnostics.set_value('frames in flight', 0)
+        self.waiting: deque[tuple[bytes, ...]] = deque()   # captures held while the pipeline is full
+        self._show_state()
         self.publishers_out = []
         for _, _, output, kind in STREAMS:
             topic = self.resolve_topic_name(output)
@@ -122,8 +131,15 @@ class FrameGate(Node):
                 event_callbacks=publisher_events(self, topic)))
         topic = self.resolve_topic_name(COMPLETION_TOPIC)
         # Completions are small and must not be lost (a lost one holds a frame until its timeout): reliable.
-        self.create_subscription(WeedTargetArray, COMPLETION_TOPIC, self.on_completion, publisher_qos(), raw=True,
-                                 qos_overriding_options=overridable(), event_callbacks=subscription_events(self, topic))
+        subscribe_overridable(self, WeedTargetArray, COMPLETION_TOPIC, self.on_completion, publisher_qos(), raw=True,
+                              event_callbacks=subscription_events(self, topic))
+        # Sensor data as every image subscriber, two deep: the gate takes a message within milliseconds, but on a
+        # loaded CPU the next capture may come before it is scheduled, and losing one of a capture's four
+        # messages loses the capture.
+        self.camera = SyncedInputs(self, self.diagnostics, [SyncedInput(kind, source, sensor_qos(depth=2))
+                                                            for _, source, _, kind in STREAMS],
+                                   self.on_capture, queue_size=self.params['sync_queue_size'],
+                                   dropped_as='unpaired messages dropped', raw=True, log_matches=True)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(EXPIRY_PERIOD_S, self._expire, clock=steady)
         self.expected = [self.params[f'expect_subscribers.{key}'] for key, *_ in STREAMS]
@@ -150,42 +166,42 @@ class FrameGate(Node):
         self._subscribe()
 
     def _subscribe(self) -> None:
-        for index, (_, source, _, kind) in enumerate(STREAMS):
-            # Sensor data as every image subscriber, two deep: the gate takes a message within milliseconds,
-            # but on a loaded CPU the next capture may come before it is scheduled, and losing one of a
-            # capture's four messages loses the capture.
-            self.create_subscription(kind, source, lambda data, index=index: self.on_input(index, data),
-                                     sensor_qos(depth=2), raw=True, qos_overriding_options=overridable(),
-                                     event_callbacks=subscription_events(self, self.resolve_topic_name(source)))
+        self.camera.subscribe()
         limit = self.params['max_in_flight']
         self.get_logger().info(f'frame gate open: at most {limit} frame(s) in flight' if limit else
                                'frame gate open: every capture passes (no limit)')
 
-    def on_input(self, index: int, data: bytes) -> None:
-        try:
-            stamp = header_stamp_ns(data)
-        except CdrError as exc:
-            self.diagnostics.error('bad input', f'dropped a message on {STREAMS[index][1]}: {exc}')
-            return
-        complete = self.sync.add(index, stamp, data)
-        drops = self.sync.take_drops()
-        if drops:
-            self.diagnostics.count('unpaired messages dropped', drops)
-        if complete is not None:
-            self.on_capture(*complete)
-
-    def on_capture(self, stamp: int, capture: list[bytes]) -> None:
+    def on_capture(self, *capture: bytes) -> None:
+        """A complete capture: forwarded if the pipeline has room and none waits before it, else held or dropped."""
         self.diagnostics.count('captures in')
         now = time.monotonic_ns()
         self._expire(now)
-        if not self.in_flight.admit(stamp, now):
-            self.diagnostics.count('frames dropped (busy)')
-            return
+        if self.waiting or not self._forward(capture, now):
+            if len(self.waiting) < self.params['max_waiting']:
+                self.waiting.append(capture)
+            else:
+                self.diagnostics.count('frames dropped (busy)')
+        self._show_state()
+
+    def _forward(self, capture: tuple[bytes, ...], now_ns: int) -> bool:
+        """Admit the capture into the pipeline and publish it; False when the pipeline is full."""
+        stamp = header_stamp_ns(capture[0])   # read once already: the synchroniser paired it by this stamp
+        if not self.in_flight.admit(stamp, now_ns):
+            return False
         for publisher, data in zip(self.publishers_out, capture):
             publisher.publish(data)
         self.diagnostics.count('frames forwarded')
         self.diagnostics.latency(stamp)
+        return True
+
+    def _let_waiting_in(self) -> None:
+        now = time.monotonic_ns()
+        while self.waiting and self._forward(self.waiting[0], now):
+            self.waiting.popleft()
+
+    def _show_state(self) -> None:
         self.diagnostics.set_value('frames in flight', len(self.in_flight))
+        self.diagnostics.set_value('frames waiting', len(self.waiting))
 
     def on_completion(self, data: bytes) -> None:
         try:
@@ -198,13 +214,15 @@ class FrameGate(Node):
             self.diagnostics.count('frames completed')
         if overtaken:
             self.diagnostics.count('frames released by a newer completion', overtaken)
-        self.diagnostics.set_value('frames in flight', len(self.in_flight))
+        self._let_waiting_in()
+        self._show_state()
 
     def _expire(self, now_ns: int | None = None) -> None:
         expired = self.in_flight.expire(time.monotonic_ns() if now_ns is None else now_ns)
         if expired:
             self.diagnostics.count('frames released by timeout', expired)
-            self.diagnostics.set_value('frames in flight', len(self.in_flight))
+            self._let_waiting_in()
+            self._show_state()
 
 
 main = main_for(FrameGate)

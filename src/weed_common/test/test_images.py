@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Image
 
-from weed_common.images import ImageError, image_to_numpy, numpy_to_image, to_rgb
+from weed_common.images import image_to_numpy, ImageError, numpy_to_image, to_rgb
 
 
 def test_round_trip_and_channel_orders():

@@ -2,12 +2,13 @@ import pytest
 import rclpy
 from rclpy.parameter import Parameter as RclpyParameter
 
-from weed_common.parameters import Parameter, ParameterError, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter, ParameterError
 
 SPECS = [
     Parameter('rate', 10.0, 'Frames per second.', minimum=0.5, maximum=60.0),
     Parameter('mode', 'fast', 'Solver.', choices=['fast', 'exact']),
-    Parameter('port', '/dev/ttyACM0', 'Serial port.', check=lambda v: None if v.startswith('/dev/') else 'not a device'),
+    Parameter('port', '/dev/ttyACM0', 'Serial port.',
+              check=lambda v: None if v.startswith('/dev/') else 'not a device'),
 ]
 
 
@@ -36,7 +37,7 @@ def test_invalid_starting_value_is_refused_with_its_name(context):
     node = rclpy.create_node('params_bad', context=context,
                              parameter_overrides=[RclpyParameter('rate', value=500.0)])
     try:
-        with pytest.raises(ParameterError, match=r"rate.*500"):
+        with pytest.raises(ParameterError, match=r'rate.*500'):
             declare_parameters(node, SPECS)
     finally:
         node.destroy_node()

@@ -38,8 +38,10 @@ def header_stamp_ns(data: bytes | memoryview) -> int:
 
 
 def with_header_stamp_ns(data: bytes, stamp_ns: int) -> bytes:
-    """A copy of a serialized message that starts with a Header, its header.stamp set to `stamp_ns`
-    (what a player needs to replay a bag's frames again as new ones, without deserialising them)."""
+    """A copy of a serialized message that starts with a Header, its header.stamp set to `stamp_ns`.
+
+    What a player needs to replay a bag's frames again as new ones, without deserialising them.
+    """
     copy = bytearray(data)
     struct.pack_into(_byte_order(data) + 'iI', copy, 4, *divmod(stamp_ns, 1_000_000_000))
     return bytes(copy)

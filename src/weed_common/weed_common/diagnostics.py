@@ -7,11 +7,11 @@ watching /diagnostics sees why a node is unhappy without reading its log.
 """
 from __future__ import annotations
 
+from collections import Counter, deque
 import math
 import statistics
 import threading
 import time
-from collections import Counter, deque
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
@@ -76,9 +76,12 @@ class NodeDiagnostics:
             self._values[key] = str(value)
 
     def duration(self, key: str, milliseconds: float) -> None:
-        """A stage's compute time for one frame: published as `{key} (ms)` (the newest) and
-        `{key} median (ms)` over the last DURATION_WINDOW frames, which spans periods (unlike the
-        latency), so a benchmark reads a steady figure from the last status."""
+        """A stage's compute time for one frame.
+
+        Published as `{key} (ms)` (the newest) and `{key} median (ms)` over the last DURATION_WINDOW
+        frames, which spans periods (unlike the latency), so a benchmark reads a steady figure from the
+        last status.
+        """
         with self._lock:
             self._durations.setdefault(key, deque(maxlen=DURATION_WINDOW)).append(milliseconds)
 

@@ -7,8 +7,8 @@ exits non-zero, so the graph runner and the user both see why.
 """
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable, Sequence
+import sys
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor

@@ -2,18 +2,21 @@
 
 Publishers are reliable with QoS overrides allowed (users may switch a topic to best
 effort from a parameter file); image subscribers use sensor-data QoS so a slow stage
-drops stale frames instead of queueing them.
+drops stale frames instead of queueing them. Overrides may also set the durability: a
+lossless replay (weed_bringup's config/lossless.yaml) makes the stages' outputs
+transient-local, so that a subscriber matched after a frame was published still gets it.
 """
 from __future__ import annotations
 
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos import (
     DurabilityPolicy,
     HistoryPolicy,
+    qos_profile_sensor_data,
+    QoSPolicyKind,
     QoSProfile,
     ReliabilityPolicy,
-    qos_profile_sensor_data,
 )
-from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.qos_overriding_options import QoSOverridingOptions
 
 
@@ -37,8 +40,9 @@ def sensor_qos(depth: int = 1) -> QoSProfile:
 
 
 def overridable() -> QoSOverridingOptions:
-    """Let users override history, depth and reliability per topic from parameters."""
-    return QoSOverridingOptions.with_default_policies()
+    """Let users override history, depth, reliability and durability per topic from parameters."""
+    return QoSOverridingOptions([QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH, QoSPolicyKind.RELIABILITY,
+                                 QoSPolicyKind.DURABILITY])
 
 
 def log_matches(node, topic: str, peer: str):

@@ -1,10 +1,17 @@
-"""Pairing messages of several topics by their header stamps (what message_filters'
-ExactTime / ApproximateTime policies do; message_filters is not on PyPI).
+"""Pairing messages of several topics by their header stamps.
 
+What message_filters' ExactTime / ApproximateTime policies do (message_filters is not on PyPI).
 ROS-free: messages are opaque, stamps are integer nanoseconds. A set is complete when
 every input has a message within `tolerance_ns` of the first input's stamp (0 = exact
 time, for hardware-synchronised cameras). Older unmatched messages are dropped and
 counted, never queued without bound: a stage that falls behind loses stale frames.
+
+An older set is dropped only when a newer one completes, and then its partners cannot come
+any more: each input's messages arrive in stamp order (one publisher per topic, which
+publishes frames in capture order, and a reliable subscription delivers them in that order),
+so every input has passed the older stamp. Where nothing is lost on the way (a lossless
+replay), nothing is dropped here either, however the inputs interleave or one of them lags,
+as long as `queue_size` holds what one input runs ahead of the others.
 """
 from __future__ import annotations
 

@@ -1,5 +1,8 @@
-"""`weed-detector ablation` on a tiny simulated set: two configurations, one epoch each,
-their figures against `weed-detector info`, the tables, and a re-run that trains nothing."""
+"""`weed-detector ablation` on a tiny simulated set.
+
+Two configurations, one epoch each, their figures against `weed-detector info`, the tables, and a re-run
+that trains nothing.
+"""
 from __future__ import annotations
 
 import json

@@ -1,5 +1,8 @@
-"""Table 5's torchvision baselines: our contract, training through our trainer, checkpoints, and
-`weed-detector baselines` writing the table beside the paper's."""
+"""Table 5's torchvision baselines.
+
+Our contract, training through our trainer, checkpoints, and `weed-detector baselines` writing the table
+beside the paper's.
+"""
 from __future__ import annotations
 
 import json
@@ -12,9 +15,9 @@ from weed_detector.cli import main as cli_main
 from weed_detector.detector_comparison import ENTRY_NAMES, PAPER_TABLE5
 from weed_detector.export import export_onnx
 from weed_detector.inference import detect
-from weed_detector.models import BASELINES, BaselineDetector, baseline
-from weed_detector.models.baselines import MAX_DETECTIONS, _torchvision_targets
-from weed_detector.train import TrainOptions, train
+from weed_detector.models import baseline, BaselineDetector, BASELINES
+from weed_detector.models.baselines import _torchvision_targets, MAX_DETECTIONS
+from weed_detector.train import train, TrainOptions
 
 SIZE = 128
 

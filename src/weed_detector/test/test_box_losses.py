@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from weed_detector.box_losses import IOU_LOSSES, box_loss, ciou_loss, diou_loss, giou_loss, iou, shape_iou_loss
+from weed_detector.box_losses import box_loss, ciou_loss, diou_loss, giou_loss, iou, IOU_LOSSES, shape_iou_loss
 
 
 def boxes(*rows):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from weed_detector.data import Augmentations, DatasetError, YoloDataset, collate, label_path
+from weed_detector.data import Augmentations, collate, DatasetError, label_path, YoloDataset
 
 RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR for cv2.imwrite
 
@@ -25,7 +25,8 @@ def dataset_dir(tmp_path):
         cv2.rectangle(image, (120, 50), (169, 89), BLUE, -1)
         cv2.imwrite(str(tmp_path / 'images' / 'train' / f'{i}.png'), image)
         rows = [(0, (x + 20) / 200, (y + 15) / 100, 40 / 200, 30 / 100), (1, 145 / 200, 70 / 100, 50 / 200, 40 / 100)]
-        (tmp_path / 'labels' / 'train' / f'{i}.txt').write_text(''.join(f'{c} {a} {b} {w} {h}\n' for c, a, b, w, h in rows))
+        labels = ''.join(f'{c} {a} {b} {w} {h}\n' for c, a, b, w, h in rows)
+        (tmp_path / 'labels' / 'train' / f'{i}.txt').write_text(labels)
     cv2.imwrite(str(tmp_path / 'images' / 'val' / 'empty.png'), np.zeros((64, 64, 3), np.uint8))  # no label file
     (tmp_path / 'data.yaml').write_text('path: .\ntrain: images/train\nval: images/val\nnames: {0: red, 1: blue}\n')
     return tmp_path

@@ -1,10 +1,9 @@
 """COCO metrics on hand-made predictions."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
-
-import numpy as np
 
 from weed_detector.evaluate import coco_metrics, confusion_matrix
 

@@ -5,8 +5,8 @@ import torch
 
 from weed_detector import checkpoint
 from weed_detector.cli import main as cli_main
-from weed_detector.export import OnnxDetector, export_onnx
-from weed_detector.models import Detector, ablation_config
+from weed_detector.export import export_onnx, OnnxDetector
+from weed_detector.models import ablation_config, Detector
 
 
 def test_onnx_outputs_equal_torch(tmp_path):

@@ -7,7 +7,7 @@ import torch
 
 from weed_detector import checkpoint
 from weed_detector.inference import letterbox, non_max_suppression
-from weed_detector.models import Detector, ablation_config
+from weed_detector.models import ablation_config, Detector
 
 
 def test_letterbox_maps_boxes_back_to_the_image():

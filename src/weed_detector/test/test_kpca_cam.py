@@ -13,8 +13,9 @@ from weed_detector import checkpoint
 from weed_detector import kpca_cam as kpca_cam_module
 from weed_detector.cli import main as cli_main
 from weed_detector.inference import letterbox
-from weed_detector.kpca_cam import (NECK_OUTPUTS, activation_area_ratio, capture_activations, first_kernel_component,
-                                    heatmap_on_image, image_cells, kpca_cam, resolve_layers, target_attention_ratio)
+from weed_detector.kpca_cam import (activation_area_ratio, capture_activations, first_kernel_component,
+                                    heatmap_on_image, image_cells, kpca_cam, NECK_OUTPUTS, resolve_layers,
+                                    target_attention_ratio)
 from weed_detector.models import mcs_yolov8, yolov8n
 from weed_detector.side_by_side import class_examples
 
@@ -112,8 +113,10 @@ def test_class_examples_prefer_images_that_show_the_class():
 
 @pytest.fixture(scope='module')
 def simulated(tmp_path_factory):
-    """Two rendered scenes at 320 x 200 (the second in the val split), an untrained YOLOv8n checkpoint
-    and the shipped MCS-YOLOv8 weights."""
+    """Two rendered scenes at 320 x 200 (the second in the val split) and two checkpoints.
+
+    The checkpoints: an untrained YOLOv8n one and the shipped MCS-YOLOv8 weights.
+    """
     from weed_sim.cli import main as sim_main
 
     root = tmp_path_factory.mktemp('cam')

@@ -3,11 +3,10 @@ from __future__ import annotations
 
 import math
 
-import pytest
 import torch
 
 from weed_detector.loss import DetectionLoss, distribution_focal_loss
-from weed_detector.models import Detector, ablation_config
+from weed_detector.models import ablation_config, Detector
 
 TARGETS = torch.tensor([[0, 1, 20.0, 30.0, 70.0, 90.0], [0, 4, 80.0, 10.0, 120.0, 40.0], [1, 0, 5.0, 5.0, 60.0, 60.0]])
 

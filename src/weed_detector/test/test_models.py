@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from weed_detector.complexity import gflops, parameter_count
-from weed_detector.models import Detector, DetectorConfig, ablation_config, mcs_yolov8, yolov8n
+from weed_detector.models import ablation_config, Detector, DetectorConfig, mcs_yolov8, yolov8n
 from weed_detector.models.blocks import CBAM, ChannelAttention
 
 ROWS = ('', 'M', 'C', 'S', 'MC', 'MS', 'MCS')

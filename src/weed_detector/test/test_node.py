@@ -1,8 +1,8 @@
 """The detector node on a replayed bag, on a malformed image, and without weights."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 import pytest
 from rclpy.serialization import deserialize_message
@@ -12,7 +12,7 @@ from weed_bag import BagReader
 from weed_common.ament import find_executable
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_detector import checkpoint
-from weed_detector.models import Detector, ablation_config
+from weed_detector.models import ablation_config, Detector
 from weed_msgs.msg import WeedDetectionArray
 from weed_sim.plants import CLASS_NAMES
 
@@ -51,7 +51,7 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_p
     time.sleep(2.0)
     assert recorder.stop() == 0
     assert detector.stop() == 0, detector.output
-    images = [m for m in BagReader(BAG).messages(['/stereo/left/image_rect'])]
+    images = list(BagReader(BAG).messages(['/stereo/left/image_rect']))
     arrays = [deserialize_message(m.data, WeedDetectionArray) for m in BagReader(tmp_path / 'out').messages()]
     assert len(arrays) == len(images) == 3, [a.header.stamp.nanosec for a in arrays]
     for image, array in zip(images, arrays):

@@ -1,13 +1,15 @@
-"""The MCS-YOLOv8 weights the package ships: what they say about themselves, and that they
-find the weeds of the bundled simulated bag."""
+"""The MCS-YOLOv8 weights the package ships.
+
+What they say about themselves, and that they find the weeds of the bundled simulated bag.
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import pytest
-import torch
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
+import torch
 
 from weed_bag import BagReader
 from weed_common.images import to_rgb

@@ -13,7 +13,7 @@ import pytest
 
 from weed_detector import checkpoint
 from weed_detector.cli import main as cli_main
-from weed_detector.train import TrainOptions, train
+from weed_detector.train import train, TrainOptions
 
 
 def test_training_overfits_a_tiny_set(tiny_set, tmp_path):
@@ -30,8 +30,8 @@ def test_training_overfits_a_tiny_set(tiny_set, tmp_path):
 
 
 def test_resume_continues_where_it_stopped(tiny_set, tmp_path):
-    options = dict(data=str(tiny_set), model='yolov8n', image_size=64, batch=6, augment=True, workers=0,
-                   output=str(tmp_path))
+    options = {'data': str(tiny_set), 'model': 'yolov8n', 'image_size': 64, 'batch': 6, 'augment': True,
+               'workers': 0, 'output': str(tmp_path)}
     train(TrainOptions(epochs=2, **options))
     train(TrainOptions(epochs=3, resume=True, **options))
     history = json.loads((tmp_path / 'history.json').read_text())

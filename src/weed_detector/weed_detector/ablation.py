@@ -11,10 +11,10 @@ was interrupted resumes from its last validated epoch.
 """
 from __future__ import annotations
 
-import json
-import time
 from dataclasses import asdict, dataclass, replace
+import json
 from pathlib import Path
+import time
 from typing import Callable
 
 import matplotlib
@@ -27,10 +27,10 @@ from weed_detector.data import YoloDataset
 from weed_detector.evaluate import validate
 from weed_detector.loss import DetectionLoss
 from weed_detector.models.yolo import ABLATION_FLAGS
-from weed_detector.train import TrainOptions, train
+from weed_detector.train import train, TrainOptions
 
 matplotlib.use('Agg')  # files only: no display on robots and CI
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402, I100 (after the backend choice)
 
 CONFIDENCE = 0.25  # of precision and recall, as `weed-detector val` reports them
 PAPER_IMAGE_SIZE = 640
@@ -104,8 +104,10 @@ def recipe_of(options: dict) -> dict:
 
 
 def trained_epochs(options: TrainOptions) -> int:
-    """Epochs already in OUTPUT/last.pt (0 if none); refuses a folder trained with another recipe,
-    so that one table never mixes budgets."""
+    """Epochs already in OUTPUT/last.pt (0 if none).
+
+    Refuses a folder trained with another recipe, so that one table never mixes budgets.
+    """
     path = Path(options.output) / 'last.pt'
     if not path.is_file():
         return 0
@@ -129,8 +131,11 @@ def train_variant(options: TrainOptions, done: int, position: str) -> None:
 
 
 def evaluate_variant(variant: Variant, folder: Path, dataset: YoloDataset, device: str) -> dict:
-    """Every figure of one configuration: the best checkpoint's COCO metrics on `dataset`,
-    its complexity and file size, and the whole run's training time."""
+    """Every figure of one configuration.
+
+    The best checkpoint's COCO metrics on `dataset`, its complexity and file size, and the whole run's
+    training time.
+    """
     weights = folder / 'best.pt'
     model, best = checkpoint.load(weights)
     config = model.config
@@ -151,8 +156,11 @@ def evaluate_variant(variant: Variant, folder: Path, dataset: YoloDataset, devic
 
 def train_and_evaluate(base: TrainOptions, output: Path, chosen: list[Variant],
                        evaluate: Callable[[Variant, Path, YoloDataset], dict]) -> tuple[dict, dict]:
-    """Train (or reuse) every chosen run with one recipe into OUTPUT/<name>/, then `evaluate` each on
-    the val split; returns the records by name and the report fields every such table shares."""
+    """Train (or reuse) every chosen run with one recipe into OUTPUT/<name>/, then `evaluate` each.
+
+    Each is evaluated on the val split; returns the records by name and the report fields every such table
+    shares.
+    """
     base = replace(base, data=str(Path(base.data).resolve()))  # one spelling, so a re-run matches its checkpoints
     started = time.monotonic()
     runs = [variant_options(base, variant, output) for variant in chosen]
@@ -178,8 +186,10 @@ def train_and_evaluate(base: TrainOptions, output: Path, chosen: list[Variant],
 
 
 def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str, ...] = VARIANT_NAMES) -> dict:
-    """Train (or reuse) and evaluate the named variants, write ablation.json, tables.md and
-    ablation.png into `output`, print the tables; returns the ablation.json content."""
+    """Train (or reuse) and evaluate the named variants; returns the ablation.json content.
+
+    Writes ablation.json, tables.md and ablation.png into `output` and prints the tables.
+    """
     records, shared = train_and_evaluate(
         base, output, [v for v in VARIANTS if v.name in names],
         lambda variant, folder, dataset: evaluate_variant(variant, folder, dataset, base.device))
@@ -194,8 +204,10 @@ def run_ablation(base: TrainOptions, output: Path, names: list[str] | tuple[str,
 
 def write_report(output: Path, report: dict, names: tuple[str, str, str], markdown: Callable[[dict], str],
                  plot: Callable[[dict, Path], None]) -> None:
-    """Write `report` as JSON, its markdown tables and its plot into `output` (file names in that
-    order), and print the tables."""
+    """Write `report` as JSON, its markdown tables and its plot into `output`, and print the tables.
+
+    `names` are the three file names, in that order.
+    """
     json_name, markdown_name, plot_name = names
     output.mkdir(parents=True, exist_ok=True)
     (output / json_name).write_text(json.dumps(report, indent=1))
@@ -244,9 +256,9 @@ def _budget_sentence(report: dict) -> str:
             f"budget ({epochs_text(b['epochs'])} at {b['image_size']}x{b['image_size']}, "
             f"batch {b['batch']}, SGD lr0 {b['lr0']}, momentum {b['momentum']}, weight decay {b['weight_decay']}, "
             f"augmentations {'on' if b['augment'] else 'off'}, seed {b['seed']}, on {where}) and its best checkpoint "
-            f"evaluated on the validation split (COCO protocol; precision and recall at confidence "
+            f'evaluated on the validation split (COCO protocol; precision and recall at confidence '
             f"{report['evaluation']['confidence']}): a small {'CPU ' * on_cpu}budget against the paper's field "
-            f"photographs at 640x640 and 300 epochs, so compare orderings and ratios, not values.")
+            f'photographs at 640x640 and 300 epochs, so compare orderings and ratios, not values.')
 
 
 def tables_markdown(report: dict) -> str:
@@ -325,8 +337,10 @@ def save_ablation_plot(report: dict, path: Path) -> Path:
 
 
 def _bars(axes, positions: np.ndarray, series: list[tuple[str, list[float | None], str]]) -> None:
-    """Grouped bars, one group per position, each value written on its bar (so that a zero
-    reads apart from a missing bar); a None value leaves its bar out."""
+    """Grouped bars, one group per position, each value written on its bar.
+
+    So a zero reads apart from a missing bar; a None value leaves its bar out.
+    """
     width = 0.8 / len(series)
     for index, (label, values, colour) in enumerate(series):
         heights = [np.nan if v is None else v for v in values]

@@ -34,8 +34,11 @@ class TaskAlignedAssigner:
     @torch.no_grad()
     def __call__(self, pred_scores: torch.Tensor, pred_boxes: torch.Tensor, anchor_points: torch.Tensor,
                  gt_labels: torch.Tensor, gt_boxes: torch.Tensor, gt_valid: torch.Tensor) -> Assignment:
-        """pred_scores (B, A, C) probabilities; pred_boxes (B, A, 4) and anchor_points (A, 2) in pixels;
-        gt_labels (B, M) long, gt_boxes (B, M, 4), gt_valid (B, M) bool (padding rows False)."""
+        """The task-aligned assignment of ground-truth boxes to anchors.
+
+        pred_scores (B, A, C) probabilities; pred_boxes (B, A, 4) and anchor_points (A, 2) in pixels;
+        gt_labels (B, M) long, gt_boxes (B, M, 4), gt_valid (B, M) bool (padding rows False).
+        """
         batch, anchors, classes = pred_scores.shape
         if gt_boxes.shape[1] == 0:
             return Assignment(torch.zeros(batch, anchors, dtype=torch.long, device=pred_scores.device),

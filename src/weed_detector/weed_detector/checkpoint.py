@@ -1,5 +1,7 @@
 """Checkpoints: the state dict (fp16) and the model configuration, so a path is all a user passes.
-Our detectors and the torchvision baselines (`models.baselines`) each have their format."""
+
+Our detectors and the torchvision baselines (`models.baselines`) each have their format.
+"""
 from __future__ import annotations
 
 from pathlib import Path

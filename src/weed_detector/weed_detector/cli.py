@@ -1,5 +1,7 @@
 """`weed-detector`: the detector's user command.
 
+Its commands:
+
     weed-detector info --model mcs-yolov8 --imgsz 640 --json
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
@@ -18,28 +20,27 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import tempfile
-import time
-from pathlib import Path
 
 import cv2
 import torch
 
 from weed_detector import checkpoint
-from weed_detector.ablation import VARIANT_NAMES, run_ablation
+from weed_detector.ablation import run_ablation, VARIANT_NAMES
 from weed_detector.complexity import gflops, parameter_count
-from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
+from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
 from weed_detector.evaluate import coco_metrics, confusion_matrix, predict_dataset
-from weed_detector.export import OnnxDetector, export_onnx
+from weed_detector.export import export_onnx, OnnxDetector
 from weed_detector.inference import detect, draw
 from weed_detector.kpca_cam import DEFAULT_LANDMARKS, DEFAULT_LAYERS, DEFAULT_THRESHOLD, NECK_OUTPUTS, run_cam
-from weed_detector.models import BASELINES, WEED_CLASSES, Detector, ablation_config
+from weed_detector.models import ablation_config, BASELINES, Detector, WEED_CLASSES
 from weed_detector.plots import save_confusion_matrix, save_pr_curves
 from weed_detector.profiling import detection_latency, median_ms, peak_memory_mb
 from weed_detector.side_by_side import run_compare
-from weed_detector.train import Distributed, TrainOptions, train
+from weed_detector.train import Distributed, train, TrainOptions
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 
@@ -64,7 +65,8 @@ def command_predict(args: argparse.Namespace) -> None:
     model, _ = checkpoint.load(args.weights)
     size = args.imgsz or model.config.image_size
     files = [p for source in map(Path, args.source)
-             for p in (sorted(source.rglob('*')) if source.is_dir() else [source]) if p.suffix.lower() in IMAGE_SUFFIXES]
+             for p in (sorted(source.rglob('*')) if source.is_dir() else [source])
+             if p.suffix.lower() in IMAGE_SUFFIXES]
     output = Path(args.output)
     output.mkdir(parents=True, exist_ok=True)
     with (output / 'detections.jsonl').open('w') as lines:
@@ -127,7 +129,7 @@ def command_val(args: argparse.Namespace) -> None:
         latency = report['latency']
         print(f"  latency {latency['total_ms']:.1f} ms = pre {latency['preprocess_ms']:.1f} + forward "
               f"{latency['forward_ms']:.1f} + NMS {latency['nms_ms']:.1f} ({latency['fps']:.1f} FPS; batch 1, "
-              f"mean of {args.runs} after {args.warmup} warm-ups, {args.device}, {args.threads} threads); "
+              f'mean of {args.runs} after {args.warmup} warm-ups, {args.device}, {args.threads} threads); '
               f"peak RSS {report['peak_rss_mb']:.0f} MB")
     print(f'  plots and metrics.json in {output}')
 
@@ -144,7 +146,7 @@ def command_bench(args: argparse.Namespace) -> None:
             fast = model.to(memory_format=torch.channels_last)
             with torch.no_grad():
                 eager[name] = median_ms(fast, image.contiguous(memory_format=torch.channels_last), args.warmup,
-                                         args.runs)
+                                        args.runs)
             onnx_ms = median_ms(OnnxDetector(onnx_path, args.threads), image, args.warmup, args.runs)
             print(f'{name}: eager torch {eager[name]:.1f} ms, ONNX Runtime {onnx_ms:.1f} ms '
                   f'(x{eager[name] / onnx_ms:.2f}); median of {args.runs}, batch 1, {args.imgsz}x{args.imgsz}, '
@@ -173,7 +175,8 @@ def main(argv: list[str] | None = None) -> int:
                                   ('batch', int, 'images per batch'), ('lr0', float, 'initial learning rate'),
                                   ('momentum', float, 'SGD momentum'), ('weight_decay', float, 'weight decay'),
                                   ('warmup_epochs', float, 'warm-up epochs'), ('workers', int, 'data loader workers'),
-                                  ('threads', int, 'torch CPU threads'), ('val_interval', int, 'validate every N epochs')):
+                                  ('threads', int, 'torch CPU threads'),
+                                  ('val_interval', int, 'validate every N epochs')):
         field = 'image_size' if name == 'imgsz' else name
         training.add_argument(f'--{name.replace("_", "-")}', dest=field, type=kind, default=getattr(defaults, field),
                               help=f'{help_text} (default {getattr(defaults, field)})')
@@ -187,7 +190,7 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--weights', required=True)
     validation.add_argument('--data', required=True)
     validation.add_argument('--split', default='val')
-    validation.add_argument('--imgsz', type=int, default=0, help='input size (default: the checkpoint\'s)')
+    validation.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
     validation.add_argument('--batch', type=int, default=8, help='images per batch for the metrics')
     validation.add_argument('--conf', type=float, default=0.25,
                             help='confidence for precision, recall, the confusion matrix and the latency runs')
@@ -216,9 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     bench.add_argument('--warmup', type=int, default=10)
     bench.add_argument('--threads', type=int, default=2)
     ablation = commands.add_parser('ablation', help="train and evaluate the paper's ablation configurations with one "
-                                                    "recipe and budget; its Tables 3, 4 and 7 beside ours")
+                                                    'recipe and budget; its Tables 3, 4 and 7 beside ours')
     baselines = commands.add_parser('baselines', help="Table 5: train YOLOv8n, MCS-YOLOv8 and torchvision's SSDlite, "
-                                                      "Faster R-CNN and RetinaNet with one recipe and budget; mAP, "
+                                                      'Faster R-CNN and RetinaNet with one recipe and budget; mAP, '
                                                       "params, FLOPs and CPU FPS beside the paper's")
     for comparing, folders in ((ablation, 'variant'), (baselines, 'model')):
         comparing.add_argument('--data', required=True, help='data.yaml with train and val splits')
@@ -237,16 +240,16 @@ def main(argv: list[str] | None = None) -> int:
                            help='models to train and report (default: all five)')
     baselines.add_argument('--warmup', type=int, default=10, help='untimed batch-1 runs before the FPS runs')
     baselines.add_argument('--runs', type=int, default=50, help='timed batch-1 runs per model')
-    cam = commands.add_parser('cam', help="KPCA-CAM heatmaps of models on a split (Figure 11) and their AAR and TAR "
+    cam = commands.add_parser('cam', help='KPCA-CAM heatmaps of models on a split (Figure 11) and their AAR and TAR '
                                           "beside the paper's Table 8")
-    compare = commands.add_parser('compare', help='per class, the input with its ground truth beside each model\'s '
+    compare = commands.add_parser('compare', help="per class, the input with its ground truth beside each model's "
                                                   'detections (Figure 12)')
     for explaining in (cam, compare):
         explaining.add_argument('--weights', nargs='+', required=True, help='checkpoints, one column each')
         explaining.add_argument('--data', required=True, help='data.yaml')
         explaining.add_argument('--split', default='val')
-        explaining.add_argument('--conf', type=float, default=0.25, help='detection score threshold (cam: of the TAR '
-                                                                          'boxes where the split has no labels)')
+        explaining.add_argument('--conf', type=float, default=0.25,
+                                help='detection score threshold (cam: of the TAR boxes where the split has no labels)')
         explaining.add_argument('--imgsz', type=int, default=0, help="input size (default: each checkpoint's)")
         explaining.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
         explaining.add_argument('--threads', type=int, default=2, help='torch CPU threads')
@@ -265,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.command in ('cam', 'compare'):
         torch.set_num_threads(args.threads)
-        common = dict(split=args.split, confidence=args.conf, image_size=args.imgsz, device=args.device)
+        common = {'split': args.split, 'confidence': args.conf, 'image_size': args.imgsz, 'device': args.device}
         try:
             if args.command == 'cam':
                 run_cam(args.weights, args.data, args.output, limit=args.limit, layers=args.layers,

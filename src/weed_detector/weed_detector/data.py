@@ -23,8 +23,11 @@ class DatasetError(ValueError):
 
 
 def read_data_yaml(path: str | Path) -> tuple[Path, dict[str, Path], tuple[str, ...], str]:
-    """Root folder, split folders (train/val/test as present), class names and the optional
-    `source` line (where the images come from) of a data.yaml."""
+    """What a data.yaml says.
+
+    Root folder, split folders (train/val/test as present), class names and the optional `source` line
+    (where the images come from).
+    """
     path = Path(path)
     try:
         spec = yaml.safe_load(path.read_text())

@@ -1,5 +1,6 @@
-"""`weed-detector baselines`: the paper's Table 5, our detectors beside the ones a user would
-otherwise pick, all trained here with one recipe and budget.
+"""`weed-detector baselines`: the paper's Table 5.
+
+Our detectors beside the ones a user would otherwise pick, all trained here with one recipe and budget.
 
 YOLOv8n and MCS-YOLOv8 (the ablation's `yolov8n` and `MCS` runs) and torchvision's
 SSDlite320-MobileNetV3, Faster R-CNN MobileNetV3-FPN and RetinaNet on that backbone
@@ -13,17 +14,16 @@ reused, not trained again; a run in the folder with another budget is refused.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import replace
+import os
 from pathlib import Path
 
 import cv2
 import matplotlib
 
 from weed_detector import checkpoint
-from weed_detector.ablation import (
-    CONFIDENCE, MISSING, PAPER_IMAGE_SIZE, Variant, epochs_text, train_and_evaluate, write_report,
-)
+from weed_detector.ablation import (CONFIDENCE, epochs_text, MISSING, PAPER_IMAGE_SIZE, train_and_evaluate, Variant,
+                                    write_report)
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import YoloDataset
 from weed_detector.evaluate import validate
@@ -32,7 +32,7 @@ from weed_detector.profiling import detection_latency
 from weed_detector.train import TrainOptions
 
 matplotlib.use('Agg')  # files only: no display on robots and CI
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402, I100 (after the backend choice)
 
 ENTRIES = (Variant('yolov8n', 'YOLOv8n', 'yolov8n'), Variant('MCS', 'MCS-YOLOv8', 'MCS'),
            *(Variant(name, builder.label, name) for name, builder in BASELINES.items()))
@@ -71,8 +71,10 @@ def evaluate_entry(entry: Variant, folder: Path, dataset: YoloDataset, device: s
 
 def run_comparison(base: TrainOptions, output: Path, names: list[str] | tuple[str, ...] = ENTRY_NAMES, *,
                    warmup: int = 10, runs: int = 50) -> dict:
-    """Train (or reuse) and evaluate the named models; write table5.json, table5.md and table5.png
-    into `output`, print the table; returns the table5.json content."""
+    """Train (or reuse) and evaluate the named models; returns the table5.json content.
+
+    Writes table5.json, table5.md and table5.png into `output` and prints the table.
+    """
     records, shared = train_and_evaluate(
         base, output, [entry for entry in ENTRIES if entry.name in names],
         lambda entry, folder, dataset: evaluate_entry(entry, folder, dataset, base.device, warmup, runs))
@@ -98,7 +100,7 @@ def table5_markdown(report: dict) -> str:
     for name, record in report['models'].items():
         paper = report['paper'].get(name, {})
         label = record['label'] + (f" (paper: {paper['label']})" if paper and paper['label'] != record['label'] else '')
-        pair = [f"{_figure(record[key] * factor, digits)} / {_figure(paper.get(key), digits)}"
+        pair = [f'{_figure(record[key] * factor, digits)} / {_figure(paper.get(key), digits)}'
                 for key, factor, digits in (('map50', 100, 1), ('map50_95', 100, 1), ('params', 1e-6, 2),
                                             ('gflops_640', 1, 1))]
         lines.append('| ' + ' | '.join([

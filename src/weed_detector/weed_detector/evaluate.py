@@ -1,5 +1,4 @@
-"""COCO-protocol detection metrics through pycocotools (no hand-written AP), and a
-confusion matrix.
+"""COCO-protocol detection metrics through pycocotools (no hand-written AP), and a confusion matrix.
 
 Predictions per image are (K, 6) rows x1, y1, x2, y2, score, class; ground truth per
 image (n, 5) rows class, x1, y1, x2, y2; all in the same pixel frame.
@@ -10,12 +9,12 @@ import contextlib
 import io
 
 import numpy as np
-import torch
 from pycocotools.coco import COCO
 from pycocotools.cocoeval import COCOeval
+import torch
 
 from weed_detector.box_losses import iou
-from weed_detector.data import YoloDataset, collate
+from weed_detector.data import collate, YoloDataset
 from weed_detector.inference import image_detections
 from weed_detector.models import BaselineDetector, Detector
 
@@ -27,8 +26,10 @@ def _xywh(box) -> list[float]:
 
 def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], class_names: tuple[str, ...],
                  image_sizes: list[tuple[int, int]], confidence: float = 0.25) -> dict:
-    """mAP@0.5, mAP@0.5:0.95, per-class AP, precision/recall at `confidence` (IoU 0.5), and
-    per class the precision-recall curve at IoU 0.5 (`pr_curves`: precision at recall 0, 0.01 .. 1)."""
+    """COCO metrics: mAP@0.5, mAP@0.5:0.95, per-class AP, precision/recall at `confidence` (IoU 0.5).
+
+    Also per class the precision-recall curve at IoU 0.5 (`pr_curves`: precision at recall 0, 0.01 .. 1).
+    """
     images = [{'id': i, 'width': w, 'height': h} for i, (w, h) in enumerate(image_sizes)]
     annotations = []
     for i, rows in enumerate(targets):
@@ -94,8 +95,8 @@ def confusion_matrix(predictions: list[torch.Tensor], targets: list[torch.Tensor
         detections = detections[detections[:, 4] >= confidence]
         overlaps = (iou(detections[:, None, :4], truth[None, :, 1:5]) if len(detections) and len(truth)
                     else torch.zeros(len(detections), len(truth)))
-        pairs = sorted(((float(overlaps[d, t]), d, t) for d, t in zip(*torch.nonzero(overlaps > iou_threshold).T.tolist())),
-                       reverse=True)
+        matches = zip(*torch.nonzero(overlaps > iou_threshold).T.tolist())
+        pairs = sorted(((float(overlaps[d, t]), d, t) for d, t in matches), reverse=True)
         used_detections, used_truth = set(), set()
         for _, d, t in pairs:
             if d not in used_detections and t not in used_truth:
@@ -110,8 +111,9 @@ def confusion_matrix(predictions: list[torch.Tensor], targets: list[torch.Tensor
 
 
 @torch.no_grad()
-def predict_dataset(model: Detector | BaselineDetector, dataset: YoloDataset, *, batch: int = 8, confidence: float = 0.001,
-                    iou_threshold: float = 0.6, device: str = 'cpu') -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+def predict_dataset(model: Detector | BaselineDetector, dataset: YoloDataset, *, batch: int = 8,
+                    confidence: float = 0.001, iou_threshold: float = 0.6,
+                    device: str = 'cpu') -> tuple[list[torch.Tensor], list[torch.Tensor]]:
     """Per image the NMS-ed detections and the ground truth, both in the letterboxed input frame."""
     model.eval()
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)

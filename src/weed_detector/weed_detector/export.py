@@ -7,8 +7,8 @@ thresholds can change at run time.
 """
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
+import warnings
 
 import torch
 
@@ -17,7 +17,8 @@ from weed_detector.models import Detector
 OPSET = 17
 
 
-def export_onnx(model: Detector, path: str | Path, image_size: int | None = None, *, dynamic_batch: bool = True) -> Path:
+def export_onnx(model: Detector, path: str | Path, image_size: int | None = None, *,
+                dynamic_batch: bool = True) -> Path:
     if not isinstance(model, Detector):
         raise ValueError(f'ONNX export covers YOLOv8n and MCS-YOLOv8, not {model.config.variant} (a torchvision '
                          'baseline: the node and the other commands run it in torch)')

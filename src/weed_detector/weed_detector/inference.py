@@ -1,9 +1,11 @@
-"""From an image to detections: letterbox, forward, confidence filter, class-aware NMS,
-boxes mapped back to the original image's pixels."""
+"""From an image to detections.
+
+Letterbox, forward, confidence filter, class-aware NMS, boxes mapped back to the original image's pixels.
+"""
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
+import time
 
 import cv2
 import numpy as np
@@ -72,9 +74,11 @@ def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_thr
 
 def image_detections(output: torch.Tensor | list[torch.Tensor], index: int, confidence: float = 0.25,
                      iou_threshold: float = 0.45, max_detections: int = 300) -> torch.Tensor:
-    """Image `index`'s (K, 6) rows from a batch's eval-mode output: our detectors' decoded
-    (N, 4 + C, A) output is NMS-ed here; a baseline's per-image detections (`models.baselines`),
-    NMS-ed inside torchvision, are only cut at `confidence`."""
+    """Image `index`'s (K, 6) rows from a batch's eval-mode output.
+
+    Our detectors' decoded (N, 4 + C, A) output is NMS-ed here; a baseline's per-image detections
+    (`models.baselines`), NMS-ed inside torchvision, are only cut at `confidence`.
+    """
     if isinstance(output, list):
         rows = output[index].cpu()
         return rows[rows[:, 4] > confidence][:max_detections]

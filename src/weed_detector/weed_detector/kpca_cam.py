@@ -1,6 +1,7 @@
-"""KPCA-CAM (Karmani et al., "KPCA-CAM: Visual Explainability of Deep Computer Vision
-Models using Kernel PCA", 2024) and the paper's attention measures AAR and TAR (its
-Figure 11 and Table 8).
+"""KPCA-CAM and the paper's attention measures AAR and TAR (its Figure 11 and Table 8).
+
+KPCA-CAM: Karmani et al., "KPCA-CAM: Visual Explainability of Deep Computer Vision Models using Kernel
+PCA", 2024.
 
 A layer's output (C, H, W) is read as H*W samples of dimension C; the map is each
 position's projection onto the first principal component of an RBF-kernel PCA of those
@@ -36,24 +37,24 @@ Measures, on a map in the original image's pixels:
 """
 from __future__ import annotations
 
-import json
-import math
 from contextlib import contextmanager
 from dataclasses import dataclass
+import json
+import math
 from pathlib import Path
 from typing import Iterator, Sequence
 
 import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from weed_detector.data import YoloDataset
-from weed_detector.inference import Letterbox, detect, letterbox
-from weed_detector.side_by_side import NamedModel, Panel, draw_boxes, ground_truth, load_models, read_rgb, \
-    save_panel_grid
+from weed_detector.inference import detect, Letterbox, letterbox
+from weed_detector.side_by_side import (draw_boxes, ground_truth, load_models, NamedModel, Panel, read_rgb,
+                                        save_panel_grid)
 
 DEFAULT_THRESHOLD = 0.5
 DEFAULT_LANDMARKS = 1024
@@ -81,7 +82,9 @@ PAPER_TABLE8 = {'yolov8n': {'aar': 0.386, 'tar': 0.624}, 'mcs-yolov8': {'aar': 0
 
 def resolve_layers(model: nn.Module, layers: Sequence[str]) -> dict[str, str]:
     """Layer choices (p3, p4, p5, or any module name of `model`) to module names, in order.
-    Raises ValueError naming the choices for anything else."""
+
+    Raises ValueError naming the choices for anything else.
+    """
     modules = dict(model.named_modules())
     resolved = {}
     for layer in layers:
@@ -99,9 +102,11 @@ def layer_title(layer: str, stride: int) -> str:
 
 @contextmanager
 def capture_activations(model: nn.Module, modules: Sequence[str]) -> Iterator[dict[str, torch.Tensor]]:
-    """While open, each forward pass of `model` stores the output of every named module,
-    detached, under its name (the neck outputs: (N, C, H / stride, W / stride)); the hooks
-    are removed on exit."""
+    """While open, each forward pass of `model` stores the output of every named module.
+
+    Detached, under its name (the neck outputs: (N, C, H / stride, W / stride)); the hooks are removed on
+    exit.
+    """
     found = dict(model.named_modules())
     captured: dict[str, torch.Tensor] = {}
 
@@ -117,10 +122,11 @@ def capture_activations(model: nn.Module, modules: Sequence[str]) -> Iterator[di
 
 
 def first_kernel_component(samples: torch.Tensor, landmarks: int = DEFAULT_LANDMARKS, seed: int = 0) -> torch.Tensor:
-    """(N, C) samples -> (N,) projections onto the first principal component of an RBF
-    kernel PCA (centred kernel, gamma by the median heuristic) fitted on at most `landmarks`
-    of them (a seeded random subset; all when N <= landmarks). Zeros when the samples
-    do not vary."""
+    """(N, C) samples -> (N,) projections onto the first principal component of an RBF kernel PCA.
+
+    The kernel PCA (centred kernel, gamma by the median heuristic) is fitted on at most `landmarks` of
+    them (a seeded random subset; all when N <= landmarks). Zeros when the samples do not vary.
+    """
     samples = samples.double()
     zeros = torch.zeros(len(samples), dtype=samples.dtype)
     if len(samples) > landmarks:
@@ -145,8 +151,11 @@ def first_kernel_component(samples: torch.Tensor, landmarks: int = DEFAULT_LANDM
 
 
 def kpca_cam(activations: torch.Tensor, landmarks: int = DEFAULT_LANDMARKS, seed: int = 0) -> torch.Tensor:
-    """(C, H, W) activations -> (H, W) float32 KPCA-CAM in [0, 1], peak 1 (all zeros when the
-    activations are the same everywhere). Sign: positive where the activation norm is high."""
+    """(C, H, W) activations -> (H, W) float32 KPCA-CAM in [0, 1], peak 1.
+
+    All zeros when the activations are the same everywhere. Sign: positive where the activation norm is
+    high.
+    """
     channels, height, width = activations.shape
     samples = activations.reshape(channels, -1).T.double()
     projection = first_kernel_component(samples, landmarks, seed)
@@ -165,17 +174,21 @@ def _cells_on(start: float, length: int, stride: float, count: int) -> slice:
 
 
 def image_cells(fit: Letterbox, size: int, grid: tuple[int, int]) -> tuple[slice, slice]:
-    """Rows and columns of an (h, w) feature grid over the size x size input whose cell
-    centres lie on the image rather than on the letterbox padding."""
+    """Rows and columns of an (h, w) feature grid over the size x size input that lie on the image.
+
+    Those whose cell centres lie on the image rather than on the letterbox padding.
+    """
     new_w, new_h = int(round(fit.width * fit.scale)), int(round(fit.height * fit.scale))
     return (_cells_on(fit.pad_y, new_h, size / grid[0], grid[0]), _cells_on(fit.pad_x, new_w, size / grid[1], grid[1]))
 
 
 def heatmap_on_image(cells: torch.Tensor, window: tuple[slice, slice], grid: tuple[int, int], fit: Letterbox,
                      size: int) -> np.ndarray:
-    """A map over the `window` cells of an (h, w) grid to the original image: (height, width)
-    float32 in [0, 1]. The padding cells repeat the nearest image cell, so the image's edge
-    is neither dimmed nor shifted by the bilinear upsampling."""
+    """A map over the `window` cells of an (h, w) grid, resampled to the original image.
+
+    (height, width) float32 in [0, 1]. The padding cells repeat the nearest image cell, so the image's edge
+    is neither dimmed nor shifted by the bilinear upsampling.
+    """
     rows, columns = window
     padded = F.pad(cells[None, None], (columns.start, grid[1] - columns.stop, rows.start, grid[0] - rows.stop),
                    mode='replicate')
@@ -189,8 +202,11 @@ def heatmap_on_image(cells: torch.Tensor, window: tuple[slice, slice], grid: tup
 def model_heatmaps(named: NamedModel, rgb: np.ndarray, layers: dict[str, str], *, landmarks: int = DEFAULT_LANDMARKS,
                    confidence: float = 0.25,
                    device: str = 'cpu') -> tuple[dict[str, tuple[np.ndarray, int]], torch.Tensor]:
-    """Per layer, the KPCA-CAM of one RGB image in its own pixels ((H, W) in [0, 1]) and the
-    layer's stride; and the model's (K, 6) detections from the same forward pass."""
+    """Per layer, the KPCA-CAM of one RGB image in its own pixels, and the model's detections.
+
+    The maps are (H, W) in [0, 1], each with its layer's stride; the detections (K, 6) come from the same
+    forward pass.
+    """
     _, fit = letterbox(rgb, named.image_size)
     with capture_activations(named.model, list(layers.values())) as captured:
         found = detect(named.model, rgb, named.image_size, confidence=confidence, device=device)
@@ -220,8 +236,10 @@ def box_mask(shape: tuple[int, int], boxes: np.ndarray) -> np.ndarray:
 
 
 def target_attention_ratio(heatmap: np.ndarray, boxes: np.ndarray) -> float:
-    """TAR: the share of the map's total response inside the union of the xyxy boxes
-    (pixels of the map); NaN without boxes or without any response."""
+    """TAR: the share of the map's total response inside the union of the xyxy boxes (map pixels).
+
+    NaN without boxes or without any response.
+    """
     heatmap = np.asarray(heatmap, np.float64)
     total = heatmap.sum()
     if not len(boxes) or total <= 0:
@@ -255,10 +273,12 @@ def run_cam(weights: Sequence[str | Path], data: str | Path, output: str | Path,
             limit: int = 0, layers: Sequence[str] = DEFAULT_LAYERS, threshold: float = DEFAULT_THRESHOLD,
             landmarks: int = DEFAULT_LANDMARKS, confidence: float = 0.25, image_size: int = 0,
             device: str = 'cpu') -> dict:
-    """KPCA-CAM of every model on the first `limit` (0: all) images of a split: per image
-    OUTPUT/<image>.png (rows: layers; columns: the input with its ground truth, then each
-    model's overlay with its AAR and TAR), and OUTPUT/table8.md and OUTPUT/cam.json with the
-    means beside the paper's Table 8. Returns the report that cam.json holds."""
+    """KPCA-CAM of every model on the first `limit` (0: all) images of a split.
+
+    Per image OUTPUT/<image>.png (rows: layers; columns: the input with its ground truth, then each
+    model's overlay with its AAR and TAR), and OUTPUT/table8.md and OUTPUT/cam.json with the means beside
+    the paper's Table 8. Returns the report that cam.json holds.
+    """
     if not 0 <= threshold < 1 or landmarks < 2:
         raise ValueError(f'need 0 <= threshold < 1 and landmarks >= 2, got {threshold} and {landmarks}')
     output = Path(output)
@@ -319,7 +339,7 @@ def table8_markdown(report: dict) -> str:
     lines = ['| ' + ' | '.join(headers) + ' |', '| --- |' + ' ---: |' * (len(headers) - 2) + ' --- |']
     for model in report['models']:
         paper = report['paper'].get(model['variant'], {})
-        cells = [f"{_number(model[k])} / {_number(paper.get(k))}" for k in ('aar', 'tar')]
+        cells = [f'{_number(model[k])} / {_number(paper.get(k))}' for k in ('aar', 'tar')]
         cells += [_number(model['per_layer'][layer][k]) for layer in layers for k in ('aar', 'tar')]
         lines.append('| ' + ' | '.join([model['label'], *cells, str(model['image_size']),
                                         f"`{model['weights']}`"]) + ' |')

@@ -37,7 +37,8 @@ class DetectionLoss:
         points = (anchors * strides)[0].T                             # (A, 2) pixels
         stride_column = strides[0, 0][:, None]                        # (A, 1)
         distances = self.dfl(box_logits.transpose(1, 2)).transpose(1, 2)  # (B, A, 4) stride units
-        pred_boxes = torch.cat([anchors[0].T - distances[..., :2], anchors[0].T + distances[..., 2:]], -1) * stride_column
+        pred_boxes = torch.cat([anchors[0].T - distances[..., :2], anchors[0].T + distances[..., 2:]], -1)
+        pred_boxes = pred_boxes * stride_column
 
         gt_labels, gt_boxes, gt_valid = self._pad(targets, batch, flat.device)
         assigned = self.assigner(class_logits.detach().sigmoid(), pred_boxes.detach(), points, gt_labels, gt_boxes,
@@ -50,7 +51,8 @@ class DetectionLoss:
         if fg.any():
             weight = assigned.scores.sum(-1)[fg]
             loss_box = (self.box_loss(pred_boxes[fg], assigned.boxes[fg]) * weight).sum() / score_sum
-            target_ltrb = torch.cat([points[None] - assigned.boxes[..., :2], assigned.boxes[..., 2:] - points[None]], -1)
+            target_ltrb = torch.cat([points[None] - assigned.boxes[..., :2], assigned.boxes[..., 2:] - points[None]],
+                                    -1)
             target_ltrb = (target_ltrb / stride_column).clamp(0, reg_max - 1 - 0.01)[fg]
             loss_dfl = (distribution_focal_loss(box_logits[fg].view(-1, reg_max), target_ltrb.reshape(-1))
                         .view(-1, 4).mean(-1) * weight).sum() / score_sum
@@ -61,7 +63,8 @@ class DetectionLoss:
     @staticmethod
     def _pad(targets: torch.Tensor, batch: int, device) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """(K, 6) rows to per-image padded (B, M) labels, (B, M, 4) boxes, (B, M) validity."""
-        counts = torch.bincount(targets[:, 0].long(), minlength=batch) if len(targets) else torch.zeros(batch, dtype=torch.long)
+        counts = (torch.bincount(targets[:, 0].long(), minlength=batch) if len(targets)
+                  else torch.zeros(batch, dtype=torch.long))
         most = int(counts.max()) if len(targets) else 0
         labels = torch.zeros(batch, most, dtype=torch.long, device=device)
         boxes = torch.zeros(batch, most, 4, device=device)

@@ -6,22 +6,22 @@ boxes drawn. A slow detector drops stale frames (sensor-data QoS, depth 1).
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 import numpy as np
-import torch
 from rclpy.node import Node
 from sensor_msgs.msg import Image
+import torch
 
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import ImageError, numpy_to_image, to_rgb
-from weed_common.node_main import StartupError, main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.node_main import main_for, StartupError
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
-from weed_detector.export import OnnxDetector, export_onnx
+from weed_detector.export import export_onnx, OnnxDetector
 from weed_detector.inference import detect, draw
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
@@ -32,7 +32,7 @@ PARAMETERS = [
               '(exported at start when missing).', choices=['torch', 'onnxruntime'], read_only=True),
     Parameter('device', 'cpu', "Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.", read_only=True),
     Parameter('threads', 2, 'Torch CPU threads.', minimum=1, maximum=64, read_only=True),
-    Parameter('image_size', 0, 'Square network input in pixels (multiple of 32); 0 = the checkpoint\'s.',
+    Parameter('image_size', 0, "Square network input in pixels (multiple of 32); 0 = the checkpoint's.",
               minimum=0, maximum=2048, read_only=True, check=lambda v: None if v % 32 == 0 else
               f'image_size={v} is not a multiple of 32'),
     Parameter('confidence_threshold', 0.25, 'Minimum class score of a published detection.', minimum=0.0,

@@ -19,7 +19,8 @@ def save_pr_curves(curves: dict[str, list[float]], per_class: dict[str, dict], p
         axes.plot(recall, precision, linewidth=1.5, label=f"{name}: AP@0.5 {per_class[name]['ap50']:.3f}")
     if curves:
         mean = np.mean([curves[name] for name in curves], 0)
-        axes.plot(recall, mean, 'k', linewidth=2.5, label=f"all classes: mAP@0.5 {np.mean([v['ap50'] for v in per_class.values()]):.3f}")
+        map50 = np.mean([v['ap50'] for v in per_class.values()])
+        axes.plot(recall, mean, 'k', linewidth=2.5, label=f'all classes: mAP@0.5 {map50:.3f}')
     axes.set(xlabel='recall', ylabel='precision', xlim=(0, 1), ylim=(0, 1.02))
     axes.set_title(title or 'precision-recall at IoU 0.5', fontsize=10)
     axes.grid(alpha=0.3)

@@ -1,5 +1,7 @@
-"""Speed and memory as the paper reports them: latency = pre-processing + forward + NMS
-at batch 1 after warm-up runs, and the peak memory that took."""
+"""Speed and memory as the paper reports them.
+
+Latency = pre-processing + forward + NMS at batch 1 after warm-up runs, and the peak memory that took.
+"""
 from __future__ import annotations
 
 import resource

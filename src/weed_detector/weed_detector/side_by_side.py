@@ -1,6 +1,7 @@
-"""Detections side by side, as the paper's Figure 12: per class, a row of the input with its
-ground-truth boxes and each model's detections, boxes and labels in the class colours of
-`weed_common.colours`.
+"""Detections side by side, as the paper's Figure 12.
+
+Per class, a row of the input with its ground-truth boxes and each model's detections, boxes and labels
+in the class colours of `weed_common.colours`.
 
 The pieces the KPCA-CAM figures (`kpca_cam`) share live here too: models loaded under
 unique display names, ground-truth boxes in image pixels, class-coloured boxes, and a
@@ -18,12 +19,12 @@ import numpy as np
 
 from weed_common.colours import class_colour
 from weed_detector import checkpoint
-from weed_detector.data import DatasetError, YoloDataset, _to_xyxy
+from weed_detector.data import _to_xyxy, DatasetError, YoloDataset
 from weed_detector.inference import detect
 from weed_detector.models import Detector
 
 matplotlib.use('Agg')  # files only: no display on robots and CI
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402, I100 (after the backend choice)
 
 # The paper's names of its two models, by our variant names.
 PAPER_NAMES = {'yolov8n': 'YOLOv8n', 'mcs-yolov8': 'MCS-YOLOv8'}
@@ -43,8 +44,10 @@ class NamedModel:
 
 def load_models(weights: Sequence[str | Path], class_names: tuple[str, ...], image_size: int = 0,
                 device: str = 'cpu') -> list[NamedModel]:
-    """Each checkpoint in eval mode on `device`, named by the paper's name for its variant
-    (made unique with '#k' when a variant repeats), at `image_size` or the checkpoint's own.
+    """Each checkpoint in eval mode on `device`, named by the paper's name for its variant.
+
+    Names are made unique with '#k' when a variant repeats; each model runs at `image_size` or the
+    checkpoint's own.
 
     Raises ValueError for a checkpoint whose classes are not `class_names` (the dataset's):
     class ids would then mean different weeds in the boxes and the labels.
@@ -53,7 +56,7 @@ def load_models(weights: Sequence[str | Path], class_names: tuple[str, ...], ima
     for path in map(Path, weights):
         model, _ = checkpoint.load(path, device)
         if model.config.class_names != tuple(class_names):
-            raise ValueError(f'{path}: classes {list(model.config.class_names)} are not the dataset\'s '
+            raise ValueError(f"{path}: classes {list(model.config.class_names)} are not the dataset's "
                              f'{list(class_names)}')
         loaded.append((path, model))
     names = [PAPER_NAMES.get(m.config.variant, m.config.variant) for _, m in loaded]
@@ -77,8 +80,9 @@ def ground_truth(dataset: YoloDataset, index: int, width: int, height: int) -> n
 
 def draw_boxes(rgb: np.ndarray, boxes: np.ndarray, classes: np.ndarray, class_names: Sequence[str],
                scores: np.ndarray | None = None) -> np.ndarray:
-    """A copy of the image with each xyxy box outlined in its class colour and labelled on a
-    filled tab of that colour: the class name, and the score where `scores` is given.
+    """A copy of the image with each xyxy box outlined in its class colour and labelled.
+
+    The label, on a filled tab of that colour: the class name, and the score where `scores` is given.
 
     Line width and text size follow the image width, so labels stay legible at any resolution.
     """
@@ -100,8 +104,10 @@ def draw_boxes(rgb: np.ndarray, boxes: np.ndarray, classes: np.ndarray, class_na
 
 
 def save_panel_grid(rows: Sequence[Sequence[Panel]], path: str | Path, title: str = '', dpi: int = 100) -> Path:
-    """Rows of titled images as one PNG, each panel at about its native resolution
-    (between 3 and 6.4 inches wide at `dpi`) so that box labels stay readable."""
+    """Rows of titled images as one PNG, each panel at about its native resolution.
+
+    Between 3 and 6.4 inches wide at `dpi`, so that box labels stay readable.
+    """
     height, width = rows[0][0][0].shape[:2]
     panel_w = float(np.clip(width / dpi, 3.0, 6.4))
     panel_h = panel_w * height / width
@@ -122,9 +128,11 @@ def save_panel_grid(rows: Sequence[Sequence[Panel]], path: str | Path, title: st
 
 
 def class_examples(dataset: YoloDataset, class_id: int, count: int) -> list[int]:
-    """Indices of the `count` images that best show class `class_id`: those holding it, the
-    largest share of their objects being of that class first (so the row shows that weed,
-    not a crowd of others), then the most instances of it, then file order. Deterministic."""
+    """Indices of the `count` images that best show class `class_id`.
+
+    Those holding it, the largest share of their objects being of that class first (so the row shows
+    that weed, not a crowd of others), then the most instances of it, then file order. Deterministic.
+    """
     ranked = []
     for index, rows in enumerate(dataset.labels):
         instances = int((rows[:, 0] == class_id).sum())
@@ -144,9 +152,11 @@ def _detections_panel(named: NamedModel, rgb: np.ndarray, class_names: Sequence[
 def run_compare(weights: Sequence[str | Path], data: str | Path, output: str | Path, *, split: str = 'val',
                 per_class: int = 1, confidence: float = 0.25, iou_threshold: float = 0.45, image_size: int = 0,
                 device: str = 'cpu') -> dict[str, list[Path]]:
-    """Figure 12: per class of the dataset, `per_class` rows of (input with its ground truth,
-    each model's detections); one PNG per class (OUTPUT/<id>_<class>.png) and all rows in
-    OUTPUT/compare_grid.png. Classes absent from the split get no row (a line says so).
+    """Figure 12: per class of the dataset, `per_class` rows of the input and each model's detections.
+
+    Each row: the input with its ground truth, then each model's detections; one PNG per class
+    (OUTPUT/<id>_<class>.png) and all rows in OUTPUT/compare_grid.png. Classes absent from the split get
+    no row (a line says so).
 
     Returns {'classes': per-class PNGs, 'grid': [the grid PNG]}.
     """
@@ -175,7 +185,7 @@ def run_compare(weights: Sequence[str | Path], data: str | Path, output: str | P
             shown = int((dataset.labels[index][:, 0] == class_id).sum())
             rows.append([(truth_image, f'{class_name}: {dataset.images[index].name}\nground truth, {shown} of '
                                        f'{len(dataset.labels[index])} objects of this class'), *detections])
-            print(f"{class_name}: {dataset.images[index].name}; " + ', '.join(title for _, title in detections))
+            print(f'{class_name}: {dataset.images[index].name}; ' + ', '.join(title for _, title in detections))
         class_files.append(save_panel_grid(rows, output / f'{class_id}_{class_name}.png'))
         grid_rows += rows
     grid = save_panel_grid(grid_rows, output / 'compare_grid.png',

@@ -1,15 +1,17 @@
-"""Training: the paper's recipe as defaults (SGD, lr 0.01, momentum
-0.92, weight decay 5e-4, 640x640, batch 32, 300 epochs) with YOLOv8's warm-up, linear
-learning-rate decay and an exponential moving average of the weights (EMA)."""
+"""Training: the paper's recipe as defaults, with YOLOv8's warm-up, decay and weight averaging.
+
+The recipe: SGD, lr 0.01, momentum 0.92, weight decay 5e-4, 640x640, batch 32, 300 epochs; YOLOv8's
+warm-up, linear learning-rate decay and an exponential moving average of the weights (EMA).
+"""
 from __future__ import annotations
 
 import copy
+from dataclasses import asdict, dataclass
 import json
 import math
 import os
-import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
+import time
 
 import numpy as np
 import torch
@@ -17,10 +19,10 @@ from torch import nn
 from tqdm import tqdm
 
 from weed_detector import checkpoint
-from weed_detector.data import Augmentations, YoloDataset, collate
+from weed_detector.data import Augmentations, collate, YoloDataset
 from weed_detector.evaluate import validate
 from weed_detector.loss import DetectionLoss
-from weed_detector.models import BASELINES, BaselineConfig, BaselineDetector, Detector, ablation_config
+from weed_detector.models import ablation_config, BaselineConfig, BaselineDetector, BASELINES, Detector
 
 MODEL_MODULES = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 
@@ -148,7 +150,7 @@ class Trainer:
         self.model = build_model(options, self.train_set.class_names).to(device)
         # torchvision's detectors compute their own losses in their forward pass.
         self.criterion = None if isinstance(self.model, BaselineDetector) else DetectionLoss(self.model,
-                                                                                              box=options.box_loss)
+                                                                                             box=options.box_loss)
         self.optimizer = _optimizer(self.model, options)
         self.ema = ModelEMA(self.model)
         self.start_epoch, self.best, self.previous_seconds = 0, {'map50_95': -1.0}, 0.0

@@ -1,7 +1,8 @@
-"""Bad input through a bag: the bags the bad-input tool makes (each case malformed as it says, the same
-every time), and the graphs replaying them: every node keeps running, the nodes meant to drop each case
-count it on /diagnostics (exactly: no bad input gets through, nothing else is dropped), and the good
-frames give the clean replay's targets.
+"""Bad input through a bag: the bags the bad-input tool makes, and the graphs replaying them.
+
+The bags: each case malformed as it says, the same every time. The graphs: every node keeps running,
+the nodes meant to drop each case count it on /diagnostics (exactly: no bad input gets through, nothing
+else is dropped), and the good frames give the clean replay's targets.
 
 Each system test prints its summary table (`pytest -s` shows it; a failure shows it too). Measured on the
 2-core machine with other jobs on it (load 7-13): the camera graph's clean and bad replays 48-57 s together,
@@ -9,31 +10,29 @@ the downstream graph's 31-49 s, the CLI's two player runs 12 s.
 """
 from __future__ import annotations
 
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
-import numpy as np
-import pytest
-from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point
+import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
-from localizer.geometry import box_pixel_slices
-from stereo_depth.disparity_node import CameraModel
-from weed_eval.bad_input import (CAMERA_CASES, CAMERA_TOPICS, DETECTIONS, DISPARITY, DOWNSTREAM_CASES,
-                                    DOWNSTREAM, DOWNSTREAM_TOPICS, LEFT, LEFT_INFO, OVERSIZED_DETECTIONS, RIGHT,
-                                    RIGHT_INFO, TARGETS, TYPES, UNKNOWN_TOPIC, UNKNOWN_TYPE, Run, judge_replay,
-                                    load_frames, place_cases, summary_markdown, write_bag, write_truncated_copy,
-                                    write_unknown_type_bag)
-from weed_eval.bad_input_cli import BadInputRun
 from weed_bag import BagError, BagReader, BagWriter
+from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
 from weed_bag.types import message_class
 from weed_common.ament import find_executable
 from weed_common.cdr import header_stamp_ns
-from weed_common.images import ImageError, image_to_numpy, to_rgb
+from weed_common.images import image_to_numpy, ImageError, to_rgb
+from weed_common.stereo import box_pixel_slices, RectifiedStereo
 from weed_common.testing import Process
+from weed_eval.bad_input import (CAMERA_CASES, CAMERA_TOPICS, DETECTIONS, DISPARITY, DOWNSTREAM, DOWNSTREAM_CASES,
+                                 DOWNSTREAM_TOPICS, judge_replay, LEFT, LEFT_INFO, load_frames, OVERSIZED_DETECTIONS,
+                                 place_cases, RIGHT, RIGHT_INFO, Run, summary_markdown, TARGETS, TYPES, UNKNOWN_TOPIC,
+                                 UNKNOWN_TYPE, write_bag, write_truncated_copy, write_unknown_type_bag)
+from weed_eval.bad_input_cli import BadInputRun
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 
 SOURCE = BUNDLED_BAGS / 'sim_static_300mm'
@@ -80,7 +79,8 @@ def test_camera_cases_are_malformed_as_they_say(frames, tmp_path):
     left, right = one('left_right_size_mismatch', LEFT), one('left_right_size_mismatch', RIGHT)
     assert image_to_numpy(right).shape != image_to_numpy(left).shape and not image_problem(right)
     # A calibration the disparity node accepts, for images twice the size of the ones that come with it.
-    camera = CameraModel(one('camera_info_mismatch', LEFT_INFO), one('camera_info_mismatch', RIGHT_INFO))
+    camera = RectifiedStereo.from_camera_info(one('camera_info_mismatch', LEFT_INFO),
+                                              one('camera_info_mismatch', RIGHT_INFO))
     image = one('camera_info_mismatch', LEFT)
     assert (camera.width, camera.height) == (2 * image.width, 2 * image.height)
     assert set(played[placed['unpaired_left'].stamp_ns]) == {LEFT, LEFT_INFO}
@@ -127,7 +127,7 @@ def test_downstream_cases_are_malformed_as_they_say(frames, tmp_path):
     assert placed['nan_disparity'].drops[0].count == frames[0].detection_count() > 0
 
 
-MAKE_BAGS = '''
+MAKE_BAGS = """
 import sys
 from pathlib import Path
 from weed_eval.bad_input import *
@@ -136,7 +136,7 @@ frames = load_frames(source)
 write_bag(source, frames, CAMERA_CASES, CAMERA_TOPICS, output / 'camera')
 write_bag(source, frames, DOWNSTREAM_CASES, DOWNSTREAM_TOPICS, output / 'downstream')
 write_unknown_type_bag(source, frames, output / 'unknown')
-'''
+"""
 
 
 def test_bags_are_the_same_every_time(tmp_path):
@@ -225,7 +225,7 @@ def write_recording(path: Path, arrays: dict[int, list[WeedTargetArray]], totals
                 array.header.stamp.sec, array.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
                 bag.write(TARGETS, serialize_message(array), stamp)
         status = DiagnosticStatus(name='/localizer', values=[KeyValue(key=f'{k} total', value=str(v))
-                                                              for k, v in totals.items()])
+                                                             for k, v in totals.items()])
         bag.write('/diagnostics', serialize_message(DiagnosticArray(status=[status])), frames[-1].stamp_ns + 1)
     return path
 

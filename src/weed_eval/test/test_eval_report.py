@@ -3,9 +3,9 @@ from __future__ import annotations
 
 import re
 
-from weed_eval.evaluation_report import QUICK, Step, inline_fragment, plan
 from weed_common.ament import find_executable
 from weed_common.testing import Process
+from weed_eval.evaluation_report import inline_fragment, plan, QUICK, Step
 
 PAPER_FIGURES = {
     'Table 3': '94.1',        # MCS-YOLOv8's mAP@0.5

@@ -1,6 +1,7 @@
-"""Faults: the records' analysis on made-up records, then the `faults` command on the whole graph
-(kill -9 of each node in turn, the laser unit's cable pulled, a stage slower than the camera), and
-graph isolation by ROS domain.
+"""Faults: the records' analysis, the `faults` command on the whole graph, and graph isolation.
+
+The analysis on made-up records; the `faults` command: kill -9 of each node in turn, the laser unit's
+cable pulled, a stage slower than the camera; graph isolation by ROS domain.
 
 The system tests share one `faults` run (about 2 minutes on this 2-core machine, 4 under load) and read its
 faults.json; the summary table it printed is printed again here (pytest -s shows it).
@@ -9,20 +10,19 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
+import time
 
 import pytest
-from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
 
-from weed_eval.fault_injection import (
-    ACTIVE, FAULTS, INACTIVE, LASER_DEVICE, LASER_DRIVER, NOT_KILLED, PIPELINE_STAGES, FaultRecord,
-    FaultRunError, Frames, GraphLog, LaserInterval, RssSample, TopicCount, fault_table, faults_summary, judge,
-    longest_on, rss_rows, shots_started, theil_sen_slope, topic_counts, vm_rss_kb,
-)
+from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
+from weed_bringup.pipeline import pipeline_graph, PipelineOptions
 from weed_common.ament import find_executable
-from weed_bringup.pipeline import PipelineOptions, pipeline_graph
 from weed_common.testing import Process, reserved_domain_id, ros_env
+from weed_eval.fault_injection import (ACTIVE, fault_table, FaultRecord, FaultRunError, FAULTS, faults_summary, Frames,
+                                       GraphLog, INACTIVE, judge, LASER_DEVICE, LASER_DRIVER, LaserInterval, longest_on,
+                                       NOT_KILLED, PIPELINE_STAGES, rss_rows, RssSample, shots_started, theil_sen_slope,
+                                       topic_counts, TopicCount, vm_rss_kb)
 from weed_msgs.msg import LaserState
 
 FAULTS_TIMEOUT_S = 900.0     # measured 2 min on this 2-core machine, 4-5 min with other work beside it
@@ -83,8 +83,8 @@ def test_longest_on_and_shots_in_a_window():
 
 def kill_record(node: str, **fields) -> FaultRecord:
     fault = next(f for f in FAULTS if f.node == node and f.kind == 'kill')
-    values = dict(injected_at=10.0, injected_bag_ns=1_000, pid=7, restarted_at=11.0, restarted_bag_ns=1_100,
-                  back_at=15.0, window_end=20.0, window_end_bag_ns=2_000)
+    values = {'injected_at': 10.0, 'injected_bag_ns': 1_000, 'pid': 7, 'restarted_at': 11.0,
+              'restarted_bag_ns': 1_100, 'back_at': 15.0, 'window_end': 20.0, 'window_end_bag_ns': 2_000}
     return FaultRecord(fault, **{**values, **fields})
 
 

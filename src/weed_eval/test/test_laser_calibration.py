@@ -5,9 +5,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from laser_driver.calibration import SpotObservation, angle_grid, find_spot, fit, triangulate
-from weed_eval.laser_calibration import simulated_observations
+from laser_driver.calibration import angle_grid, find_spot, fit, SpotObservation, triangulate
 from laser_driver.geometry import PanTiltGeometry
+from weed_common.stereo import RectifiedStereo
+from weed_eval.laser_calibration import simulated_observations
 
 POSITION = np.array([0.05, -0.01, 0.02])                               # laser origin, camera frame
 ROTATION = Rotation.from_euler('xyz', [2.0, -3.0, 1.0], degrees=True).as_matrix()   # laser axes, camera frame
@@ -52,9 +53,10 @@ def test_spot_finding_and_triangulation_by_hand():
     assert find_spot(lit, dark) == pytest.approx((30.0, 20.0))
     assert find_spot(dark, dark) is None
     # fx = 100 px, B = 0.02 m, disparity 5 px: z = 0.4 m; 10 px right of cx: x = 0.04 m.
-    np.testing.assert_allclose(triangulate((60.0, 20.0), (55.0, 20.0), 100.0, 100.0, 50.0, 20.0, 0.02),
-                               [0.04, 0.0, 0.4])
-    assert triangulate((50.0, 20.0), (55.0, 20.0), 100.0, 100.0, 50.0, 20.0, 0.02) is None
+    stereo = RectifiedStereo(width=100, height=40, fx=100.0, fy=100.0, cx=50.0, cy=20.0, baseline_m=0.02)
+    np.testing.assert_allclose(triangulate((60.0, 20.0), (55.0, 20.0), stereo), [0.04, 0.0, 0.4])
+    assert triangulate((50.0, 20.0), (55.0, 20.0), stereo) is None   # negative disparity
+    assert triangulate((60.0, 20.0), (55.0, 23.0), stereo) is None   # not on one row
 
 
 # Measured on the simulator at a quarter of 1280x800, 4 x 4 angles over +-0.3 rad, two heights: 32 spots,

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 from weed_bag.testing import BUNDLED_BAGS
-
 from weed_common.ament import find_executable
 from weed_common.testing import Process
 

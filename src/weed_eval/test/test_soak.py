@@ -1,6 +1,8 @@
-"""Load: the `soak` command replays the bundled bag looped at 2x and 5x the camera's rate through the whole
-graph: memory flat, queues bounded, nothing lost by the recorder. Each run under 2 minutes here; its
-table is printed (pytest -s shows it)."""
+"""Load: the `soak` command replays the bundled bag looped at 2x and 5x the camera's rate.
+
+Through the whole graph: memory flat, queues bounded, nothing lost by the recorder. Each run under
+2 minutes here; its table is printed (pytest -s shows it).
+"""
 from __future__ import annotations
 
 import json

@@ -1,5 +1,6 @@
-"""`localizer-accuracy`: the paper's Table 9 (target depth error before and after WLS) and Table 11
-(3D error of the target board) on the simulator's bags, against two references.
+"""`localizer-accuracy`: the paper's Tables 9 and 11 on the simulator's bags, against two references.
+
+Table 9 is the target depth error before and after WLS, Table 11 the 3D error of the target board.
 
     ./ws run weed_sim sim bags --large --out /tmp/sim_large        # the 1280x800 sequences, once
     ./ws run weed_eval localizer-accuracy --bags /tmp/sim_large --output runs/accuracy
@@ -20,20 +21,22 @@ depth_mae.png (the paper's Figure 14).
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import json
+from pathlib import Path
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
-from localizer.geometry import RectifiedCamera
 from localizer.hand_eye import HandEye
-from localizer.target_depth import DepthOptions, box_median_depth, measure_target
+from localizer.target_depth import box_median_depth, DepthOptions, measure_target
 from stereo_depth.estimator import DisparityEstimator
+from weed_common.stereo import RectifiedStereo
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from wls_refiner import refine
+from wls_refiner.refinement import DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN
 
 METHODS = ('before', 'box median', 'fixed WLS', 'adaptive WLS')
 # The paper's Table 9 (MAE, RMSE, Std, Max in mm; RAFT-Stereo, 10 real pairs a distance) and Table 11
@@ -46,15 +49,16 @@ PAPER_TABLE9 = {
 PAPER_TABLE11 = {'x': (2.2, None), 'y': (2.6, None), 'z': (3.2, None), '3d': (4.7, 5.8)}
 STATIC_BAGS = {300: 'sim_static_300mm', 500: 'sim_static_500mm', 800: 'sim_static_800mm'}
 BOARD_BAG = 'sim_board_300mm'
-CROP_CLASS = 65535
 MARKER_RADIUS_M = 0.004    # weed_sim.scene.generate_board's dots
 
 
 @dataclass(frozen=True)
 class RefineSettings:
-    lambda_background: float = 20.0
-    lambda_target: float = 0.5
-    s_min: float = 0.1
+    """The WLS weights the evaluation refines with; the refiner's own defaults unless given."""
+
+    lambda_background: float = DEFAULT_LAMBDA_BACKGROUND
+    lambda_target: float = DEFAULT_LAMBDA_TARGET
+    s_min: float = DEFAULT_S_MIN
 
 
 def error_statistics(errors_m) -> dict[str, float]:
@@ -64,11 +68,6 @@ def error_statistics(errors_m) -> dict[str, float]:
         return {'n': 0, 'mae': float('nan'), 'rmse': float('nan'), 'std': float('nan'), 'max': float('nan')}
     return {'n': int(errors.size), 'mae': float(np.mean(np.abs(errors))), 'rmse': float(np.sqrt(np.mean(errors ** 2))),
             'std': float(np.std(errors)), 'max': float(np.max(np.abs(errors)))}
-
-
-def camera_of(frame) -> RectifiedCamera:
-    left, right = frame.messages['/stereo/left/camera_info'], frame.messages['/stereo/right/camera_info']
-    return RectifiedCamera.from_projection(left.width, left.height, left.p, -right.p[3] / right.p[0])
 
 
 def box_iou(a, b) -> float:
@@ -116,7 +115,7 @@ class Evaluation:
 
     def _targets(self, frame) -> tuple[list[tuple[tuple, float, int]], int]:
         """(box, score, truth instance) of each scored weed, and the number of weeds no detection matched."""
-        weeds = [t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_CLASS]
+        weeds = [t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_TARGET_CLASS_ID]
         truth_boxes = [(t.x_min, t.y_min, t.x_max, t.y_max) for t in weeds]
         if self.boxes == 'truth':
             return [(box, self.truth_score, t.track_id - 1) for box, t in zip(truth_boxes, weeds)], 0
@@ -132,7 +131,7 @@ class Evaluation:
     def depth_errors(self, frames) -> DepthErrors:
         result = DepthErrors()
         for frame in frames:
-            camera = camera_of(frame)
+            camera = frame.stereo
             initial = self._disparity(frame)
             targets, missed = self._targets(frame)
             result.missed += missed
@@ -161,7 +160,7 @@ class Evaluation:
         """Per method ('before', 'adaptive WLS'), signed errors (m) of the dots along x, y, z and in 3D."""
         errors = {name: {axis: [] for axis in ('x', 'y', 'z', '3d')} for name in ('before', 'adaptive WLS')}
         for frame in frames:
-            camera = camera_of(frame)
+            camera = frame.stereo
             markers = frame.markers_camera
             pixels = camera.project(markers)
             radius = camera.fx * MARKER_RADIUS_M / markers[:, 2]
@@ -182,16 +181,15 @@ class Evaluation:
         return errors
 
 
-def sgbm_for(frames_camera: RectifiedCamera, min_depth_m: float = 0.2) -> DisparityEstimator:
-    """SGBM with the disparity node's defaults: search range reaching min_depth_m."""
-    from stereo_depth.sgbm import SgbmConfig, SgbmEstimator, search_range
+def sgbm_for(stereo: RectifiedStereo, min_depth_m: float = 0.2) -> DisparityEstimator:
+    """SGBM with the disparity node's defaults for images of `stereo`: search range reaching min_depth_m."""
+    from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
 
-    return SgbmEstimator(SgbmConfig(num_disparities=search_range(frames_camera.fx, frames_camera.baseline_m,
-                                                                 min_depth_m)))
+    return SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, min_depth_m)))
 
 
 def shipped_detector(confidence: float = 0.25):
-    """rgb -> (K, 6) x1 y1 x2 y2 score class, by the detector the weed_detector package ships."""
+    """The detector the weed_detector package ships, as rgb -> (K, 6) x1 y1 x2 y2 score class."""
     from weed_detector import checkpoint
     from weed_detector.inference import detect
 
@@ -200,7 +198,8 @@ def shipped_detector(confidence: float = 0.25):
 
 
 def format_table9(rows: dict[int, dict[str, dict]]) -> str:
-    lines = ['| distance | method | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) | paper MAE / RMSE / Std / Max (mm) |',
+    lines = ['| distance | method | n | MAE (mm) | RMSE (mm) | Std (mm) | Max (mm) '
+             '| paper MAE / RMSE / Std / Max (mm) |',
              '| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |']
     for distance, methods in rows.items():
         for name in METHODS:
@@ -225,13 +224,14 @@ def format_table11(board: dict[str, dict[str, dict]]) -> str:
 
 
 def tables_markdown(table9: dict, details: dict, table11: dict, backend: str, boxes: str, laser_frame: str,
-                    camera: RectifiedCamera) -> str:
+                    camera: RectifiedStereo) -> str:
     """Tables 9 and 11 as a markdown fragment, with what they were measured on."""
     detail_lines = [f'- {d} mm: weeds the detector missed {detail["missed weeds"]}, without a depth '
                     f'{detail["no depth"]}' for d, detail in details.items()]
     return '\n'.join([
         f'### Table 9: target depth error before and after WLS ({backend} initial disparity, {boxes} boxes)', '',
-        f'Per plant and frame of the simulated {camera.width}x{camera.height} static bags, the representative depth against the median '
+        f'Per plant and frame of the simulated {camera.width}x{camera.height} static bags, the representative '
+        'depth against the median '
         "true depth of the plant's visible pixels. The paper's figures (RAFT-Stereo on 10 real pairs a distance) "
         "are beside ours: its 'Before WLS' row beside `before`, 'After WLS' beside `adaptive WLS`.", '',
         format_table9(table9), '', *detail_lines, '', '![depth MAE](depth_mae.png)', '',
@@ -284,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     from weed_sim.bag_frames import read_frames
 
-    missing = [name for name in [*STATIC_BAGS.values(), BOARD_BAG] if not (args.bags / name / 'metadata.yaml').is_file()]
+    missing = [name for name in [*STATIC_BAGS.values(), BOARD_BAG]
+               if not (args.bags / name / 'metadata.yaml').is_file()]
     if missing:
         print(f"error: {args.bags} lacks {', '.join(missing)}; make them with "
               f'`./ws run weed_sim sim bags --large --out {args.bags}`', file=sys.stderr)
@@ -296,7 +297,7 @@ def main(argv: list[str] | None = None) -> int:
                 return
             yield frame
 
-    camera = camera_of(next(read_frames(args.bags / BOARD_BAG)))
+    camera = next(read_frames(args.bags / BOARD_BAG)).stereo
     if args.backend == 'raft':
         from stereo_depth.raft import RAFTStereoEstimator
         estimator = RAFTStereoEstimator(args.weights, iters=args.iters)
@@ -311,7 +312,8 @@ def main(argv: list[str] | None = None) -> int:
         result = evaluation.depth_errors(frames(name))
         table9[distance] = {method: error_statistics(result.errors[method]) for method in METHODS}
         details[distance] = {'missed weeds': result.missed, 'no depth': result.no_depth,
-                             'truth depth median (mm)': float(np.median(result.truths_m) * 1000) if result.truths_m else None}
+                             'truth depth median (mm)': (float(np.median(result.truths_m) * 1000)
+                                                         if result.truths_m else None)}
     board = evaluation.board_errors(frames(BOARD_BAG), hand_eye)
     table11 = {name: {axis: error_statistics(values) for axis, values in axes.items()} for name, axes in board.items()}
     timing = {name: float(np.median(values)) * 1000 for name, values in evaluation.seconds.items() if values}

@@ -25,11 +25,11 @@ serialised without rclpy's uninitialised alignment padding (see `canonical_cdr`)
 """
 from __future__ import annotations
 
-import re
-import shutil
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+import re
+import shutil
 from typing import Any, Literal
 
 import numpy as np
@@ -42,12 +42,13 @@ from weed_bag.reader import BagReader
 from weed_bag.types import message_definition
 from weed_bag.writer import BagWriter
 from weed_bringup.pipeline import PLAYER as PLAYER_NODE, RECORDER
-from weed_eval.recorded_run import CAMERA_TOPICS, last_status_values
 from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.markdown import markdown_table
 from weed_common.sync import stamp_ns
+from weed_eval.recorded_run import CAMERA_TOPICS, last_status_values
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 
 LEFT, RIGHT, LEFT_INFO, RIGHT_INFO = CAMERA_TOPICS
 DISPARITY = '/stereo/disparity'
@@ -59,7 +60,6 @@ TRUE_TARGETS = '/ground_truth/targets'
 DOWNSTREAM_TOPICS = (LEFT, LEFT_INFO, DISPARITY, DETECTIONS)
 TYPES: dict[str, type] = {LEFT: Image, RIGHT: Image, LEFT_INFO: CameraInfo, RIGHT_INFO: CameraInfo,
                           DISPARITY: DisparityImage, DETECTIONS: WeedDetectionArray}
-CROP_CLASS = 65535           # the ground truth's class of crops: plants no detector reports
 
 CAMERA, DOWNSTREAM, PLAYER = 'camera', 'downstream', 'player'
 GRAPHS = (CAMERA, DOWNSTREAM, PLAYER)
@@ -70,7 +70,7 @@ FRESH_STAMP_STEP_NS = 1_000_000   # a bad frame's own stamp: 1 ms steps after th
 OUT_OF_ORDER_NS = 40_000_000      # an out-of-order frame: this much older than the good frame before it
 OVERSIZED_DETECTIONS = 10_000
 TRUNCATE_AT = 0.6                 # fraction of the .mcap kept by the truncated copy
-TRUNCATED_CHUNK_BYTES = 64 * 1024 # small chunks, so that a cut loses one chunk, not the whole file
+TRUNCATED_CHUNK_BYTES = 64 * 1024  # small chunks, so that a cut loses one chunk, not the whole file
 UNKNOWN_TOPIC, UNKNOWN_TYPE = '/alien/thing', 'alien_msgs/msg/Thing'
 # Of a target array, what the frame alone decides (track ids and velocities depend on the frames
 # before, which differ when bad frames are among them), with the tolerance of a platform's rounding
@@ -109,7 +109,7 @@ def detections_from_truth(truth: WeedTargetArray, width: int, height: int) -> We
     """The ground truth's weeds as a perfect detector would report them."""
     return WeedDetectionArray(header=truth.header, image_width=width, image_height=height, detections=[
         WeedDetection(class_id=t.class_id, label=t.label, score=t.score, x_min=t.x_min, y_min=t.y_min,
-                      x_max=t.x_max, y_max=t.y_max) for t in truth.targets if t.class_id != CROP_CLASS])
+                      x_max=t.x_max, y_max=t.y_max) for t in truth.targets if t.class_id != CROP_TARGET_CLASS_ID])
 
 
 def load_frames(bag: Path) -> list[Frame]:
@@ -149,7 +149,7 @@ def canonical_cdr(message: Any) -> bytes:
     to run; rosbags' pure-Python serialiser writes zeros. Round-tripping through it keeps every value.
     """
     global _typestore
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    from rosbags.typesys import get_types_from_msg, get_typestore, Stores
 
     if _typestore is None:
         _typestore = get_typestore(Stores.ROS2_JAZZY)
@@ -397,7 +397,7 @@ DOWNSTREAM_CASES = (
 )
 
 PLAYER_CASES = (
-    BadCase('truncated_bag', PLAYER, f'the good frames\' bag cut at {TRUNCATE_AT:.0%} of its .mcap (no summary, '
+    BadCase('truncated_bag', PLAYER, f"the good frames' bag cut at {TRUNCATE_AT:.0%} of its .mcap (no summary, "
             'a chunk cut in two)', (Drop(PLAYER_NODE, 'skipped'),), 'readable', lambda f, s: (s, [])),
     BadCase('unknown_type', PLAYER, f'the good frames plus {UNKNOWN_TOPIC} of type {UNKNOWN_TYPE}, which no '
             'package knows', (Drop(PLAYER_NODE, 'skipped'),), 'readable', lambda f, s: (s, [])),
@@ -421,8 +421,10 @@ class Placed:
 
 
 def place_cases(frames: Sequence[Frame], cases: Sequence[BadCase]) -> list[Placed]:
-    """The cases spread over the gaps between good frames, in order; none after the last good frame (the
-    player's --hold-until waits for the last frame's targets, which a bad frame would never give)."""
+    """The cases spread over the gaps between good frames, in order; none after the last good frame.
+
+    The player's --hold-until waits for the last frame's targets, which a bad frame would never give.
+    """
     gaps = len(frames) - 1
     placed = []
     for index, case in enumerate(cases):
@@ -433,7 +435,7 @@ def place_cases(frames: Sequence[Frame], cases: Sequence[BadCase]) -> list[Place
     good = {frame.stamp_ns for frame in frames}
     own = [p.stamp_ns for p in placed if p.case.output != 'once']
     if len(set(own)) != len(own) or good & set(own) or max(own, default=0) >= frames[-1].stamp_ns:
-        raise ValueError('bad frames need stamps of their own between the good frames: the bag\'s frames '
+        raise ValueError("bad frames need stamps of their own between the good frames: the bag's frames "
                          f'are too close together for {len(cases)} cases')
     return placed
 
@@ -464,8 +466,10 @@ def write_bag(source: Path, frames: Sequence[Frame], cases: Sequence[BadCase], t
 
 
 def write_truncated_copy(source: Path, frames: Sequence[Frame], output: Path) -> Path:
-    """The good frames' camera bag in small chunks, its .mcap cut at TRUNCATE_AT of its size; returns the
-    complete bag it was cut from (output/../uncut/<name>: its file names are the copy's)."""
+    """The good frames' camera bag in small chunks, its .mcap cut at TRUNCATE_AT of its size.
+
+    Returns the complete bag it was cut from (output/../uncut/<name>: its file names are the copy's).
+    """
     complete = output.parent / 'uncut' / output.name
     write_bag(source, frames, (), CAMERA_TOPICS, complete, chunk_size=TRUNCATED_CHUNK_BYTES)
     shutil.copytree(complete, output)
@@ -475,8 +479,10 @@ def write_truncated_copy(source: Path, frames: Sequence[Frame], output: Path) ->
 
 
 def write_unknown_type_bag(source: Path, frames: Sequence[Frame], output: Path) -> None:
-    """The good frames' camera bag plus a channel of a type no package here knows, with one message per
-    frame. Written by rosbags, as a bag from another installation would be: our writer needs the type."""
+    """The good frames' camera bag plus a channel of a type no package here knows, one message per frame.
+
+    Written by rosbags, as a bag from another installation would be: our writer needs the type.
+    """
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     reader = BagReader(source)
@@ -689,9 +695,12 @@ def judge_replay(graph: str, frames: Sequence[Frame], placed: Sequence[Placed], 
 
 
 def judge_player(case: BadCase, played: Path, complete: Path, run: Run) -> RunReport:
-    """A player run on a damaged bag: what it played must be what it could read of `complete` (the bag it was
-    made from: a prefix of each topic for a truncated copy, every known topic for an unknown type), byte for
-    byte; it says what it skipped, one line each, and exits with EXIT_PLAYED_WITH_SKIPS."""
+    """A player run on a damaged bag, judged.
+
+    What it played must be what it could read of `complete` (the bag it was made from: a prefix of each
+    topic for a truncated copy, every known topic for an unknown type), byte for byte; it says what it
+    skipped, one line each, and exits with EXIT_PLAYED_WITH_SKIPS.
+    """
     expected = {topic: [m.data for m in BagReader(complete).messages([topic])] for topic in CAMERA_TOPICS}
     recorded = run.recorded()
     problems = []
@@ -701,7 +710,7 @@ def judge_player(case: BadCase, played: Path, complete: Path, run: Run) -> RunRe
         if case is UNKNOWN_TYPE_BAG and len(got) != len(sent):
             problems.append(f'{topic}: {len(got)} of {len(sent)} messages played')
         if len(got) > len(sent) or not all(map(same_payload, sent, got)):
-            problems.append(f'{topic}: what was played is not the bag\'s first {len(got)} messages')
+            problems.append(f"{topic}: what was played is not the bag's first {len(got)} messages")
         right += sum(map(same_payload, sent, got))
     total = sum(map(len, expected.values()))
     readable = BagReader(played, salvage=True).metadata.message_count
@@ -755,7 +764,7 @@ def summary_markdown(reports: Sequence[RunReport]) -> str:
     lines = [
         '# Bad input through a bag',
         '',
-        'Counted: the counter\'s total beyond the clean replay / what the cases sharing that counter must add, '
+        "Counted: the counter's total beyond the clean replay / what the cases sharing that counter must add, "
         'exactly (a case row shows the shared total). For the player: the lines it printed saying what it skipped.',
         '', cases, '', runs,
     ]

@@ -18,21 +18,21 @@ for a bag it cannot use.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
+from pathlib import Path
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
-from pathlib import Path
 
-from weed_eval.bad_input import (CAMERA, CAMERA_CASES, CAMERA_TOPICS, DETECTIONS, DISPARITY, DOWNSTREAM,
-                                    DOWNSTREAM_CASES, DOWNSTREAM_TOPICS, GRAPHS, LEFT, LEFT_INFO, PLAYER,
-                                    PLAYER_CASES, Frame, Run, RunReport, judge_player, judge_replay, load_frames,
-                                    summary_markdown, write_bag, write_truncated_copy, write_unknown_type_bag)
 from weed_bag.errors import BagError
+from weed_bringup.pipeline import (DEFAULT_BAG, LASER_DRIVER, LASER_SIMULATOR, pipeline_graph, PipelineOptions,
+                                   PLAYER as PLAYER_NODE, RECORDER, workspace_root)
+from weed_eval.bad_input import (CAMERA, CAMERA_CASES, CAMERA_TOPICS, DETECTIONS, DISPARITY, DOWNSTREAM,
+                                 DOWNSTREAM_CASES, DOWNSTREAM_TOPICS, Frame, GRAPHS, judge_player, judge_replay, LEFT,
+                                 LEFT_INFO, load_frames, PLAYER, PLAYER_CASES, Run, RunReport, summary_markdown,
+                                 write_bag, write_truncated_copy, write_unknown_type_bag)
 from weed_graph.config import GraphConfig
 from weed_graph.supervisor import GraphRunner
-from weed_bringup.pipeline import DEFAULT_BAG, workspace_root, LASER_DRIVER, LASER_SIMULATOR, PLAYER as PLAYER_NODE, RECORDER, \
-    PipelineOptions, pipeline_graph
 
 # Generous: a loaded 2-core machine (other jobs beside this one) slows every node; one graph run here took
 # 5-30 s. The player's own --hold (60 s) already ends a replay whose last frame never comes out.
@@ -55,14 +55,18 @@ def without_option(arguments: Sequence[str], option: str) -> list[str]:
 
 
 def camera_graph(bag: Path, output: Path) -> GraphConfig:
-    """The main command's replay graph, unchanged: player, frame gate, detector, disparity, WLS, localizer,
-    laser, report, monitor, recorder."""
+    """The main command's replay graph, unchanged.
+
+    Player, frame gate, detector, disparity, WLS, localizer, laser, report, monitor, recorder.
+    """
     return pipeline_graph(PipelineOptions(output=output, bag=bag))
 
 
 def downstream_graph(bag: Path, output: Path) -> GraphConfig:
-    """The replay graph's WLS refiner, localizer and laser driver, fed straight from the bag: its topics play
-    under their own names (no frame gate), and the player waits for their subscribers."""
+    """The replay graph's WLS refiner, localizer and laser driver, fed straight from the bag.
+
+    Its topics play under their own names (no frame gate), and the player waits for their subscribers.
+    """
     graph = pipeline_graph(PipelineOptions(output=output, bag=bag))
     graph.nodes = [node for node in graph.nodes if node.name in DOWNSTREAM_NODES]
     player = graph.node(PLAYER_NODE)
@@ -148,7 +152,7 @@ class BadInputRun:
         return [judge_player(case, bag, complete, self.run(case.name, player_graph, bag))
                 for case, bag in zip(PLAYER_CASES, (truncated, unknown))]
 
-    def all(self, graphs: Sequence[str] = GRAPHS) -> list[RunReport]:
+    def reports(self, graphs: Sequence[str] = GRAPHS) -> list[RunReport]:
         reports = []
         if CAMERA in graphs:
             reports.append(self.camera())
@@ -173,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         session = BadInputRun(Path(args.bag) if args.bag else root / DEFAULT_BAG, output, timeout_s=args.timeout,
                               echo=print if args.verbose else None)
-        reports = session.all(args.graphs)
+        reports = session.reports(args.graphs)
     except (BagError, ValueError) as exc:
         print(f'bad-input: error: {exc}', file=sys.stderr)
         return 2

@@ -24,15 +24,15 @@ data is simulated while the paper's is real.
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import os
+from pathlib import Path
 import platform
 import re
 import shlex
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 
 from weed_common.ament import find_executable
 from weed_eval.machine import cpu_model
@@ -120,7 +120,7 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
               str(output / 'detector' / 'MCS' / 'best.pt'), '--data', str(yolo / 'data.yaml'),
               '--limit', str(budget.attention_images), '--output', str(output / 'attention')],
              output / 'attention', ['table8.md']),
-        Step('Tables 9, 11: depth and static target accuracy', 'localizer', 'localizer-accuracy',
+        Step('Tables 9, 11: depth and static target accuracy', 'weed_eval', 'localizer-accuracy',
              ['--bags', str(bags), '--output', str(output / 'accuracy')], output / 'accuracy', ['tables.md']),
     ]
     for backend in backends:
@@ -128,11 +128,11 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
         # CPU, so the graph is given a minute after the last frame to finish the ones in flight.
         extra = ['--processing-scale', '0.5'] if backend == 'raft' and budget.bag_scale > 0.5 else []
         extra += ['--drain', '60'] if backend == 'raft' else []
-        steps.append(Step(f'Table 10: pipeline timing, {backend}', 'weed_bringup', 'pipeline-bench',
+        steps.append(Step(f'Table 10: pipeline timing, {backend}', 'weed_eval', 'pipeline-bench',
                           ['--bag', str(bags / 'sim_conveyor_50mm_s'), '--backend', backend,
                            '--output', str(output / f'pipeline_{backend}'), *extra],
                           output / f'pipeline_{backend}', ['table10.md']))
-    steps.append(Step('Table 12: dynamic pointing', 'laser_driver', 'laser-verify',
+    steps.append(Step('Table 12: dynamic pointing', 'weed_eval', 'laser-verify',
                       ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}',
                        '--output', str(output / 'pointing')], output / 'pointing', ['table12.md']))
     return steps
@@ -188,10 +188,10 @@ def inline_fragment(step: Step, output: Path, name: str) -> str:
 
 def report_markdown(results: list[StepResult], output: Path, budget: Budget, quick: bool) -> str:
     lines = [
-        '# weedbot evaluation report: the paper\'s tables on simulated data', '',
+        "# weedbot evaluation report: the paper's tables on simulated data", '',
         f'Written {time.strftime("%Y-%m-%d %H:%M")} by `eval-report{" --quick" if quick else ""}`. '
         '**All our figures are measured on simulated data** (the weed_sim renderer: stereo pairs, plants '
-        'and laser unit with exact ground truth), on the hardware below; the paper\'s figures beside them '
+        "and laser unit with exact ground truth), on the hardware below; the paper's figures beside them "
         'are from real photos, a real camera and laser unit, on an RTX 4060 desktop and an EAT230 edge '
         'controller. Compare orders of magnitude and trends, not digits.'
         + (' This is a smoke run (`--quick`): tiny images, data and training; its figures mean nothing.'
@@ -223,8 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--quick', action='store_true', help='tiny budgets: checks that every step runs')
     parser.add_argument('--backends', nargs='+', choices=('sgbm', 'raft'), default=['sgbm', 'raft'],
                         help='disparity backends of Table 10')
-    parser.add_argument('--detector-epochs', type=int, default=None, help='override the budget\'s epochs')
-    parser.add_argument('--trials', type=int, default=None, help='override the budget\'s pointing trials')
+    parser.add_argument('--detector-epochs', type=int, default=None, help="override the budget's epochs")
+    parser.add_argument('--trials', type=int, default=None, help="override the budget's pointing trials")
     args = parser.parse_args(argv)
 
     budget = QUICK if args.quick else Budget()

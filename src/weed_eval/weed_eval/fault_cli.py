@@ -30,32 +30,28 @@ restarted driver, arm it, pause the player.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from dataclasses import asdict
 import json
 import os
+from pathlib import Path
 import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
-from dataclasses import asdict
-from pathlib import Path
 from typing import Any
 
 from weed_bag.reader import BagReader
-from weed_eval.fault_injection import (
-    ACTIVE, FAULTS, LASER_DEVICE, LASER_DRIVER, PUBLISHED_COUNTERS, Fault, FaultRecord, FaultRunError,
-    Frames, GraphLog, RssSample, fault_table, faults_summary, judge, rss_rows, seconds,
-    topic_counts, vm_rss_kb,
-)
-from weed_graph.config import GraphConfig
-from weed_graph.supervisor import GraphRunner
-from weed_bringup.pipeline import DEFAULT_BAG, workspace_root, PLAYER, RECORDER, PipelineOptions, pipeline_graph
-from weed_eval.recorded_run import (
-    CAMERA_TOPICS, CAPTURED, LEFT, TARGETS, first_receipt_by_stamp, last_status_values, measure_frames,
-    record_captures,
-)
+from weed_bringup.pipeline import DEFAULT_BAG, pipeline_graph, PipelineOptions, PLAYER, RECORDER, workspace_root
 from weed_common.cdr import header_stamp_ns
 from weed_common.markdown import markdown_table
+from weed_eval.fault_injection import (ACTIVE, Fault, fault_table, FaultRecord, FaultRunError, FAULTS, faults_summary,
+                                       Frames, GraphLog, judge, LASER_DEVICE, LASER_DRIVER, PUBLISHED_COUNTERS,
+                                       rss_rows, RssSample, seconds, topic_counts, vm_rss_kb)
+from weed_eval.recorded_run import (CAMERA_TOPICS, CAPTURED, first_receipt_by_stamp, last_status_values, LEFT,
+                                    measure_frames, record_captures, TARGETS)
+from weed_graph.config import GraphConfig
+from weed_graph.supervisor import GraphRunner
 
 # A frame lost inside a killed stage holds the gate this long (the robot's default, 10 s, is meant for
 # 1280x800 frames on a busy CPU).
@@ -70,12 +66,15 @@ DRAIN_S = {'sgbm': 5.0, 'raft': 12.0}   # after pausing: the frame inside comes 
 
 
 class Observer:
-    """The injector's rclpy node: the replay's clock, the targets as they arrive, the laser driver's
-    state, and the requests an operator makes (activate, arm, pause the source)."""
+    """The injector's rclpy node.
+
+    The replay's clock, the targets as they arrive, the laser driver's state, and the requests an
+    operator makes (activate, arm, pause the source).
+    """
 
     def __init__(self, log: GraphLog) -> None:
-        import rclpy
         from lifecycle_msgs.srv import ChangeState
+        import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         from rosgraph_msgs.msg import Clock
@@ -196,8 +195,10 @@ class Observer:
 # --- the graph --------------------------------------------------------------------------------------
 def looped_graph(output: Path, bag: Path, rate: float, backend: str = 'sgbm',
                  overrides: dict[str, dict[str, Any]] | None = None) -> GraphConfig:
-    """The replay graph in robot mode on `bag` looped as one long recording, recording every capture; the
-    player waits to be resumed (`started_up`)."""
+    """The replay graph in robot mode on `bag` looped as one long recording, recording every capture.
+
+    The player waits to be resumed (`started_up`).
+    """
     graph = pipeline_graph(PipelineOptions(output=output, bag=bag, rate=rate, backend=backend, lossless=False,
                                            overrides=overrides or {}))
     graph.node(PLAYER).arguments += ['--loop', '--restamp', '--topics', *CAMERA_TOPICS, '--start-paused']
@@ -250,9 +251,11 @@ def say(text: str) -> None:
 
 
 def started_up(log: GraphLog, observer: Observer) -> None:
-    """Start the source once the frame gate is open and the recorder has matched every pipeline topic's
-    publisher (a message published before the match never reaches it); then wait for the first targets
-    and the laser's first shot."""
+    """Start the source once the graph is ready; then wait for the first targets and the laser's first shot.
+
+    Ready: the frame gate is open and the recorder has matched every pipeline topic's publisher (a
+    message published before the match never reaches it).
+    """
     log.wait_for_text('frame_gate', 'frame gate open', START_TIMEOUT_S)
     for topic in PUBLISHED_COUNTERS:
         log.wait_for_text(RECORDER, f'{topic}: publisher connected', START_TIMEOUT_S)
@@ -263,9 +266,12 @@ def started_up(log: GraphLog, observer: Observer) -> None:
 
 
 def first_shot(log: GraphLog, observer: Observer) -> None:
-    """Wait for the laser's first shot. A driver that disarmed itself before it (a starting graph on a
-    loaded machine can stall its heartbeat past the unit's watchdog, or its targets past stale_after_s)
-    is armed again, as the operator would."""
+    """Wait for the laser's first shot.
+
+    A driver that disarmed itself before it (a starting graph on a loaded machine can stall its
+    heartbeat past the unit's watchdog, or its targets past stale_after_s) is armed again, as the
+    operator would.
+    """
     deadline = time.monotonic() + START_TIMEOUT_S
     while time.monotonic() < deadline:
         try:
@@ -278,12 +284,15 @@ def first_shot(log: GraphLog, observer: Observer) -> None:
             said = [line.text for line in log.lines if line.node == LASER_DRIVER and 'disarmed' in line.text]
             say(f"no shot yet, the driver had disarmed ({said[-1] if said else 'no reason logged'}): armed it again")
     driver_said = ' / '.join([line.text for line in log.lines if line.node == LASER_DRIVER][-3:])
-    raise FaultRunError(f'no shot within {START_TIMEOUT_S:g} s of the first targets (the driver last said: {driver_said})')
+    raise FaultRunError(f'no shot within {START_TIMEOUT_S:g} s of the first targets '
+                        f'(the driver last said: {driver_said})')
 
 
 def lost_inside(frames: Frames) -> dict[str, Any]:
-    """How many admitted frames never came out, and whether the first admitted one is among them (a
-    best-effort image subscriber that has just matched may miss its first message)."""
+    """How many admitted frames never came out, and whether the first admitted one is among them.
+
+    A best-effort image subscriber that has just matched may miss its first message.
+    """
     lost = frames.lost_inside()
     return {'lost_inside': len(lost), 'first_admitted_lost': bool(lost) and lost[0] == min(frames.admitted)}
 
@@ -298,8 +307,7 @@ def recorded_frames(bag: Path, observer: Observer) -> Frames:
 
 # --- faults -----------------------------------------------------------------------------------------
 def inject(fault: Fault, log: GraphLog, observer: Observer) -> FaultRecord:
-    """Inject one fault and follow the graph back from it; a step that does not happen in time is the
-    record's error."""
+    """Inject one fault and follow the graph back from it; a step that does not happen in time is the record's error."""
     if fault.while_firing:
         try:
             observer.arm()        # a fresh shot list: the driver shoots every current target again
@@ -345,8 +353,11 @@ def inject(fault: Fault, log: GraphLog, observer: Observer) -> FaultRecord:
 
 
 def rearm_if_disarmed(observer: Observer) -> bool:
-    """The operator re-arms a laser that disarmed itself (between faults: stale targets while a stage was
-    down), so that the next fault finds it in action. Whether it had to."""
+    """The operator re-arms a laser that disarmed itself, so that the next fault finds it in action.
+
+    Between faults a laser disarms itself on stale targets while a stage was down. Returns whether it
+    had to.
+    """
     lifecycle, armed = observer.laser_state_after(time.monotonic() - 1.0)
     if lifecycle == ACTIVE and not armed:
         observer.arm()

@@ -24,13 +24,13 @@ so the laser's on-times are exact while the order of events is known to a few te
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 import itertools
 import re
 import statistics
 import threading
 import time
-from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 
 from weed_bringup.pipeline import LASER_DRIVER, LASER_SIMULATOR as LASER_DEVICE, PLAYER, RECORDER
 from weed_common.markdown import markdown_table
@@ -271,8 +271,9 @@ class FaultVerdict:
     frames_admitted: int
     frames_reached: int                   # ... that reached /weeds/targets
     frames_lost_inside: int               # admitted, never came out: lost in a killed stage or its pairing
-    targets_unrecorded: int               # came out, yet not in the bag: the recorder had not matched the
-                                          # restarted publisher yet (DDS delivers nothing before the match)
+    # came out, yet not in the bag: the recorder had not matched the restarted publisher yet (DDS delivers
+    # nothing before the match)
+    targets_unrecorded: int
     longest_on_s: float | None            # the longest shot on at some moment of the window
     shots_before_ask: int | None          # laser faults: shots between injection and the ask (must be 0)
     state_before_ask: tuple[int, bool] | None
@@ -282,8 +283,10 @@ class FaultVerdict:
 
     @property
     def problems(self) -> list[str]:
-        """Why the graph did not survive this fault: not back, others restarted, for a laser fault the laser
-        firing unasked or not once asked."""
+        """Why the graph did not survive this fault.
+
+        Not back, others restarted, for a laser fault the laser firing unasked or not once asked.
+        """
         found = [self.error] if self.error else []
         if self.back_after_s is None and not self.error:
             found.append('not back')
@@ -302,8 +305,11 @@ class FaultVerdict:
 
 @dataclass(frozen=True)
 class Frames:
-    """Capture stamps (ns): every capture and those the frame gate admitted (from the recording), and
-    those whose targets came out, as recorded and as the injector's own subscriber saw them."""
+    """Capture stamps (ns) of a run.
+
+    Every capture and those the frame gate admitted (from the recording), and those whose targets came
+    out, as recorded and as the injector's own subscriber saw them.
+    """
 
     captured: list[int]
     admitted: set[int]
@@ -311,8 +317,11 @@ class Frames:
     observed_out: set[int]
 
     def window(self, start_ns: int, end_ns: int | None) -> tuple[int, int, int, int, int]:
-        """Among the frames captured in the window: (captured, admitted, out, admitted but lost inside,
-        out but not recorded). A frame that came out was admitted, recorded so or not."""
+        """The counts of the frames captured in the window.
+
+        (captured, admitted, out, admitted but lost inside, out but not recorded). A frame that came
+        out was admitted, recorded so or not.
+        """
         inside = [s for s in self.captured if s >= start_ns and (end_ns is None or s < end_ns)]
         out = [s for s in inside if s in self.recorded_out or s in self.observed_out]
         admitted = {s for s in inside if s in self.admitted} | set(out)
@@ -394,9 +403,11 @@ class RssRow:
 
 
 def theil_sen_slope(points: Sequence[tuple[float, float]]) -> float:
-    """The median of the slopes between every two points: a steady growth (a leak) at its full rate,
-    while a step or a spike that lasts a minority of the run (the machine stalling, an allocator
-    keeping a high-water mark) hardly moves it."""
+    """The median of the slopes between every two points.
+
+    It gives a steady growth (a leak) at its full rate, while a step or a spike that lasts a minority
+    of the run (the machine stalling, an allocator keeping a high-water mark) hardly moves it.
+    """
     slopes = [(b[1] - a[1]) / (b[0] - a[0]) for a, b in itertools.combinations(points, 2) if b[0] != a[0]]
     return statistics.median(slopes) if slopes else 0.0
 

@@ -1,7 +1,7 @@
-"""`laser-calibrate`: find the camera-to-laser transform and write the hand-eye YAML the localizer reads.
+r"""`laser-calibrate`: find the camera-to-laser transform and write the hand-eye YAML the localizer reads.
 
     ./ws run weed_eval laser-calibrate --sim --output hand_eye.yaml
-    ./ws run weed_eval laser-calibrate --sim --true_position 0.05 -0.01 0.02 --true_rotation_deg 2 -3 1 \\
+    ./ws run weed_eval laser-calibrate --sim --true_position 0.05 -0.01 0.02 --true_rotation_deg 2 -3 1 \
         --true_tilt_offset_deg 1.5 --output /tmp/hand_eye.yaml
 
 `--sim` runs the procedure against the simulator: a laser unit at the `--true_*` pose (the
@@ -15,15 +15,14 @@ rms and the errors against the truth, and writes the YAML.
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from laser_driver.calibration import SpotObservation, angle_grid, find_spot, fit, triangulate
-
+from laser_driver.calibration import angle_grid, find_spot, fit, SpotObservation, triangulate
 
 HEIGHTS_M = (0.28, 0.34, 0.40)   # camera heights over the board: spots at three depths
 
@@ -42,19 +41,20 @@ def simulated_observations(position: np.ndarray, rotation: np.ndarray, tilt_offs
     progress = tqdm(total=len(heights) * len(angles), desc='spots', unit='spot')
     for height in heights:
         spec = board_sequence(seed, camera, height, frames=len(angles) + 1)
+
         # Frame 0 with the laser off; frame k aims at angles[k - 1]. The servo's tilt offset means
         # the beam's geometric tilt is the commanded one minus that offset.
-        command = lambda index, _truth: (None if index == 0 else
-                                         (angles[index - 1][0], angles[index - 1][1] - tilt_offset))
+        def command(index, _truth):
+            return None if index == 0 else (angles[index - 1][0], angles[index - 1][1] - tilt_offset)
+
         frames = render_sequence(spec, laser=unit, command=command)
         dark = next(frames)
-        at = spec.camera
         for (pan, tilt), frame in zip(angles, frames):
             progress.update()
             left, right = find_spot(frame.left, dark.left), find_spot(frame.right, dark.right)
             if left is None or right is None:
                 continue
-            point = triangulate(left, right, at.fx, at.fy, at.cx, at.cy, at.baseline)
+            point = triangulate(left, right, spec.camera.stereo)
             if point is not None:
                 observations.append(SpotObservation(pan, tilt, point))
     progress.close()
@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
           f'{result.rms_m * 1000:.3f} mm')
     print(f'laser_from_camera:\n{result.matrix}')
     print(f'tilt offset {np.degrees(result.tilt_offset):.4f} deg (true {args.true_tilt_offset_deg:.4f}): '
-          f'set the driver\'s tilt_offset to {result.tilt_offset:.6f} rad')
+          f"set the driver's tilt_offset to {result.tilt_offset:.6f} rad")
     print(f'against the truth: laser origin {origin_error * 1000:.3f} mm, rotation {rotation_error:.4f} deg, '
           f'tilt offset {abs(np.degrees(result.tilt_offset - tilt_offset)):.4f} deg')
     HandEye(result.matrix, args.parent_frame, args.child_frame).save(args.output)

@@ -49,23 +49,23 @@ rows beside the paper's) and DIR/latency.png, and prints the table (`--json`: be
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import json
 import os
-import sys
-from dataclasses import dataclass
 from pathlib import Path
+import sys
 from typing import Any
 
 import yaml
 
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
+from weed_bringup.pipeline import BACKENDS, pipeline_graph, PipelineOptions, PLAYER
+from weed_eval.machine import cpu_model, load_average
+from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, frame_rate, LEFT, LEFT_INFO, measure,
+                                    record_captures, TARGETS, WLS)
 from weed_graph.config import GraphConfig, GraphConfigError
 from weed_graph.supervisor import GraphRunner
-from weed_bringup.pipeline import BACKENDS, PLAYER, PipelineOptions, pipeline_graph
-from weed_eval.machine import cpu_model, load_average
-from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, LEFT, LEFT_INFO, TARGETS, WLS, frame_rate,
-                                    measure, record_captures)
 
 
 @dataclass(frozen=True)
@@ -204,7 +204,7 @@ def overhead_lines(report: dict[str, Any]) -> list[str]:
     return [
         f"- End-to-end latency ({e2e['measured_as']}): median {e2e['median']:.1f} ms, max {e2e['max']:.1f} ms "
         f"over {e2e['frames']} frames",
-        f"- Critical path, max(Det., disparity) + WLS + Calc. (detector and disparity run in parallel "
+        f'- Critical path, max(Det., disparity) + WLS + Calc. (detector and disparity run in parallel '
         f"processes): {report['critical_path_ms']:.1f} ms",
         f"- Transport overhead, end-to-end median - critical path: {overhead['ms']:.1f} ms "
         f"({overhead['percent_of_end_to_end']:.1f} % of end-to-end)",
@@ -273,8 +273,8 @@ def plot(report: dict[str, Any], path: Path) -> None:
                  title=f"{report['backend'].upper()}, rate {report['rate']:g}")
     over_run.legend(loc='best', fontsize='small')
     parallel = max(stages[DETECTOR.column], stages[DISPARITY.column])
-    parts = [(f'max(Det., disparity) {parallel:.0f}', parallel), (f"WLS {stages[WLS.column]:.0f}", stages[WLS.column]),
-             (f"Calc. {stages[CALC.column]:.1f}", stages[CALC.column])]
+    parts = [(f'max(Det., disparity) {parallel:.0f}', parallel), (f'WLS {stages[WLS.column]:.0f}', stages[WLS.column]),
+             (f'Calc. {stages[CALC.column]:.1f}', stages[CALC.column])]
     bottom = 0.0
     for label, value in parts:
         stacked.bar(0, value, bottom=bottom, label=label)
@@ -313,7 +313,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f'pipeline-bench: error: {exc}', file=sys.stderr)
         return 2
     report = settings(args, graph, input_bag)
-    print(f"pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames at rate {args.rate:g}, "
+    print(f'pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames at rate {args.rate:g}, '
           f'{args.backend}: running the graph (its nodes log below)', flush=True)
     status = GraphRunner(graph).run()
     report['hardware']['load_average_1min_at_end'] = load_average()

@@ -3,42 +3,53 @@
     ./ws run weed_eval laser-verify --trials 30 --output runs/pointing
 
 Per trial the simulator renders the stereo pair; the perception stages run in this process as
-the nodes run them (shipped detector, SGBM, adaptive WLS, localizer with tracking); the driver's
-logic picks the target (the highest score not yet shot), predicts it (or not) to the middle of
-the shot, and commands the device simulator over a real pseudo-terminal (aim, wait until the axes
-settle, fire). Measured:
+the nodes run them (shipped detector, SGBM, adaptive WLS, localizer with tracking); their targets
+go to the laser driver's own `ShotController`, stepped every POLL_S as the node's heartbeat steps
+it, and its decisions are carried out on the device simulator over a real pseudo-terminal: the
+controller chooses the target (under the driver's `policy`, its default unless `--policy`), predicts
+it (or not) to the middle of the shot, and decides when to aim, when the axes have settled and when
+to fire. Measured:
 - response: from the capture of the frame to the laser coming on = this CPU's processing time
-  (measured) + the device's time to slew, settle and fire (measured on the simulator);
+  (measured) + the driver's time to aim, let the axes slew and settle, and fire (measured with the
+  simulated unit);
 - error: where the beam at the commanded angles meets the target's ground plane, against the
   target's true base centre at the middle of the shot (where a moving target has got to by
   then); a hit is within 20 mm, as the paper.
 Conditions: `static` (one frame, camera 300 mm above the ground), `switching` (a target is
 removed and a new one placed: the response runs from the frame where it appears), `conveyor`
-(plants on a belt at 50 mm/s; three frames so the tracker has a velocity; with and without
-prediction). The hand-eye transform is the simulated unit's true one (calibration error is
-measured on its own by laser-calibrate). Prints the table beside the paper's, writes trials.json, table12.md and pointing_errors.png.
+(plants on a belt at 50 mm/s; five frames so the tracker has a velocity, and only tracks with one
+are handed to the controller; with and without prediction). The hand-eye transform is the
+simulated unit's true one (calibration error is measured on its own by laser-calibrate). Prints
+the table beside the paper's, writes trials.json, table12.md and pointing_errors.png.
 """
 from __future__ import annotations
 
 import argparse
+from dataclasses import asdict, dataclass, replace
 import json
+from pathlib import Path
 import sys
 import time
-from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from laser_driver.controller import (Aim, ControllerSettings, DEFAULTS, Fire, MakeSafe, ShotController, Target,
+                                     TargetFrame)
 from laser_driver.device import LaserDevice
-from laser_driver.geometry import OutOfReach, PanTiltGeometry
+from laser_driver.geometry import PanTiltGeometry
 from laser_driver.simulator import DeviceSimulator
-from laser_driver.targeting import predict, shot_middle_ns
+from laser_driver.targeting import POLICIES
 
 HIT_RADIUS_M = 0.02
 REACH_RAD = 0.9                # the simulated unit's pan and tilt limits: the whole 300 mm view
-DWELL_S = 0.2
-POLL_S = 0.005                 # the loop's status poll while the axes settle
+POLL_S = 0.005                 # the loop's control period: status poll, then one controller step
+# A trial hands the controller one frame's targets and perceives no further frame while it shoots (on
+# the robot newer frames keep the data fresh), so the data must not go stale within a trial.
+STALE_AFTER_S = 10.0
+# Perception runs in this process between the loop's polls and leaves the link quiet meanwhile; the
+# device's watchdog, which would disarm it, is not what this measures.
+WATCHDOG_S = 30.0
 CONVEYOR_FRAMES = 5            # frames the tracker sees before the shot: its velocity settles over them
 CONDITIONS = ('static', 'switching', 'conveyor')
 PAPER = {'static': None, 'switching': (96.7, 6.8, 11.5, 185), 'conveyor': (93.3, 9.4, 16.8, 236)}
@@ -50,8 +61,8 @@ class Trial:
     predict: bool
     seed: int
     error_m: float
-    processing_s: float
-    device_s: float
+    processing_s: float   # capture to the targets handed to the controller
+    device_s: float       # then to the laser coming on
 
     @property
     def response_s(self) -> float:
@@ -62,8 +73,8 @@ class Perception:
     """The detector, disparity, WLS and localizer stages in one process, as the nodes chain them."""
 
     def __init__(self, hand_eye) -> None:
-        from weed_eval.accuracy import shipped_detector
         from localizer.localize import Localizer
+        from weed_eval.accuracy import shipped_detector
 
         self.detector = shipped_detector()
         self.localizer = Localizer(hand_eye)
@@ -73,8 +84,8 @@ class Perception:
         self.localizer.tracker.tracks.clear()
 
     def __call__(self, frame, camera):
-        from weed_eval.accuracy import sgbm_for
         from localizer.localize import Detection
+        from weed_eval.accuracy import sgbm_for
         from wls_refiner import refine
 
         if self.estimator is None:
@@ -88,89 +99,108 @@ class Perception:
 
 
 class ClosedLoop:
-    def __init__(self, scale: float) -> None:
-        from localizer.geometry import RectifiedCamera
+    """The simulated robot end to end: the rendered camera, perception, the driver's shot controller, the unit."""
+
+    def __init__(self, scale: float, policy: str = DEFAULTS.policy) -> None:
         from localizer.hand_eye import HandEye
         from weed_sim.camera import StereoCamera
         from weed_sim.laser import LaserUnit
 
         self.sim_camera = StereoCamera().scaled(scale)
-        c = self.sim_camera
-        self.camera = RectifiedCamera(c.width, c.height_px, c.fx, c.fy, c.cx, c.cy, c.baseline)
+        self.camera = self.sim_camera.stereo
         self.unit = LaserUnit()
         matrix = np.eye(4)
         matrix[:3, :3] = self.unit.rotation_camera.T
         matrix[:3, 3] = -self.unit.rotation_camera.T @ self.unit.position_camera
         self.hand_eye = HandEye(matrix)
-        self.geometry = PanTiltGeometry(pan_limits=(-REACH_RAD, REACH_RAD), tilt_limits=(-REACH_RAD, REACH_RAD))
         self.perception = Perception(self.hand_eye)
-        self.simulator = DeviceSimulator(heartbeat_timeout_s=2.0, max_on_time_s=1.0, pan_limits=(-REACH_RAD, REACH_RAD),
-                                         tilt_limits=(-REACH_RAD, REACH_RAD)).start()
+        reach = (-REACH_RAD, REACH_RAD)
+        self.simulator = DeviceSimulator(heartbeat_timeout_s=WATCHDOG_S, max_on_time_s=1.0, pan_limits=reach,
+                                         tilt_limits=reach).start()
         self.device = LaserDevice(self.simulator.port)
         self.device.open()
-        self.info = self.device.handshake()
+        info = self.device.handshake()
+        self.settings = ControllerSettings(policy=policy, step_period_s=POLL_S, stale_after_s=STALE_AFTER_S)
+        self.capture = (0, 0)   # the frame being processed: its stamp, and time.monotonic_ns() when it began
+        self.controller = ShotController(self.settings, stamp_clock=self._stamp_now)
+        # As the node does: the unit's pointing model, limited to the angles the device reports.
+        self.controller.connected(PanTiltGeometry(pan_limits=info.pan_limits, tilt_limits=info.tilt_limits),
+                                  info.slew_rate_rad_s)
+
+    def _stamp_now(self) -> int:
+        """Now on the frames' time base (the simulator's stamps): a frame is captured as its processing begins."""
+        stamp_ns, began_ns = self.capture
+        return stamp_ns + time.monotonic_ns() - began_ns
 
     def close(self) -> None:
         self.device.stop()
         self.device.close()
         self.simulator.stop()
 
-    def shoot(self, angles: tuple[float, float]) -> float:
-        """Arm, then aim, wait until the axes settle, fire: seconds from the aim command to laser on."""
-        # Armed per shot: rendering and perception between shots leave the link silent for longer
-        # than the device's watchdog allows, which disarms it (as it should).
-        self.device.arm()
-        started = time.monotonic()
-        self.device.aim(*angles)
-        while self.device.status().moving:
-            time.sleep(POLL_S)
-        self.device.fire(DWELL_S)
-        on = [event.stamp for event in self.simulator.laser_log if event.on][-1]
-        while self.device.status().firing:   # let the shot end before the next trial
-            time.sleep(POLL_S)
-        return on - started
-
     def trial(self, condition: str, seed: int, use_prediction: bool) -> Trial | None:
+        """One scene: perceive its frames, hand the last one's targets to the controller, measure its first shot."""
         frames, velocity = self._frames(condition, seed)
         self.perception.reset()
-        shot: set[int] = set()
-        targets, processing_s = [], 0.0
+        self.controller.settings = replace(self.settings, predict=use_prediction)
+        self._arm()   # the tracker starts afresh with the scene: so does the controller, with no track shot
+        targets, processed_ns = [], 0
         for index, frame in enumerate(frames):
-            started = time.perf_counter()
+            self.capture = (frame.stamp_ns, time.monotonic_ns())
             targets = self.perception(frame, self.camera)
-            processing_s = time.perf_counter() - started
+            processed_ns = time.monotonic_ns()
             if condition == 'switching' and index == 0:
-                shot = {t.track_id for t in targets}   # the first frame's weeds are done: only the new one is left
-        candidates = [t for t in targets if t.track_id not in shot and self._reachable(t)
-                      and (condition != 'conveyor' or np.any(t.velocity_laser))]
-        if not candidates:
+                self.controller.receive(target_frame(frame.stamp_ns, targets))
+                for _ in self._shots():   # the first frame's weeds are shot: only the new one is left
+                    pass
+        if condition == 'conveyor':
+            targets = [t for t in targets if np.any(t.velocity_laser)]   # a track seen once has no velocity yet
+        self.controller.receive(target_frame(frames[-1].stamp_ns, targets))
+        shot = next(self._shots(), None)
+        if shot is None:
             return None
-        target = max(candidates, key=lambda t: t.detection.score)
-        pointing = (self.device.status().pan, self.device.status().tilt)
-        capture_ns = frames[-1].stamp_ns
-        now_ns = capture_ns + int(processing_s * 1e9)
-        angles = self.geometry.angles_for(target.position_laser)
-        if use_prediction:
-            middle = shot_middle_ns(now_ns, pointing, angles, self.info.slew_rate_rad_s, POLL_S, DWELL_S)
-            try:
-                angles = self.geometry.angles_for(predict(target.position_laser, target.velocity_laser, capture_ns,
-                                                          middle))
-            except OutOfReach:   # it will have left the unit's reach: as the driver would, do not shoot
-                return None
-        device_s = self.shoot(angles)
-        elapsed_s = processing_s + device_s + DWELL_S / 2   # capture to the middle of the shot
-        return Trial(condition, use_prediction, seed, self._error(frames[-1], target, angles, velocity, elapsed_s),
+        aim, fire, laser_on_s = shot
+        while self.device.status().firing:   # let the shot end before the next trial
+            time.sleep(POLL_S)
+        target = next(t for t in targets if t.track_id == fire.track_id)
+        processing_s = (processed_ns - self.capture[1]) / 1e9
+        device_s = laser_on_s - processed_ns / 1e9
+        elapsed_s = processing_s + device_s + fire.duration_s / 2   # capture to the middle of the shot
+        return Trial(condition, use_prediction, seed, self._error(frames[-1], target, aim.angles, velocity, elapsed_s),
                      processing_s, device_s)
 
-    def _reachable(self, target) -> bool:
-        try:
-            self.geometry.angles_for(target.position_laser)
-        except OutOfReach:
-            return False
-        return True
+    def _arm(self) -> None:
+        """Arm as the driver does: the controller's arming rules, ARM, and the controller starting afresh."""
+        if not self.controller.may_arm(self.device.status()):
+            raise RuntimeError(f'the simulated laser unit cannot be armed: {self.controller.fault[1]}')
+        self.device.arm()
+        self.controller.armed()
+
+    def _shots(self):
+        """Run the controller as the node does, until it has nothing left to shoot; yield each shot.
+
+        Every POLL_S: read the device's status, step the controller, carry out its decision. Yields
+        (the aim, the fire decision, when the laser came on in time.monotonic() s) for each shot.
+        """
+        aim = None
+        while True:
+            status = self.device.status()
+            decision = self.controller.step(status, self.device.pending_faults())
+            if isinstance(decision, Aim):
+                self.device.aim(*decision.angles)
+                aim = decision
+            elif isinstance(decision, Fire):
+                self.device.fire(decision.duration_s)
+                yield aim, decision, [event.stamp for event in self.simulator.laser_log if event.on][-1]
+            elif isinstance(decision, MakeSafe):
+                self.device.stop()
+                self.device.disarm()
+                return
+            elif self.controller.aiming_at is None and not status.firing:
+                return
+            time.sleep(POLL_S)
 
     def _frames(self, condition: str, seed: int):
-        from weed_sim.sequences import SequenceSpec, conveyor_sequence, render_sequence, static_sequence
+        from weed_sim.sequences import conveyor_sequence, render_sequence, SequenceSpec, static_sequence
 
         if condition == 'conveyor':
             spec = conveyor_sequence(seed, self.sim_camera, speed=0.05, frames=CONVEYOR_FRAMES)
@@ -192,6 +222,12 @@ class ClosedLoop:
         direction = self.unit.beam_direction_camera(*angles)
         hit = origin + ((base - origin) @ up) / (direction @ up) * direction
         return float(np.linalg.norm(hit - base))
+
+
+def target_frame(stamp_ns: int, targets) -> TargetFrame:
+    """The controller's view of the localizer's targets of one frame."""
+    return TargetFrame(stamp_ns, tuple(Target(t.track_id, t.detection.score, t.position_laser, t.velocity_laser,
+                                              t.detection.class_id, t.detection.label) for t in targets))
 
 
 def summary(trials: list[Trial]) -> list[dict]:
@@ -218,7 +254,8 @@ def format_table(rows: list[dict]) -> str:
     for r in rows:
         paper = PAPER[r['condition']]
         paper_text = f'{paper[0]} %, {paper[1]} / {paper[2]} mm, {paper[3]} ms' if paper else ''
-        lines.append(f"| {r['condition']} | {'yes' if r['prediction'] else 'no'} | {r['trials']} | {r['success_%']:.1f} | "
+        lines.append(f"| {r['condition']} | {'yes' if r['prediction'] else 'no'} | {r['trials']} | "
+                     f"{r['success_%']:.1f} | "
                      f"{r['mean_error_mm']:.1f} | {r['max_error_mm']:.1f} | {r['mean_response_ms']:.0f} "
                      f"({r['processing_ms']:.0f} + {r['device_ms']:.0f}) | {paper_text} |")
     return '\n'.join(lines)
@@ -231,7 +268,8 @@ def table_markdown(rows: list[dict], scale: float) -> str:
         f'Rendered scenes at {scale:g} x 1280x800; perception as the nodes run it on this CPU, the laser unit '
         'simulated behind a real pseudo-terminal; a hit is within 20 mm of the true base centre at the middle '
         "of the shot, as the paper's criterion. Response = this CPU's processing + the simulated unit's slew, "
-        "settle and fire. The paper's figures (real unit, real plants) are in the last column.", '',
+        "settle and fire, as the driver's shot controller decides them. The paper's figures (real unit, real "
+        'plants) are in the last column.', '',
         format_table(rows), '', '![pointing errors](pointing_errors.png)', '',
     ])
 
@@ -260,8 +298,9 @@ def plot_errors(trials: list[Trial], path: Path) -> None:
     plt.close(figure)
 
 
-def run(trials: int, scale: float, conditions=CONDITIONS, first_seed: int = 2000) -> list[Trial]:
-    loop = ClosedLoop(scale)
+def run(trials: int, scale: float, conditions=CONDITIONS, first_seed: int = 2000,
+        policy: str = DEFAULTS.policy) -> list[Trial]:
+    loop = ClosedLoop(scale, policy)
     results: list[Trial] = []
     try:
         loop.trial('static', first_seed - 1, True)   # warm-up: compiles the WLS solver, warms torch
@@ -284,13 +323,17 @@ def run(trials: int, scale: float, conditions=CONDITIONS, first_seed: int = 2000
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog='laser-verify', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog='laser-verify', description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--trials', type=int, default=30, help='trials per condition (and per prediction setting)')
     p.add_argument('--scale', type=float, default=0.5, help='camera resolution factor (1 = 1280x800)')
     p.add_argument('--conditions', nargs='+', choices=CONDITIONS, default=list(CONDITIONS))
+    p.add_argument('--first-seed', type=int, default=2000, help='scene seed of the first trial of each condition')
+    p.add_argument('--policy', choices=POLICIES, default=DEFAULTS.policy,
+                   help="the driver's target choice (its `policy` parameter)")
     p.add_argument('--output', type=Path, default=Path('runs/pointing'))
     args = p.parse_args(argv)
-    trials = run(args.trials, args.scale, args.conditions)
+    trials = run(args.trials, args.scale, args.conditions, args.first_seed, args.policy)
     rows = summary(trials)
     print('\n' + format_table(rows))
     args.output.mkdir(parents=True, exist_ok=True)
@@ -299,7 +342,8 @@ def main(argv: list[str] | None = None) -> int:
          'options': {k: str(v) for k, v in vars(args).items()}}, indent=2))
     (args.output / 'table12.md').write_text(table_markdown(rows, args.scale))
     plot_errors(trials, args.output / 'pointing_errors.png')
-    print(f"\nwrote {args.output / 'trials.json'}, {args.output / 'table12.md'} and {args.output / 'pointing_errors.png'}")
+    print(f"\nwrote {args.output / 'trials.json'}, {args.output / 'table12.md'} and "
+          f"{args.output / 'pointing_errors.png'}")
     return 0
 
 

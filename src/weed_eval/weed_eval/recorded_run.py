@@ -7,8 +7,8 @@ clock, so no clocks have to agree.
 """
 from __future__ import annotations
 
-import statistics
 from dataclasses import dataclass
+import statistics
 from typing import Any
 
 from weed_bag.errors import BagError
@@ -51,8 +51,10 @@ STAGES = (DETECTOR, DISPARITY, WLS, CALC)
 
 
 def record_captures(graph: GraphConfig) -> None:
-    """The recorder also takes the camera's left image (each capture's receipt, admitted or not); the
-    player then waits for three subscribers there: the frame gate, the topic monitor and the recorder."""
+    """The recorder also takes the camera's left image (each capture's receipt, admitted or not).
+
+    The player then waits for three subscribers there: the frame gate, the topic monitor and the recorder.
+    """
     graph.node(RECORDER).arguments += RECORD_CAPTURES
     graph.node(PLAYER).arguments += ['--expect-subscribers', f'{CAPTURED}:=3']
 
@@ -120,9 +122,10 @@ def frame_rate(receipts_ns: list[int]) -> float | None:
 
 
 def frame_counts(played: list[int], reached: dict[str, dict[int, int]]) -> dict[str, Any]:
-    """Where frames were lost: at the frame gate (admitted to /stereo/left/image_rect or not), at a busy
-    stage (never detected, or no disparity), or in pairing.
+    """Where frames were lost: at the frame gate, at a busy stage, or in pairing.
 
+    At the frame gate: admitted to /stereo/left/image_rect or not; at a busy stage: never detected, or
+    no disparity.
     The WLS node pairs a frame's detections, disparity and image by stamp, each input from a short
     queue: a frame that has both detections and disparity but no refined disparity was lost there.
     """
@@ -137,9 +140,10 @@ def frame_counts(played: list[int], reached: dict[str, dict[int, int]]) -> dict[
 
 def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[int, int]],
              medians: dict[Stage, float]) -> dict[str, dict[str, float]]:
-    """Where a frame's time goes, between the recorder's receipts: each segment's median over the frames,
-    and what it adds beyond its stage's compute (the hop in, conversions, publishing).
+    """Where a frame's time goes, between the recorder's receipts.
 
+    Each segment's median over the frames, and what it adds beyond its stage's compute (the hop in,
+    conversions, publishing).
     Per frame the last three segments add up to its end-to-end latency (their medians need not). The
     join (the later of detector and disparity) also takes the spread of the two: a frame waits for
     whichever is slower this time, so its median exceeds the larger of the two medians.
@@ -169,8 +173,10 @@ def measure(input_bag: BagReader, recorded: BagReader) -> dict[str, Any]:
 
 
 def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
-    """The figures of a run whose source played the frames stamped `played` (sorted): a bag once, or
-    a looped bag as one long recording (`bag play --loop --restamp`)."""
+    """The figures of a run whose source played the frames stamped `played` (sorted).
+
+    The source played a bag once, or a looped bag as one long recording (`bag play --loop --restamp`).
+    """
     left = first_receipt_by_stamp(recorded, CAPTURED)
     reached = {topic: first_receipt_by_stamp(recorded, topic) for topic in STAGE_TOPICS}
     targets = reached[TARGETS]

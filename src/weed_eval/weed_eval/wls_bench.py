@@ -13,14 +13,16 @@ the exact one inside the boxes.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import cv2
 import numba
 import numpy as np
 
+from weed_common.stereo import box_pixel_slices
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from wls_refiner.refinement import refine
 
 SIZES = ((1280, 800), (640, 400))
@@ -35,7 +37,7 @@ def bench_input(bag: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     frame = next(read_frames(bag))
     disparity = SgbmEstimator(SgbmConfig(num_disparities=32))(frame.left, frame.right)
     boxes = np.array([[t.x_min, t.y_min, t.x_max, t.y_max] for t in frame.messages['/ground_truth/targets'].targets
-                      if t.class_id != 65535], dtype=np.float64).reshape(-1, 4)
+                      if t.class_id != CROP_TARGET_CLASS_ID], dtype=np.float64).reshape(-1, 4)
     return frame.left, disparity, boxes
 
 
@@ -58,7 +60,8 @@ def median_ms(run, repeats: int) -> tuple[float, np.ndarray]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog='wls-bench', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog='wls-bench', description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument('--repeats', type=int, default=10)
     p.add_argument('--threads', type=int, default=2, help='numba threads of the fast solver')
     p.add_argument('--exact_full', action='store_true', help='run the exact solver at 1280x800 too')
@@ -74,8 +77,8 @@ def main(argv: list[str] | None = None) -> int:
         guide, initial, scaled = resized(left, disparity, boxes, size)
         megapixels = size[0] * size[1] / 1e6
         inside = np.zeros(initial.shape, bool)
-        for x0, y0, x1, y1 in scaled.astype(int):
-            inside[y0:y1, x0:x1] = True
+        for box in scaled:
+            inside[box_pixel_slices(box, *size)] = True
         fast_ms, fast = median_ms(lambda: refine(initial, guide, scaled, scores), args.repeats)
         plain_ms, _ = median_ms(lambda: refine(initial, guide, [], []), args.repeats)
         exact_text = ''
@@ -86,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
             difference = np.abs(fast[inside] - exact[inside]) / np.abs(exact[inside])
             exact_text = f'{np.median(difference) * 100:.3f} %'
         for k, (name, ms) in enumerate(rows):
-            print(f'| {size[0]}x{size[1]} | {name} | {ms:.1f} | {ms / megapixels:.1f} | {exact_text if k == 0 else ""} |')
+            print(f'| {size[0]}x{size[1]} | {name} | {ms:.1f} | {ms / megapixels:.1f} '
+                  f'| {exact_text if k == 0 else ""} |')
     return 0
 
 

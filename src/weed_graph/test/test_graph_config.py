@@ -110,7 +110,7 @@ def test_files_that_are_not_graphs(tmp_path):
 
 
 def test_launch_file_is_valid_python_over_the_same_loader():
-    """launch is not on PyPI, so the launch file cannot run here; it must at least compile."""
+    """The launch package is not on PyPI, so the launch file cannot run here; it must at least compile."""
     path = Path(__file__).resolve().parents[1] / 'launch' / 'graph.launch.py'
     source = path.read_text()
     compile(source, str(path), 'exec')

@@ -25,11 +25,11 @@ relative parameter file paths are relative to the graph file.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import difflib
 import os
-import re
-from dataclasses import dataclass, field
 from pathlib import Path
+import re
 from typing import Any
 
 import yaml
@@ -72,8 +72,10 @@ class NodeSpec:
     shutdown_order: int = 50
 
     def command(self, *, restart: bool = False) -> list[str]:
-        """The process's command line: executable, arguments, then the ROS arguments (with
-        `restart_parameters` over the others when it is a restart)."""
+        """The process's command line: executable, arguments, then the ROS arguments.
+
+        With `restart_parameters` over the others when it is a restart.
+        """
         cmd = [str(self.path), *self.arguments, '--ros-args', '-r', f'__node:={self.name}']
         if self.namespace:
             cmd += ['-r', f'__ns:={self.namespace}']
@@ -81,7 +83,8 @@ class NodeSpec:
             cmd += ['--params-file', str(file)]
         parameters = {**self.parameters, **self.restart_parameters} if restart else self.parameters
         for key, value in parameters.items():
-            cmd += ['-p', f'{key}:={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()}']
+            text = yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()
+            cmd += ['-p', f'{key}:={text}']
         for source, target in self.remappings:
             cmd += ['-r', f'{source}:={target}']
         return cmd
@@ -106,11 +109,11 @@ def substitute(text: str) -> str:
             if value is None:
                 raise GraphConfigError(f'$(env {argument}): variable is not set and has no default')
             return value
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+        from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
         try:
             return get_package_share_directory(argument)
         except PackageNotFoundError:
-            raise GraphConfigError(f"$(find-pkg-share {argument}): package is not installed") from None
+            raise GraphConfigError(f'$(find-pkg-share {argument}): package is not installed') from None
 
     return _SUBSTITUTION.sub(expand, text)
 

@@ -7,14 +7,14 @@ Children also get SIGTERM from the kernel if the runner itself is killed.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 import ctypes
+from itertools import groupby
 import os
 import signal
 import subprocess
 import threading
 import time
-from collections.abc import Callable
-from itertools import groupby
 
 from weed_graph.config import GraphConfig, NodeSpec
 

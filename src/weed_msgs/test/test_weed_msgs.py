@@ -1,7 +1,6 @@
 """weed_msgs: generated, serialisable, bag-ready, and every field documented."""
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import pytest

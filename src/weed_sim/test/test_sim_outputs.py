@@ -12,7 +12,7 @@ from weed_common.testing import Process
 from weed_sim import export
 from weed_sim.camera import StereoCamera
 from weed_sim.cli import main as sim_main
-from weed_sim.laser import LaserUnit, beam_hit
+from weed_sim.laser import beam_hit, LaserUnit
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.render import StereoRenderer
 from weed_sim.sequences import board_sequence, render_sequence, static_sequence
@@ -40,10 +40,10 @@ def test_laser_aimed_at_a_marker_hits_it_and_shows_in_both_views(renderer):
     assert dark.laser_point_camera is None
     # The beam meets the board at the dot it was aimed at (the dot is 0.2 mm proud of it).
     assert np.linalg.norm(lit.laser_point_camera - target['marker']) < 0.001
-    u, v = CAMERA.project(target['marker'])
+    u, v = CAMERA.stereo.project(target['marker'])
     redness = lit.left[..., 0].astype(int) - lit.left[..., 1].astype(int)
     assert redness[int(round(v)), int(round(u))] > 100
-    ur = u - CAMERA.fx * CAMERA.baseline / target['marker'][2]
+    ur = u - CAMERA.stereo.disparity_from_depth(target['marker'][2])
     red_right = lit.right[..., 0].astype(int) - lit.right[..., 1].astype(int)
     assert red_right[int(round(v)), int(round(ur))] > 100
     assert (redness > 100).sum() < 200  # a spot, not a flood
@@ -64,12 +64,13 @@ def test_bag_has_images_camera_info_and_truth_and_plays(tmp_path, renderer, env)
     assert all(topic.message_count == 2 for topic in reader.topics.values())
     from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import CameraInfo
+
     from weed_msgs.msg import WeedTargetArray
     by_topic = {}
     for message in reader.messages():
         by_topic.setdefault(message.topic, []).append(message)
     info = deserialize_message(by_topic['/stereo/right/camera_info'][0].data, CameraInfo)
-    assert info.p[3] == pytest.approx(-spec.camera.fx * spec.camera.baseline)  # right: P[3] = -fx * B
+    assert info.p[3] == pytest.approx(-spec.camera.stereo.fx * spec.camera.stereo.baseline_m)  # right: P[3] = -fx * B
     left_info = deserialize_message(by_topic['/stereo/left/camera_info'][0].data, CameraInfo)
     assert left_info.p[3] == 0.0
     targets = deserialize_message(by_topic['/ground_truth/targets'][0].data, WeedTargetArray)

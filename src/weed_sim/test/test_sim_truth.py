@@ -7,7 +7,7 @@ import pytest
 
 from weed_sim.camera import StereoCamera
 from weed_sim.ground_truth import frame_truth
-from weed_sim.imaging import Sensor, develop_pair
+from weed_sim.imaging import develop_pair, Sensor
 from weed_sim.render import StereoRenderer
 from weed_sim.scene import generate_board, generate_scene
 from weed_sim.sequences import conveyor_sequence, render_sequence, static_sequence
@@ -37,7 +37,8 @@ def test_right_view_warped_by_truth_matches_left(mixed):
     warped = cv2.remap(right, x_right, rows, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
     right_depth = cv2.remap(render.right.depth, x_right, rows, cv2.INTER_NEAREST)
     # Not occluded: the right camera sees the same surface (same depth) at x - d.
-    visible = (truth.disparity > 0) & (x_right > 1) & (np.abs(right_depth - truth.depth) < 0.002) & (warped[..., 0] >= 0)
+    visible = ((truth.disparity > 0) & (x_right > 1) & (np.abs(right_depth - truth.depth) < 0.002)
+               & (warped[..., 0] >= 0))
     assert visible.mean() > 0.9
     error = np.abs(warped - left)[visible]
     assert np.median(error) < 2.0  # grey levels of 255; specular highlights differ a little per view
@@ -49,17 +50,17 @@ def test_depth_is_exact_at_known_points(renderer):
     render = renderer.render(board)
     truth = frame_truth(board, CAMERA, render)
     for marker in truth.markers_camera:
-        u, v = CAMERA.project(marker)
+        u, v = CAMERA.stereo.project(marker)
         assert render.left.depth[int(round(v)), int(round(u))] == pytest.approx(marker[2], abs=2e-4)
         # d = fx * B / Z: the dot's centre in the right image sits d pixels to the left.
         d = truth.disparity[int(round(v)), int(round(u))]
-        assert d == pytest.approx(CAMERA.fx * CAMERA.baseline / marker[2], rel=1e-3)
+        assert d == pytest.approx(CAMERA.stereo.disparity_from_depth(marker[2]), rel=1e-3)
     ids = np.unique(render.left.instance[render.left.instance >= 2000])
     for instance in ids:
         left_cols = np.nonzero(render.left.instance == instance)[1]
         right_cols = np.nonzero(render.right.instance == instance)[1]
         marker = truth.markers_camera[instance - 2000]
-        expected = CAMERA.fx * CAMERA.baseline / marker[2]
+        expected = CAMERA.stereo.disparity_from_depth(marker[2])
         assert left_cols.mean() - right_cols.mean() == pytest.approx(expected, abs=0.15)
 
 
@@ -89,7 +90,7 @@ def test_reference_points_are_the_plant_bases_on_the_ground(mixed):
         x0, y0, x1, y1 = plant.box
         u, v = plant.reference_pixel
         margin = 0.25 * max(x1 - x0, y1 - y0)
-        if plant.visible_pixels > 200 and x0 > 0 and x1 < CAMERA.width:
+        if plant.visible_pixels > 200 and x0 > 0 and x1 < CAMERA.stereo.width:
             assert x0 - margin <= u <= x1 + margin and y0 - margin <= v <= y1 + margin
 
 
@@ -131,6 +132,6 @@ def test_one_renderer_serves_every_pose_of_a_dataset(renderer):
         spec = static_sequence(7, base.at(height, 0.0), height, frames=1, kind='single')
         frame = next(iter(render_sequence(spec, renderer=renderer)))
         soil = frame.truth.disparity[frame.truth.instance < 0]
-        assert np.median(soil) == pytest.approx(base.fx * base.baseline / height, rel=0.05)
+        assert np.median(soil) == pytest.approx(base.stereo.disparity_from_depth(height), rel=0.05)
     with pytest.raises(ValueError, match='this renderer draws'):
         renderer.render(spec.scene, camera=base.scaled(0.5))

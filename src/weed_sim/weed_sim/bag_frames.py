@@ -14,6 +14,7 @@ from rclpy.serialization import deserialize_message
 
 from weed_bag import BagReader
 from weed_common.images import image_to_numpy, to_rgb
+from weed_common.stereo import RectifiedStereo
 from weed_sim.export import TOPICS
 
 
@@ -29,6 +30,12 @@ class BagFrame:
     @property
     def right(self) -> np.ndarray:
         return to_rgb(self.messages['/stereo/right/image_rect'])
+
+    @property
+    def stereo(self) -> RectifiedStereo:
+        """The rectified pair's geometry, from the frame's two CameraInfo messages."""
+        return RectifiedStereo.from_camera_info(self.messages['/stereo/left/camera_info'],
+                                                self.messages['/stereo/right/camera_info'])
 
     @property
     def truth_disparity(self) -> np.ndarray:

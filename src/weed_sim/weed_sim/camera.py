@@ -1,49 +1,38 @@
-"""The simulated stereo camera: intrinsics, pose above the ground, and projections.
+"""The simulated stereo camera: the rectified pair's geometry, its pose above the ground, the render's clip planes.
 
 Frames. World: z up, the ground near z = 0, x to the camera's right, y towards the
 top of the image. Camera: the left camera's optical frame (REP-103: z forward, x
-right, y down), looking down from `height` metres, pitched forward by `tilt` radians
-about its x axis. The right camera sits `baseline` metres along the left camera's
-+x with the same orientation: the pair is rectified by construction, so a point at
-depth Z has disparity d = fx * B / Z with x_right = x_left - d.
+right, y down), looking down from `height_m` metres, pitched forward by `tilt` radians
+about its x axis. The right camera sits `stereo.baseline_m` metres along the left camera's
++x with the same orientation: the pair is rectified by construction, so its images follow
+weed_common.stereo (a point at depth Z has disparity d = fx * B / Z, x_right = x_left - d).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
+import math
 
 import numpy as np
+
+from weed_common.stereo import OAK_D_SR, RectifiedStereo
 
 
 @dataclass(frozen=True)
 class StereoCamera:
-    """A rectified stereo pair; the defaults are the OAK-D-SR (1280x800, 20 mm baseline)."""
+    """A rectified stereo pair (the OAK-D-SR's nominal geometry by default) mounted `height_m` above the ground."""
 
-    width: int = 1280
-    height_px: int = 800
-    fx: float = 760.0
-    fy: float = 760.0
-    cx: float = 639.5
-    cy: float = 399.5
-    baseline: float = 0.020
-    height: float = 0.30
+    stereo: RectifiedStereo = OAK_D_SR
+    height_m: float = 0.30
     tilt: float = 0.0
     near: float = 0.05
     far: float = 5.0
 
     def scaled(self, factor: float) -> StereoCamera:
         """The same camera at another resolution (intrinsics scaled, pixel centres kept)."""
-        width = int(round(self.width * factor))
-        height_px = int(round(self.height_px * factor))
-        return replace(self, width=width, height_px=height_px, fx=self.fx * factor, fy=self.fy * factor,
-                       cx=(self.cx + 0.5) * factor - 0.5, cy=(self.cy + 0.5) * factor - 0.5)
+        return replace(self, stereo=self.stereo.scaled(factor))
 
-    def at(self, height: float, tilt: float | None = None) -> StereoCamera:
-        return replace(self, height=height, tilt=self.tilt if tilt is None else tilt)
-
-    @property
-    def K(self) -> np.ndarray:
-        return np.array([[self.fx, 0, self.cx], [0, self.fy, self.cy], [0, 0, 1]], dtype=np.float64)
+    def at(self, height_m: float, tilt: float | None = None) -> StereoCamera:
+        return replace(self, height_m=height_m, tilt=self.tilt if tilt is None else tilt)
 
     def rotation_world_from_camera(self) -> np.ndarray:
         """Columns: the optical frame's x, y, z axes in world coordinates."""
@@ -53,9 +42,9 @@ class StereoCamera:
         return looking_down @ pitch
 
     def position(self, right: bool = False) -> np.ndarray:
-        origin = np.array([0.0, 0.0, self.height])
+        origin = np.array([0.0, 0.0, self.height_m])
         if right:
-            origin = origin + self.rotation_world_from_camera()[:, 0] * self.baseline
+            origin = origin + self.rotation_world_from_camera()[:, 0] * self.stereo.baseline_m
         return origin
 
     def camera_from_world(self, right: bool = False) -> np.ndarray:
@@ -70,18 +59,13 @@ class StereoCamera:
         transform = self.camera_from_world()
         return points_world @ transform[:3, :3].T + transform[:3, 3]
 
-    def project(self, points_camera: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (OpenCV convention: pixel i's centre at i) of optical-frame points."""
-        z = points_camera[..., 2]
-        return np.stack([self.fx * points_camera[..., 0] / z + self.cx,
-                         self.fy * points_camera[..., 1] / z + self.cy], axis=-1)
-
     def gl_projection(self) -> np.ndarray:
-        """OpenGL projection of the intrinsics, for rows read back top-first."""
-        w, h, n, f = self.width, self.height_px, self.near, self.far
+        """The OpenGL projection of the intrinsics, for rows read back top-first."""
+        c = self.stereo
+        w, h, n, f = c.width, c.height, self.near, self.far
         return np.array([
-            [2 * self.fx / w, 0, 1 - 2 * (self.cx + 0.5) / w, 0],
-            [0, 2 * self.fy / h, 2 * (self.cy + 0.5) / h - 1, 0],
+            [2 * c.fx / w, 0, 1 - 2 * (c.cx + 0.5) / w, 0],
+            [0, 2 * c.fy / h, 2 * (c.cy + 0.5) / h - 1, 0],
             [0, 0, -(f + n) / (f - n), -2 * f * n / (f - n)],
             [0, 0, -1, 0],
         ])
@@ -92,9 +76,9 @@ class StereoCamera:
 
     def ground_footprint(self, margin: float = 0.15) -> tuple[float, float, float, float]:
         """World x/y bounds of the ground the left and right views see, with a margin."""
-        corners = np.array([[0, 0], [self.width, 0], [0, self.height_px], [self.width, self.height_px]], float)
-        rays = np.stack([(corners[:, 0] - self.cx) / self.fx, (corners[:, 1] - self.cy) / self.fy,
-                         np.ones(4)], axis=1) @ self.rotation_world_from_camera().T
+        width, height = self.stereo.width, self.stereo.height
+        corners = np.array([[0, 0], [width, 0], [0, height], [width, height]], float)
+        rays = self.stereo.ray(corners[:, 0], corners[:, 1]) @ self.rotation_world_from_camera().T
         points = []
         for right in (False, True):
             origin = self.position(right)

@@ -1,5 +1,7 @@
 """`sim`: render bags, datasets, a contact sheet, and the renderer benchmark.
 
+Its commands:
+
     sim bags [--out bags] [--large]     the bundled test bags (or the full-size set)
     sim yolo --scenes N --out DIR       a YOLO detection dataset (split by scene)
     sim stereo --scenes N --out DIR     a stereo training set (left, right, disparity)
@@ -9,10 +11,10 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import shutil
 import sys
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -23,9 +25,8 @@ from weed_sim.camera import StereoCamera
 from weed_sim.imaging import Sensor
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.render import StereoRenderer
-from weed_sim.scene import LIGHTING_NAMES, SCENE_KINDS, generate_scene
-from weed_sim.sequences import (SequenceSpec, board_sequence, conveyor_sequence, render_sequence,
-                                static_sequence)
+from weed_sim.scene import generate_scene, LIGHTING_NAMES, SCENE_KINDS
+from weed_sim.sequences import board_sequence, conveyor_sequence, render_sequence, SequenceSpec, static_sequence
 
 DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
 
@@ -60,14 +61,14 @@ def command_bags(args: argparse.Namespace) -> None:
             shutil.rmtree(args.out / name)
         frames = tqdm(render_sequence(spec), total=spec.frames, desc=name, unit='frame')
         count = export.write_bag(args.out / name, frames, spec.camera, description=f'{DATASET_DESCRIPTION}: {name}')
-        print(f'wrote {args.out / name} ({count} frames, {spec.camera.width}x{spec.camera.height_px})')
+        print(f'wrote {args.out / name} ({count} frames, {spec.camera.stereo.width}x{spec.camera.stereo.height})')
 
 
 def dataset_scene(index: int, camera: StereoCamera) -> SequenceSpec:
     """Scene `index` of a dataset: heights, tilts, kinds and lightings cycle through their ranges."""
     rng = np.random.default_rng(10_000 + index)
     at = camera.at(float(rng.uniform(0.25, 1.0)), float(rng.uniform(0.0, 0.25)))
-    return static_sequence(10_000 + index, at, at.height, frames=1, kind=SCENE_KINDS[index % len(SCENE_KINDS)],
+    return static_sequence(10_000 + index, at, at.height_m, frames=1, kind=SCENE_KINDS[index % len(SCENE_KINDS)],
                            lighting=LIGHTING_NAMES[(index // len(SCENE_KINDS)) % len(LIGHTING_NAMES)])
 
 
@@ -107,7 +108,8 @@ def command_contact_sheet(args: argparse.Namespace) -> None:
                 x0, y0, x1, y1 = weed.box
                 side = max(x1 - x0, y1 - y0, 80) + 20
                 cx, cy = (x0 + x1) // 2, (y0 + y1) // 2
-                left, top = np.clip(cx - side // 2, 0, camera.width - side), np.clip(cy - side // 2, 0, camera.height_px - side)
+                left = np.clip(cx - side // 2, 0, camera.stereo.width - side)
+                top = np.clip(cy - side // 2, 0, camera.stereo.height - side)
                 image = image[max(top, 0):top + side, max(left, 0):left + side]
             sheet[30 + row * tile:30 + (row + 1) * tile, 110 + column * tile:110 + (column + 1) * tile] = \
                 cv2.resize(np.ascontiguousarray(image), (tile, tile), interpolation=cv2.INTER_AREA)
@@ -127,13 +129,15 @@ def command_bench(args: argparse.Namespace) -> None:
         next(render_sequence(spec, renderer=renderer, sensor=Sensor()))
         triangles += spec.scene.triangle_count
     elapsed = time.perf_counter() - started
-    print(f'{args.frames} stereo frames at {camera.width}x{camera.height_px} (render both views, shadows where sunny, '
+    print(f'{args.frames} stereo frames at {camera.stereo.width}x{camera.stereo.height} '
+          '(render both views, shadows where sunny, '
           f'sensor model, ground truth; scene generation excluded): {args.frames / elapsed:.2f} frames/s, '
           f'{elapsed / args.frames * 1000:.0f} ms per frame, {triangles / args.frames / 1000:.0f}k triangles per scene')
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='sim', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog='sim', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest='command', required=True)
     bags = commands.add_parser('bags', help='render the bundled bags (or --large: the full-size set)')
     bags.add_argument('--out', type=Path, default=Path('bags'))

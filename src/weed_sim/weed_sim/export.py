@@ -1,21 +1,22 @@
 """Simulated frames out: rosbag2 bags, a YOLO detection set, a stereo training set, a contact sheet."""
 from __future__ import annotations
 
-import zlib
 from collections.abc import Iterable
 from pathlib import Path
+import zlib
 
 import cv2
-import numpy as np
-import yaml
 from geometry_msgs.msg import Pose, PoseArray
+import numpy as np
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
+import yaml
 
 from weed_bag.writer import BagWriter
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 from weed_sim.camera import StereoCamera
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.sequences import Frame
 
@@ -40,14 +41,9 @@ def _stamp(header, stamp_ns: int, frame_id: str) -> None:
 
 
 def camera_info(camera: StereoCamera, stamp_ns: int, right: bool) -> CameraInfo:
-    """Rectified CameraInfo in the standard ROS layout: right P[3] = -fx * B."""
-    info = CameraInfo(width=camera.width, height=camera.height_px, distortion_model='plumb_bob')
+    """Rectified CameraInfo in the standard ROS layout (weed_common.stereo): right P[3] = -fx * B."""
+    info = CameraInfo(**camera.stereo.camera_info_fields('right' if right else 'left'))
     _stamp(info.header, stamp_ns, RIGHT_FRAME if right else LEFT_FRAME)
-    info.d = [0.0] * 5
-    info.k = [camera.fx, 0.0, camera.cx, 0.0, camera.fy, camera.cy, 0.0, 0.0, 1.0]
-    info.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    info.p = [camera.fx, 0.0, camera.cx, -camera.fx * camera.baseline if right else 0.0,
-              0.0, camera.fy, camera.cy, 0.0, 0.0, 0.0, 1.0, 0.0]
     return info
 
 
@@ -62,7 +58,7 @@ def image_message(pixels: np.ndarray, encoding: str, stamp_ns: int, frame_id: st
 def frame_messages(frame: Frame, camera: StereoCamera) -> dict[str, object]:
     stamp = frame.stamp_ns
     truth = frame.truth
-    disparity = DisparityImage(f=camera.fx, t=camera.baseline, delta_d=1.0 / 256.0)
+    disparity = DisparityImage(f=camera.stereo.fx, t=camera.stereo.baseline_m, delta_d=1.0 / 256.0)
     _stamp(disparity.header, stamp, LEFT_FRAME)
     disparity.image = image_message(truth.disparity, '32FC1', stamp, LEFT_FRAME)
     valid = truth.disparity > 0
@@ -71,11 +67,13 @@ def frame_messages(frame: Frame, camera: StereoCamera) -> dict[str, object]:
     targets = WeedTargetArray(laser_frame_id='')
     _stamp(targets.header, stamp, LEFT_FRAME)
     for plant in truth.plants:
-        target = WeedTarget(track_id=plant.instance + 1, class_id=max(plant.class_id, 0) if plant.is_weed else 65535,
+        target = WeedTarget(track_id=plant.instance + 1,
+                            class_id=max(plant.class_id, 0) if plant.is_weed else CROP_TARGET_CLASS_ID,
                             label=plant.label, score=1.0, x_min=float(plant.box[0]), y_min=float(plant.box[1]),
                             x_max=float(plant.box[2]), y_max=float(plant.box[3]),
                             depth=float(plant.reference_camera[2]))
-        target.position_camera.x, target.position_camera.y, target.position_camera.z = map(float, plant.reference_camera)
+        (target.position_camera.x, target.position_camera.y,
+         target.position_camera.z) = map(float, plant.reference_camera)
         targets.targets.append(target)
     markers = PoseArray()
     _stamp(markers.header, stamp, LEFT_FRAME)

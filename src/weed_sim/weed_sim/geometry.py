@@ -113,6 +113,7 @@ def disc(builder: MeshBuilder, center: np.ndarray, radius: float, *, albedo, mat
     angles = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     rim = center + radius * np.stack([np.cos(angles), np.sin(angles), np.zeros(segments)], 1)
     points = np.vstack([center, rim])
-    triangles = np.stack([np.zeros(segments, int), 1 + np.arange(segments), 1 + (np.arange(segments) + 1) % segments], 1)
+    triangles = np.stack([np.zeros(segments, int), 1 + np.arange(segments), 1 + (np.arange(segments) + 1) % segments],
+                         1)
     builder.add(points, np.tile([0.0, 0.0, 1.0], (segments + 1, 1)), triangles, albedo=albedo, material=material,
                 instance=instance)

@@ -2,14 +2,19 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from weed_sim.camera import StereoCamera
-from weed_sim.render import StereoRender
 from weed_sim.scene import Scene
 
+if TYPE_CHECKING:   # the renderer (OpenGL) is not needed to read the truth, only to make it
+    from weed_sim.render import StereoRender
+
 MIN_VISIBLE_PIXELS = 12  # fewer visible pixels than this is not a detectable plant
+# class_id of a crop in /ground_truth/targets (weed_msgs/WeedTarget.class_id is unsigned; no detector class has it).
+CROP_TARGET_CLASS_ID = 65535
 
 
 @dataclass(frozen=True)
@@ -42,20 +47,20 @@ class FrameTruth:
 def frame_truth(scene: Scene, camera: StereoCamera, render: StereoRender, *, offset=(0.0, 0.0, 0.0),
                 hidden=()) -> FrameTruth:
     depth = render.left.depth
-    valid = depth > 0
-    disparity = np.where(valid, camera.fx * camera.baseline / np.where(valid, depth, 1.0), 0.0).astype(np.float32)
+    disparity = np.nan_to_num(camera.stereo.disparity_from_depth(depth), nan=0.0).astype(np.float32)   # 0: no surface
     instance = render.left.instance
     plants = []
     present = np.bincount(instance.ravel() + 1)
     offset = np.asarray(offset, float)
     for plant in scene.plants:
-        if plant.instance in hidden or plant.instance + 1 >= len(present) or present[plant.instance + 1] < MIN_VISIBLE_PIXELS:
+        if (plant.instance in hidden or plant.instance + 1 >= len(present)
+                or present[plant.instance + 1] < MIN_VISIBLE_PIXELS):
             continue
         rows, cols = np.nonzero(instance == plant.instance)
         reference = camera.to_left_optical((plant.reference_world + offset)[None])[0]
         plants.append(PlantTruth(
             instance=plant.instance, class_id=plant.class_id, label=plant.label,
             box=(int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1),
-            visible_pixels=len(rows), reference_camera=reference, reference_pixel=camera.project(reference)))
+            visible_pixels=len(rows), reference_camera=reference, reference_pixel=camera.stereo.project(reference)))
     markers = camera.to_left_optical(scene.markers + offset) if len(scene.markers) else np.zeros((0, 3))
     return FrameTruth(depth, disparity, instance, plants, markers)

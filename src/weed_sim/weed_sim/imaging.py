@@ -5,9 +5,9 @@ them); each gets its own noise, as two real sensors do.
 """
 from __future__ import annotations
 
-import functools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+import functools
 
 import cv2
 import numpy as np

@@ -50,9 +50,9 @@ def beam_hit(laser: LaserUnit, pan: float, tilt: float, camera: StereoCamera, le
     distances = np.arange(step, max_range, step)
     points = laser.position_camera + distances[:, None] * direction
     ahead = points[:, 2] > camera.near
-    pixels = camera.project(np.where(ahead[:, None], points, [0.0, 0.0, 1.0]))
+    pixels = camera.stereo.project(np.where(ahead[:, None], points, [0.0, 0.0, 1.0]))
     cols, rows = np.round(pixels[:, 0]).astype(int), np.round(pixels[:, 1]).astype(int)
-    inside = ahead & (cols >= 0) & (cols < camera.width) & (rows >= 0) & (rows < camera.height_px)
+    inside = ahead & (cols >= 0) & (cols < camera.stereo.width) & (rows >= 0) & (rows < camera.stereo.height)
     surface = np.full(len(points), np.inf)
     surface[inside] = left.depth[rows[inside], cols[inside]]
     behind = inside & (surface > 0) & (points[:, 2] >= surface)
@@ -63,7 +63,7 @@ def beam_hit(laser: LaserUnit, pan: float, tilt: float, camera: StereoCamera, le
     for _ in range(20):  # bisect between the last point in front and the first behind
         middle = (low + high) / 2
         point = laser.position_camera + middle * direction
-        u, v = camera.project(point)
+        u, v = camera.stereo.project(point)
         depth = left.depth[int(round(v)), int(round(u))]
         low, high = (low, middle) if point[2] >= depth > 0 else (middle, high)
     return laser.position_camera + high * direction
@@ -74,11 +74,12 @@ def draw_spot(radiance: np.ndarray, depth: np.ndarray, camera: StereoCamera, poi
     """Add a laser spot of `radius` metres at a point of this view's optical frame, where visible."""
     if point_view[2] <= camera.near:
         return
-    u, v = camera.project(point_view)
-    sigma = max(radius * camera.fx / point_view[2], 0.8)
+    stereo = camera.stereo
+    u, v = stereo.project(point_view)
+    sigma = max(radius * stereo.fx / point_view[2], 0.8)
     half = int(np.ceil(3 * sigma))
-    c0, c1 = max(int(u) - half, 0), min(int(u) + half + 2, camera.width)
-    r0, r1 = max(int(v) - half, 0), min(int(v) + half + 2, camera.height_px)
+    c0, c1 = max(int(u) - half, 0), min(int(u) + half + 2, stereo.width)
+    r0, r1 = max(int(v) - half, 0), min(int(v) + half + 2, stereo.height)
     if c0 >= c1 or r0 >= r1:
         return
     rows, cols = np.mgrid[r0:r1, c0:c1]

@@ -44,7 +44,8 @@ def _rosette(b: g.MeshBuilder, p: PlantSpec, rng: np.random.Generator, instance:
     for k in range(rng.integers(*leaves)):
         g.leaf(b, p.base + [0, 0, 0.001 + lift_step * k], yaw=p.yaw + k * 2.4 + rng.normal(0, yaw_jitter),
                pitch=rng.uniform(*pitch), length=p.stage * rng.uniform(*length), width=p.stage * rng.uniform(*width),
-               bend=-rng.uniform(*bend), cup=cup, shape=(shape, lobe_count, rng.uniform(*lobe_depth), rng.uniform(*tip)),
+               bend=-rng.uniform(*bend), cup=cup,
+               shape=(shape, lobe_count, rng.uniform(*lobe_depth), rng.uniform(*tip)),
                albedo=colour, instance=instance, nu=segments[0], nv=segments[1])
 
 

@@ -7,10 +7,10 @@ the eye-space distance, so it is exact, not a non-linear depth-buffer value.
 """
 from __future__ import annotations
 
-import functools
-import math
 from dataclasses import dataclass
+import functools
 from importlib import resources
+import math
 
 import moderngl
 import numpy as np
@@ -71,14 +71,16 @@ def _matrix(m: np.ndarray) -> bytes:
 
 
 class StereoRenderer:
-    """Renders scenes for one camera size (it owns GPU buffers); `render` may take another
-    pose (height, tilt) of a camera of that size."""
+    """Renders scenes for one camera size (it owns GPU buffers).
+
+    `render` may take another pose (height, tilt) of a camera of that size.
+    """
 
     def __init__(self, camera: StereoCamera) -> None:
         self.camera = camera
         ctx = self.ctx = _context()
         self.program = ctx.program(vertex_shader=_shader('scene.vert'), fragment_shader=_shader('scene.frag'))
-        size = (camera.width, camera.height_px)
+        size = (camera.stereo.width, camera.stereo.height)
         self._colour = ctx.texture(size, 4, dtype='f4')
         self._depth_out = ctx.texture(size, 1, dtype='f4')
         self._instance = ctx.texture(size, 1, dtype='i4')
@@ -142,7 +144,7 @@ class StereoRenderer:
         self._set('u_lamp_axis', tuple(camera.rotation_world_from_camera()[:, 2]))
         self._set('u_depth_only', 0)
         self._vao.render(moderngl.TRIANGLES)
-        h, w = camera.height_px, camera.width
+        h, w = camera.stereo.height, camera.stereo.width
         radiance = np.frombuffer(self._colour.read(), np.float32).reshape(h, w, 4)[::-1, :, :3]
         depth = np.frombuffer(self._depth_out.read(), np.float32).reshape(h, w)[::-1]
         instance = np.frombuffer(self._instance.read(), np.int32).reshape(h, w)[::-1] - 1
@@ -152,9 +154,10 @@ class StereoRenderer:
                hidden=()) -> StereoRender:
         """Both views of `scene` seen by `camera` (default the renderer's), shifted by `offset` metres."""
         camera = camera or self.camera
-        if (camera.width, camera.height_px) != (self.camera.width, self.camera.height_px):
-            raise ValueError(f'this renderer draws {self.camera.width}x{self.camera.height_px} images, '
-                             f'not {camera.width}x{camera.height_px}')
+        ours, theirs = self.camera.stereo, camera.stereo
+        if (theirs.width, theirs.height) != (ours.width, ours.height):
+            raise ValueError(f'this renderer draws {ours.width}x{ours.height} images, '
+                             f'not {theirs.width}x{theirs.height}')
         self._upload(scene)
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.ctx.disable(moderngl.CULL_FACE)

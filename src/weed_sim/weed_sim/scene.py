@@ -1,15 +1,15 @@
 """Scenes: ground with relief and texture, plants, distractors, lighting, from a seed."""
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
+import math
 
 import cv2
 import numpy as np
 
 from weed_sim import geometry as g
 from weed_sim.camera import StereoCamera
-from weed_sim.plants import CLASS_NAMES, CROP_CLASS, GENERATORS, PlantSpec, class_label
+from weed_sim.plants import class_label, CLASS_NAMES, CROP_CLASS, GENERATORS, PlantSpec
 
 SCENE_KINDS = ('single', 'mixed', 'many', 'border')
 LIGHTING_NAMES = ('sunny', 'overcast', 'rainy', 'night')
@@ -102,7 +102,8 @@ def make_ground(rng: np.random.Generator, bounds: tuple[float, float, float, flo
     for _ in range(int(rng.integers(10, 40) * max(area / 0.25, 0.3))):
         cx, cy = rng.uniform(x0, x1), rng.uniform(y0, y1)
         radius = rng.uniform(0.004, 0.02)
-        heights += rng.uniform(0.3, 0.8) * radius * np.exp(-((gx - cx) ** 2 + (gy - cy) ** 2) / (2 * (radius / 1.6) ** 2))
+        heights += rng.uniform(0.3, 0.8) * radius * np.exp(-((gx - cx) ** 2 + (gy - cy) ** 2)
+                                                           / (2 * (radius / 1.6) ** 2))
     return Ground(x0, x1, y0, y1, heights.astype(np.float64))
 
 
@@ -169,7 +170,7 @@ def _add_distractors(builder: g.MeshBuilder, rng: np.random.Generator, ground: G
 
 
 def pixel_to_ground(camera: StereoCamera, u: float, v: float, ground_z: float = 0.0) -> np.ndarray:
-    ray = camera.rotation_world_from_camera() @ np.array([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, 1.0])
+    ray = camera.rotation_world_from_camera() @ camera.stereo.ray(u, v)
     origin = camera.position()
     return origin + ray * (ground_z - origin[2]) / ray[2]
 
@@ -195,20 +196,21 @@ def generate_scene(seed: int, camera: StereoCamera, *, kind: str = 'mixed', ligh
     margin = 0.12 if kind != 'border' else -0.05
     specs = [(int(rng.choice(classes)), False) for _ in range(count)]
     specs += [(CROP_CLASS, False) for _ in range(int(rng.integers(0, 4)))]
-    view_width = pixel_to_ground(camera, camera.width, 0)[0] - pixel_to_ground(camera, 0, 0)[0]
+    width, height = camera.stereo.width, camera.stereo.height
+    view_width = pixel_to_ground(camera, width, 0)[0] - pixel_to_ground(camera, 0, 0)[0]
     upstream = int(round(extent_x / max(view_width, 1e-6) * count))
     specs += [(int(rng.choice(classes)), True) for _ in range(upstream)]  # on the belt, still to come
     for index, (class_id, coming) in enumerate(specs):
         if kind == 'border' and index < 2:  # straddle the left or right image edge
-            u = rng.choice([0.0, camera.width - 1.0]) + rng.normal(0, camera.width * 0.02)
+            u = rng.choice([0.0, width - 1.0]) + rng.normal(0, width * 0.02)
         else:
-            u = rng.uniform(margin, 1 - margin) * camera.width
-        v = rng.uniform(max(margin, 0.08), 1 - max(margin, 0.08)) * camera.height_px
+            u = rng.uniform(margin, 1 - margin) * width
+        v = rng.uniform(max(margin, 0.08), 1 - max(margin, 0.08)) * height
         point = pixel_to_ground(camera, u, v)
         if coming:
             point[0] -= rng.uniform(0.0, extent_x)
         base = np.array([point[0], point[1], float(ground.height_at(point[0], point[1]))])
-        spec = PlantSpec(class_id, base, stage=float(rng.uniform(0.5, 1.5) * min(1.0, camera.height / 0.3) ** 0.3),
+        spec = PlantSpec(class_id, base, stage=float(rng.uniform(0.5, 1.5) * min(1.0, camera.height_m / 0.3) ** 0.3),
                          yaw=float(rng.uniform(0, 2 * math.pi)))
         GENERATORS[class_id](builder, spec, rng, index)
         plants.append(PlacedPlant(index, class_id, class_label(class_id), base))

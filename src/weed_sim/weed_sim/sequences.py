@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from weed_sim.camera import StereoCamera
-from weed_sim.ground_truth import FrameTruth, frame_truth
-from weed_sim.imaging import Sensor, develop_pair
-from weed_sim.laser import LaserUnit, beam_hit, draw_spot
+from weed_sim.ground_truth import frame_truth, FrameTruth
+from weed_sim.imaging import develop_pair, Sensor
+from weed_sim.laser import beam_hit, draw_spot, LaserUnit
 from weed_sim.render import StereoRenderer
-from weed_sim.scene import Scene, generate_board, generate_scene
+from weed_sim.scene import generate_board, generate_scene, Scene
 
 FRAME_PERIOD_NS = 100_000_000  # 10 Hz
 START_NS = 1_765_000_000 * 1_000_000_000  # fixed epoch: sequences are deterministic
@@ -69,7 +69,7 @@ def render_sequence(spec: SequenceSpec, *, sensor: Sensor = Sensor(), renderer: 
                 spot = beam_hit(laser, *angles, spec.camera, render.left)
             if spot is not None:
                 draw_spot(render.left.radiance, render.left.depth, spec.camera, spot)
-                right_point = spot - np.array([spec.camera.baseline, 0.0, 0.0])
+                right_point = spot - np.array([spec.camera.stereo.baseline_m, 0.0, 0.0])
                 draw_spot(render.right.radiance, render.right.depth, spec.camera, right_point)
         left, right = develop_pair(render, spec.scene.lighting, sensor, rng)
         truth = current

@@ -26,7 +26,7 @@ def scene():
     initial[holes] = 0.0
     initial[5:20, 5:30] = np.nan
     inside = (cols >= 40) & (cols < 90) & (rows >= 30) & (rows < 70)
-    return dict(truth=truth, guide=guide, initial=initial, holes=holes, inside=inside)
+    return {'truth': truth, 'guide': guide, 'initial': initial, 'holes': holes, 'inside': inside}
 
 
 def detections(score=0.9):
@@ -103,15 +103,15 @@ def test_rgb_guide_is_accepted(scene):
 
 
 @pytest.mark.parametrize('change, problem', [
-    (dict(guide=np.zeros((4, 4), np.uint8)), 'guide is 4x4'),
-    (dict(solver='sparse'), 'solver'),
-    (dict(lambda_target=50.0), 'lambda_target'),
-    (dict(s_min=0.0), 's_min'),
-    (dict(scores=np.array([2.0])), r'\[0, 1\]'),
-    (dict(sigma=-1.0), 'positive'),
+    ({'guide': np.zeros((4, 4), np.uint8)}, 'guide is 4x4'),
+    ({'solver': 'sparse'}, 'solver'),
+    ({'lambda_target': 50.0}, 'lambda_target'),
+    ({'s_min': 0.0}, 's_min'),
+    ({'scores': np.array([2.0])}, r'\[0, 1\]'),
+    ({'sigma': -1.0}, 'positive'),
 ])
 def test_bad_arguments_are_refused(scene, change, problem):
     boxes, scores = detections()
-    arguments = dict(initial=scene['initial'], guide=scene['guide'], boxes=boxes, scores=scores) | change
+    arguments = {'initial': scene['initial'], 'guide': scene['guide'], 'boxes': boxes, 'scores': scores} | change
     with pytest.raises(ValueError, match=problem):
         refine(**arguments)

@@ -114,8 +114,8 @@ def test_row_and_column_passes_match_dense_solves():
         for r in range(height):
             np.testing.assert_allclose(rows[k, r], dense_line_solve(data_weight[r], c_x[r], channels[k, r]), rtol=1e-10)
         for c in range(width):
-            np.testing.assert_allclose(columns[k, :, c], dense_line_solve(data_weight[:, c], c_y[:, c], channels[k, :, c]),
-                                       rtol=1e-10)
+            np.testing.assert_allclose(columns[k, :, c],
+                                       dense_line_solve(data_weight[:, c], c_y[:, c], channels[k, :, c]), rtol=1e-10)
 
 
 def test_schedule_decays_by_four_and_sums_to_one():

@@ -1,14 +1,17 @@
-"""The WLS refiner node's refusals: bad parameter combinations at start and at run time, and
-mismatched inputs (counted in /diagnostics while the node keeps running). Its output on a
-replayed bag is tested with the localizer (localizer/test/test_nodes_on_a_bag.py)."""
+"""The WLS refiner node's refusals.
+
+Bad parameter combinations at start and at run time, and mismatched inputs (counted in /diagnostics
+while the node keeps running). Its output on a replayed bag is tested with the localizer
+(localizer/test/test_nodes_on_a_bag.py).
+"""
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-import yaml
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
+import yaml
 
 from weed_common.ament import find_executable
 from weed_common.images import numpy_to_image

@@ -25,7 +25,8 @@ from weed_common.images import ImageError, image_to_numpy, numpy_to_image, to_rg
 from weed_common.node_main import main_for
 from weed_common.parameters import Parameter, ParameterError, declare_parameters
 from weed_common.qos import overridable, publisher_qos, sensor_qos
-from weed_common.sync import StampSynchronizer, stamp_ns
+from weed_common.sync import stamp_ns
+from weed_common.synced_inputs import SyncedInput, SyncedInputs
 from weed_msgs.msg import WeedDetectionArray
 from wls_refiner.refinement import (DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN,
                                     refine)
@@ -79,17 +80,16 @@ class WlsRefinerNode(Node):
         # The refinement settings may change at run time (for tuning while a bag plays).
         self.add_on_set_parameters_callback(self._check_change)
         self.add_post_set_parameters_callback(self._adopt)
-        self.sync = StampSynchronizer(3, 0, self.params['sync_queue_size'])
         self.diagnostics = NodeDiagnostics(self)
         self.publisher = self.create_publisher(DisparityImage, 'stereo/disparity_refined', publisher_qos(),
                                                qos_overriding_options=overridable())
-        inputs = [(DisparityImage, 'stereo/disparity'), (WeedDetectionArray, 'detections'),
-                  (Image, 'stereo/left/image_rect')]
-        for index, (kind, topic) in enumerate(inputs):
-            # Detections are small and must not be lost: reliable; the images follow sensor-data QoS.
-            qos = publisher_qos() if kind is WeedDetectionArray else sensor_qos(depth=2)
-            self.create_subscription(kind, topic, lambda msg, index=index: self.on_input(index, msg), qos,
-                                     qos_overriding_options=overridable())
+        # Detections are small and must not be lost: reliable; the images follow sensor-data QoS.
+        self.inputs = SyncedInputs(self, self.diagnostics, [
+            SyncedInput(DisparityImage, 'stereo/disparity', sensor_qos(depth=2), 'disparities in'),
+            SyncedInput(WeedDetectionArray, 'detections', publisher_qos(), 'detections in'),
+            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in'),
+        ], self.on_frame, queue_size=self.params['sync_queue_size'])
+        self.inputs.subscribe()
         refine(np.ones((4, 4), np.float32), np.zeros((4, 4), np.uint8), [], [])   # compile the solver now
         self.get_logger().info('adaptive WLS ready, waiting for disparity, detections and images')
 
@@ -101,15 +101,6 @@ class WlsRefinerNode(Node):
 
     def _adopt(self, changes: list[RclpyParameter]) -> None:
         self.params.update({change.name: change.value for change in changes})
-
-    def on_input(self, index: int, msg) -> None:
-        self.diagnostics.count(('disparities', 'detections', 'images')[index] + ' in')
-        complete = self.sync.add(index, stamp_ns(msg.header), msg)
-        drops = self.sync.take_drops()
-        if drops:
-            self.diagnostics.count('unpaired inputs dropped', drops)
-        if complete is not None:
-            self.on_frame(*complete[1])
 
     def on_frame(self, disparity_msg: DisparityImage, detections: WeedDetectionArray, image: Image) -> None:
         try:

@@ -2,16 +2,18 @@
 
     E(D) = Σ_p S(p) (D(p) - D_init(p))² + Λ(p) Σ_{q∈N(p)} w_pq (D(p) - D(q))²
 
-Box convention: a box is (x_min, y_min, x_max, y_max) in pixel coordinates where pixel column c
-spans [c, c + 1) (the detector's xyxy convention); a pixel belongs to a box when its centre
-(c + 0.5, r + 0.5) lies inside the closed box. Boxes are clipped to the image; a box off the image
-or with no area covers nothing.
+Box convention: a box is (x_min, y_min, x_max, y_max) in edge coordinates, pixel column c spanning
+[c, c + 1) (the detector's xyxy convention); the pixels it covers are weed_common.stereo's
+`box_pixel_slices`: centre inside the closed box, clipped to the image, none for a box off the
+image or with no area.
 """
 from __future__ import annotations
 
 from typing import Callable
 
 import numpy as np
+
+from weed_common.stereo import box_pixel_slices
 
 ConfidenceMap = Callable[[np.ndarray], np.ndarray]
 
@@ -57,12 +59,9 @@ def box_response(shape: tuple[int, int], boxes: np.ndarray, values: np.ndarray) 
     """max_k M_k(p) · values_k as an (H, W) float64 map; 0 where no box covers a pixel."""
     height, width = shape
     response = np.zeros(shape, dtype=np.float64)
-    for (x_min, y_min, x_max, y_max), value in zip(boxes, values):
-        # Pixel c is inside when x_min <= c + 0.5 <= x_max.
-        c0, c1 = max(int(np.ceil(x_min - 0.5)), 0), min(int(np.floor(x_max - 0.5)) + 1, width)
-        r0, r1 = max(int(np.ceil(y_min - 0.5)), 0), min(int(np.floor(y_max - 0.5)) + 1, height)
-        if c0 < c1 and r0 < r1:
-            np.maximum(response[r0:r1, c0:c1], value, out=response[r0:r1, c0:c1])
+    for box, value in zip(boxes, values):
+        covered = response[box_pixel_slices(box, width, height)]
+        np.maximum(covered, value, out=covered)
     return response
 
 

@@ -17,9 +17,9 @@ Sign: the official forward returns the x-flow (negative disparity); everything h
 positive disparity. Parity with the official code is tested (test_raft_parity.py).
 """
 from .checkpoint import load, save
-from .config import PRESETS, RAFTStereoConfig, preset
+from .config import preset, PRESETS, RAFTStereoConfig
 from .estimator import RAFTStereoEstimator
-from .model import RAFTStereo, build, raft_stereo_middlebury, raft_stereo_realtime
+from .model import build, raft_stereo_middlebury, raft_stereo_realtime, RAFTStereo
 
 __all__ = ['PRESETS', 'RAFTStereo', 'RAFTStereoConfig', 'RAFTStereoEstimator', 'build', 'load', 'preset',
            'raft_stereo_middlebury', 'raft_stereo_realtime', 'save']

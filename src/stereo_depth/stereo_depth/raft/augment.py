@@ -21,6 +21,7 @@ _GREY = np.array([0.299, 0.587, 0.114], np.float32)
 @dataclass(frozen=True)
 class Jitter:
     """Colour-jitter ranges as torchvision's ColorJitter: factors drawn from [1 - x, 1 + x]; hue in turns."""
+
     brightness: float = 0.4
     contrast: float = 0.4
     saturation: tuple[float, float] = (0.6, 1.4)
@@ -28,7 +29,8 @@ class Jitter:
 
     def sample(self, rng: np.random.Generator) -> tuple[float, float, float, float, np.ndarray]:
         """Factors (brightness, contrast, saturation, hue) and the order they are applied in."""
-        return (rng.uniform(1 - self.brightness, 1 + self.brightness), rng.uniform(1 - self.contrast, 1 + self.contrast),
+        return (rng.uniform(1 - self.brightness, 1 + self.brightness),
+                rng.uniform(1 - self.contrast, 1 + self.contrast),
                 rng.uniform(*self.saturation), rng.uniform(-self.hue, self.hue), rng.permutation(4))
 
     @staticmethod
@@ -64,6 +66,7 @@ class StereoAugmentor:
     asymmetric_prob: chance that each view gets its own colour jitter (else one for both).
     eraser_prob: chance of 1-2 rectangles of mean colour pasted into the right view (occlusions).
     """
+
     crop: tuple[int, int]
     spatial_scale: tuple[float, float] = (0.0, 0.0)
     stretch_prob: float = 0.8

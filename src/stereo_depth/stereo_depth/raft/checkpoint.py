@@ -10,7 +10,7 @@ from pathlib import Path
 
 import torch
 
-from .config import PRESETS, RAFTStereoConfig, preset
+from .config import preset, PRESETS, RAFTStereoConfig
 from .model import RAFTStereo
 
 FORMAT = 'weedbot-raft-stereo/1'
@@ -19,8 +19,10 @@ _PREFIX = 'module.'
 
 
 def shipped_weights() -> Path:
-    """The RAFT-Stereo checkpoint this package installs: realtime preset trained on simulated scenes
-    (weights/MODEL_CARD.md says on what and how well)."""
+    """The RAFT-Stereo checkpoint this package installs: realtime preset trained on simulated scenes.
+
+    weights/MODEL_CARD.md says on what and how well.
+    """
     from ament_index_python.packages import get_package_share_directory  # only this lookup needs ROS paths
 
     return Path(get_package_share_directory('stereo_depth')) / 'weights' / SHIPPED_WEIGHTS

@@ -1,6 +1,6 @@
-"""`raft-stereo`: disparity for stereo pairs with RAFT-Stereo weights (official demo's options).
+r"""`raft-stereo`: disparity for stereo pairs with RAFT-Stereo weights (official demo's options).
 
-    raft-stereo --left 'scenes/*/im0.png' --right 'scenes/*/im1.png' --weights raftstereo-realtime.pth \\
+    raft-stereo --left 'scenes/*/im0.png' --right 'scenes/*/im1.png' --weights raftstereo-realtime.pth \
         --output out/ [--iters 7] [--preset realtime] [--device cpu] [--threads 2]
 
 Writes per pair <name>.npy (HxW float32 positive disparity in px, full input resolution) and
@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import argparse
 import glob
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 
-from .config import PRESETS, RAFTStereoConfig, preset
+from .config import preset, PRESETS, RAFTStereoConfig
 
 ARCH_OPTIONS = ('hidden_dims', 'corr_levels', 'corr_radius', 'n_downsample', 'n_gru_layers',
                 'shared_backbone', 'slow_fast_gru', 'context_norm')

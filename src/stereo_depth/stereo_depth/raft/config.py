@@ -20,6 +20,7 @@ class RAFTStereoConfig:
     context_norm: normalisation of the context encoder ('batch' in all released weights).
     iters: update iterations per call when the caller gives none (official: 32; realtime: 7).
     """
+
     hidden_dims: tuple[int, int, int] = (128, 128, 128)
     corr_levels: int = 4
     corr_radius: int = 4

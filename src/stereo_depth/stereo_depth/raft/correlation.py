@@ -37,7 +37,7 @@ class CorrelationPyramid:
         starts = torch.tensor([0] + [w + 2 for w in widths[:-1]], device=device).cumsum(0)
         self._start = starts.view(1, levels, 1)
         self._last = torch.tensor(widths, device=device).view(1, levels, 1) + 1
-        self._scale = torch.tensor([2.0 ** -l for l in range(levels)], device=device).view(1, levels, 1)
+        self._scale = torch.tensor([2.0 ** -level for level in range(levels)], device=device).view(1, levels, 1)
         self._taps = torch.arange(-radius, radius + 2, device=device).view(1, 1, -1)
         self._columns = torch.arange(width, device=device, dtype=fmap1.dtype).view(1, 1, width)
 

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..estimator import check_pair
 from .checkpoint import load
 from .config import RAFTStereoConfig
-from .model import RAFTStereo, fold_batch_norm
+from .model import fold_batch_norm, RAFTStereo
 from .padding import Padding
+from ..estimator import check_pair
 
 
 def _to_tensor(image: np.ndarray, device: torch.device) -> torch.Tensor:
@@ -56,4 +56,3 @@ class RAFTStereoEstimator:
         with torch.inference_mode():
             disparity = self.model(images[:1], images[1:], self.iters)
         return padding.crop(disparity)[0, 0].float().cpu().numpy()
-

@@ -5,17 +5,17 @@ disparity; `RAFTStereo.forward` here returns the positive disparity (x_right = x
 """
 from __future__ import annotations
 
-import copy
 from collections.abc import Iterator
+import copy
 
 import torch
-import torch.nn.functional as F
 from torch import nn
+import torch.nn.functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from .config import RAFTStereoConfig, preset
+from .config import preset, RAFTStereoConfig
 from .correlation import CorrelationPyramid
-from .encoders import ContextEncoder, FeatureEncoder, ResidualBlock, _Trunk
+from .encoders import _Trunk, ContextEncoder, FeatureEncoder, ResidualBlock
 from .update import MultiLevelUpdate
 
 

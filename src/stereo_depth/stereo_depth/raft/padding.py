@@ -20,6 +20,7 @@ def _split(size: int, multiple: int, minimum: int) -> tuple[int, int]:
 @dataclass(frozen=True)
 class Padding:
     """Pixels added on each side: (left, right, top, bottom), F.pad's order."""
+
     left: int
     right: int
     top: int
@@ -31,7 +32,7 @@ class Padding:
         return cls(*_split(width, multiple, min_width), *_split(height, multiple, 0))
 
     def pad(self, images: torch.Tensor) -> torch.Tensor:
-        """BxCxHxW with replicated borders."""
+        """The BxCxHxW images with replicated borders."""
         return F.pad(images, (self.left, self.right, self.top, self.bottom), mode='replicate')
 
     def crop(self, padded: torch.Tensor) -> torch.Tensor:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from .config import RAFTStereoConfig, preset
+from .config import preset, RAFTStereoConfig
 from .model import RAFTStereo
 
 # Parity cases against the official implementation: preset -> (height, width, iterations, seed).

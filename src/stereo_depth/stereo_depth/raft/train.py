@@ -1,6 +1,6 @@
-"""`raft-stereo-train`: train or fine-tune RAFT-Stereo on a simulator stereo export (official recipe).
+r"""`raft-stereo-train`: train or fine-tune RAFT-Stereo on a simulator stereo export (official recipe).
 
-    raft-stereo-train --data /tmp/sim_stereo --preset realtime --output raft.pt \\
+    raft-stereo-train --data /tmp/sim_stereo --preset realtime --output raft.pt \
         --batch_size 2 --image_size 192 320 --num_steps 2000 --train_iters 7 --spatial_scale -0.2 0.4
     ... --resume                      continue from raft.pt.resume (written with every checkpoint);
                                       a changed --num_steps re-plans the rest of the schedule
@@ -19,25 +19,25 @@ and bad-2 after the last step), plus OUTPUT.resume with the fp32 weights and opt
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 import math
+from pathlib import Path
 import platform
 import sys
 import time
-from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
 
-from ..metrics import disparity_metrics, mean_metrics
-from ..stereo_data import StereoSample, simulator
 from .augment import Jitter, StereoAugmentor
 from .checkpoint import load, save
 from .config import preset
 from .estimator import RAFTStereoEstimator
-from .model import RAFTStereo, build
+from .model import build, RAFTStereo
+from ..metrics import disparity_metrics, mean_metrics
+from ..stereo_data import simulator, StereoSample
 
 RESUME_FORMAT = 'weedbot-raft-stereo-train/1'
 MAX_DISPARITY_PX = 700.0  # official max_flow: larger ground truth is treated as invalid
@@ -76,7 +76,10 @@ def initialise(model: RAFTStereo) -> RAFTStereo:
 
 
 def freeze_batch_norm(model: nn.Module) -> None:
-    """BatchNorm layers in eval mode (running statistics fixed), as official: batches of 2-8 crops are too small."""
+    """Put the BatchNorm layers in eval mode (running statistics fixed), as official.
+
+    Batches of 2-8 crops are too small for batch statistics.
+    """
     for module in model.modules():
         if isinstance(module, nn.BatchNorm2d):
             module.eval()
@@ -127,7 +130,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--lr', type=float, default=0.0002, help='peak learning rate of the one-cycle schedule')
     p.add_argument('--wdecay', type=float, default=0.00001, help='AdamW weight decay')
     p.add_argument('--train_iters', type=int, default=16, help='update iterations per training step (official 16)')
-    p.add_argument('--valid_iters', type=int, help='iterations for the final validation (default: the preset\'s)')
+    p.add_argument('--valid_iters', type=int, help="iterations for the final validation (default: the preset's)")
     p.add_argument('--spatial_scale', type=float, nargs=2, default=[0.0, 0.0], metavar=('MIN', 'MAX'),
                    help='log2 zoom range of the spatial augmentation (official default 0 0 = off)')
     p.add_argument('--saturation_range', type=float, nargs=2, default=[0.6, 1.4], metavar=('MIN', 'MAX'))
@@ -261,7 +264,8 @@ def main(argv: list[str] | None = None) -> int:
            f'final loss {result["final_loss"]:.3f}, train EPE {result["final_epe_px"]:.3f} px'
     if 'validation' in result:
         v = result['validation']
-        line += f'; val ({v["frames"]} frames, {v["iters"]} iters): EPE {v["epe"]:.3f} px, bad-2 {100 * v["bad2"]:.2f} %'
+        line += (f'; val ({v["frames"]} frames, {v["iters"]} iters): EPE {v["epe"]:.3f} px, '
+                 f'bad-2 {100 * v["bad2"]:.2f} %')
     print(line)
     return 0
 

@@ -1,6 +1,6 @@
-from weed_detector.models.baselines import BUILDERS as BASELINES, BaselineConfig, BaselineDetector, baseline
-from weed_detector.models.yolo import (WEED_CLASSES, Detector, DetectorConfig, ablation_config, mcs_yolov8,
-                                       yolov8n)
+from weed_detector.models.baselines import baseline, BaselineConfig, BaselineDetector
+from weed_detector.models.baselines import BUILDERS as BASELINES
+from weed_detector.models.yolo import ablation_config, Detector, DetectorConfig, mcs_yolov8, WEED_CLASSES, yolov8n
 
 __all__ = ['BASELINES', 'WEED_CLASSES', 'BaselineConfig', 'BaselineDetector', 'Detector', 'DetectorConfig',
            'ablation_config', 'baseline', 'mcs_yolov8', 'yolov8n']

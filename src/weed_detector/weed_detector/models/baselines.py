@@ -1,5 +1,7 @@
-"""The detectors a user would otherwise pick (Table 5), built untrained from torchvision behind
-our detectors' contract, so that one trainer, one evaluator and the detector node run them all.
+"""The detectors a user would otherwise pick (Table 5), built untrained from torchvision.
+
+They sit behind our detectors' contract, so that one trainer, one evaluator and the detector node run
+them all.
 
 Input/output contract (as `yolo.Detector`'s input; outputs already decoded and NMS-ed)
 - input: (N, 3, S, S) float RGB in [0, 1], letterboxed to the configured size S; each network
@@ -65,8 +67,10 @@ class BaselineConfig:
 
 
 def ssdlite_mobilenet_v3(num_classes: int, image_size: int) -> nn.Module:
-    """torchvision's SSDlite320-MobileNetV3-Large at `image_size` (its builder fixes 320; the
-    default boxes are relative to the input, so only the resizing changes)."""
+    """SSDlite320-MobileNetV3-Large (torchvision's) at `image_size`.
+
+    Its builder fixes 320; the default boxes are relative to the input, so only the resizing changes.
+    """
     from torchvision.models.detection import ssdlite320_mobilenet_v3_large
     from torchvision.models.detection.transform import GeneralizedRCNNTransform
 
@@ -79,7 +83,7 @@ def ssdlite_mobilenet_v3(num_classes: int, image_size: int) -> nn.Module:
 
 
 def faster_rcnn_mobilenet_v3_fpn(num_classes: int, image_size: int) -> nn.Module:
-    """torchvision's Faster R-CNN with a MobileNetV3-Large FPN backbone, not resizing an S x S input."""
+    """Faster R-CNN (torchvision's) with a MobileNetV3-Large FPN backbone, not resizing an S x S input."""
     from torchvision.models.detection import fasterrcnn_mobilenet_v3_large_fpn
 
     return fasterrcnn_mobilenet_v3_large_fpn(weights=None, weights_backbone=None, num_classes=num_classes + 1,
@@ -89,9 +93,11 @@ def faster_rcnn_mobilenet_v3_fpn(num_classes: int, image_size: int) -> nn.Module
 
 
 def retinanet_mobilenet_v3_fpn(num_classes: int, image_size: int) -> nn.Module:
-    """RetinaNet (torchvision's heads and focal loss) on the MobileNetV3-Large FPN backbone of the
-    Faster R-CNN above: torchvision's only RetinaNet builder uses ResNet-50 (32 M parameters,
-    5.9 s a training step here), out of reach of the budget our models train with."""
+    """A RetinaNet (torchvision's heads and focal loss) on the MobileNetV3-Large FPN backbone above.
+
+    That is the Faster R-CNN's backbone: torchvision's only RetinaNet builder uses ResNet-50 (32 M
+    parameters, 5.9 s a training step here), out of reach of the budget our models train with.
+    """
     from torchvision.models.detection import RetinaNet
     from torchvision.models.detection.anchor_utils import AnchorGenerator
     from torchvision.models.detection.backbone_utils import mobilenet_backbone
@@ -118,8 +124,10 @@ BUILDERS: dict[str, Builder] = {
 
 
 def _torchvision_targets(targets: torch.Tensor, batch: int, label_offset: int) -> list[dict[str, torch.Tensor]]:
-    """Our (K, 6) rows to torchvision's per-image boxes and labels. Boxes an augmentation squeezed
-    to no width or height are left out: torchvision refuses them."""
+    """Our (K, 6) rows to torchvision's per-image boxes and labels.
+
+    Boxes an augmentation squeezed to no width or height are left out: torchvision refuses them.
+    """
     result = []
     for index in range(batch):
         rows = targets[targets[:, 0] == index]

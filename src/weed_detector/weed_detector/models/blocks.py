@@ -128,8 +128,10 @@ class InvertedResidual(nn.Module):
 
 
 class ChannelAttention(nn.Module):
-    """CBAM's channel half (Woo et al., ECCV 2018): one shared MLP over the average- AND
-    max-pooled descriptors, summed, sigmoid."""
+    """CBAM's channel half (Woo et al., ECCV 2018).
+
+    One shared MLP over the average- AND max-pooled descriptors, summed, sigmoid.
+    """
 
     def __init__(self, channels: int, reduction: int = 16) -> None:
         super().__init__()
@@ -182,8 +184,11 @@ class DFL(nn.Module):
 
 
 class Detect(nn.Module):
-    """YOLOv8's anchor-free decoupled head: per level a box branch (4 x reg_max DFL logits)
-    and a class branch (logits), 3x3 convs then a 1x1 prediction."""
+    """YOLOv8's anchor-free decoupled head.
+
+    Per level a box branch (4 x reg_max DFL logits) and a class branch (logits), 3x3 convs then a 1x1
+    prediction.
+    """
 
     def __init__(self, num_classes: int, channels: tuple[int, ...], reg_max: int = 16,
                  strides: tuple[int, ...] = (8, 16, 32)) -> None:

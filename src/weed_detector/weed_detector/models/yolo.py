@@ -14,12 +14,12 @@ field of the configuration but not of the network.
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 
-from weed_detector.models.blocks import CBAM, C2f, ConvBNAct, Detect, DepthwiseSeparable, InvertedResidual, SPPF
+from weed_detector.models.blocks import C2f, CBAM, ConvBNAct, DepthwiseSeparable, Detect, InvertedResidual, SPPF
 
 # The paper's six weed classes (Table 7 order).
 WEED_CLASSES = ('barnyard_grass', 'crabgrass', 'canada_thistle', 'shepherds_purse', 'carolina_geranium',
@@ -85,7 +85,8 @@ class YOLOv8Backbone(nn.Module):
     def __init__(self, widths=YOLOV8N_WIDTHS, repeats=YOLOV8N_REPEATS) -> None:
         super().__init__()
         w = widths
-        self.stem = nn.Sequential(ConvBNAct(3, w[0], 3, 2), ConvBNAct(w[0], w[1], 3, 2), C2f(w[1], w[1], repeats[0], True))
+        self.stem = nn.Sequential(ConvBNAct(3, w[0], 3, 2), ConvBNAct(w[0], w[1], 3, 2),
+                                  C2f(w[1], w[1], repeats[0], True))
         self.stage3 = nn.Sequential(ConvBNAct(w[1], w[2], 3, 2), C2f(w[2], w[2], repeats[1], True))
         self.stage4 = nn.Sequential(ConvBNAct(w[2], w[3], 3, 2), C2f(w[3], w[3], repeats[2], True))
         self.stage5 = nn.Sequential(ConvBNAct(w[3], w[4], 3, 2), C2f(w[4], w[4], repeats[3], True), SPPF(w[4], w[4]))
@@ -124,8 +125,11 @@ class MobileNetV3Backbone(nn.Module):
 
 
 class PANNeck(nn.Module):
-    """YOLOv8's PAN-FPN: top-down (two upsamplings), bottom-up (two stride-2 convs), a C2f
-    after each of the four concatenations, and optionally CBAM right after each concat."""
+    """YOLOv8's PAN-FPN.
+
+    Top-down (two upsamplings), bottom-up (two stride-2 convs), a C2f after each of the four
+    concatenations, and optionally CBAM right after each concat.
+    """
 
     def __init__(self, in_channels: tuple[int, int, int], widths: tuple[int, int, int], cbam: bool,
                  reduction: int = 16) -> None:
@@ -204,7 +208,8 @@ def ablation_config(modules: str, class_names=WEED_CLASSES, image_size: int = 64
     if unknown:
         raise ValueError(f"unknown ablation module(s) {''.join(sorted(unknown))}: choose from M, C, S")
     flags = {flag: key in modules.upper() for key, flag in ABLATION_FLAGS.items()}
-    name = 'mcs-yolov8' if all(flags.values()) else ('yolov8n' + ''.join(f'+{k}' for k in 'MCS' if k in modules.upper()))
+    chosen = ''.join(f'+{k}' for k in 'MCS' if k in modules.upper())
+    name = 'mcs-yolov8' if all(flags.values()) else f'yolov8n{chosen}'
     return DetectorConfig(variant=name, class_names=tuple(class_names), image_size=image_size, **flags)
 
 

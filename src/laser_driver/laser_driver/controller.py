@@ -1,0 +1,344 @@
+"""The laser's shot controller (ROS-free): targets, device status and time in; aim, fire and make-safe decisions out.
+
+It owns every rule of the driver; whoever runs it (the lifecycle node, the pointing verification)
+only turns messages into its inputs and its decisions into device calls:
+- target choice: among the targets of the newest frame not yet shot since arming, the one the
+  `policy` picks (targeting.choose), aimed where it will be in the middle of the shot when
+  `predict` is on and it moves (targeting.shot_middle_ns, targeting.predict);
+- shot timing: aim, wait for the axes to settle (a target whose axes have not settled within
+  `settle_timeout_s` is given up and chosen afresh), fire for `dwell_s`, nothing new until the
+  shot is over; each track is shot once;
+- stale targets: target data older than `stale_after_s` (since it was received) makes safe;
+- faults: a FAULT frame, a fault the status reports, a protocol error, a pressed e-stop and a lost
+  link make safe (where the link allows) and latch the fault; nothing is shot while a fault is
+  latched. Arming clears it, and a lost link's fault clears when the link is back;
+- arming: only with the link up, the e-stop released and the interlock closed; it starts afresh
+  (no track shot yet, only targets received after it count);
+- reconnection: after a lost link, attempts with a back-off that doubles from RECONNECT_FIRST_S
+  up to `reconnect_max_s`.
+
+Time comes from two injected clocks in ns: `clock`, steady, for every timeout, and `stamp_clock`,
+the time base of the targets' capture stamps (the ROS clock, which may follow a replay), for
+prediction. Diagnostics go to `report` (NodeDiagnostics fits; Tally keeps them in memory).
+"""
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+import time
+from typing import Protocol, TYPE_CHECKING
+
+import numpy as np
+
+from laser_driver.geometry import GalvoGeometry, OutOfReach, PanTiltGeometry
+from laser_driver.protocol import FaultCode
+from laser_driver.targeting import Candidate, choose, POLICIES, predict, shot_middle_ns
+
+if TYPE_CHECKING:
+    from laser_driver.device import DeviceStatus
+
+RECONNECT_FIRST_S = 0.5   # wait before the first reconnection attempt after a lost link
+
+
+@dataclass(frozen=True)
+class Target:
+    """One tracked weed as the localizer measured it, in the laser frame."""
+
+    track_id: int
+    score: float
+    position: np.ndarray     # aim point, m
+    velocity: np.ndarray     # m/s
+    class_id: int = 0
+    label: str = ''
+
+
+@dataclass(frozen=True)
+class TargetFrame:
+    """The targets of one camera frame; `stamp_ns`: its capture time, on the stamp clock."""
+
+    stamp_ns: int
+    targets: tuple[Target, ...]
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """The driver's shot rules (the node's parameters of the same names)."""
+
+    policy: str = 'shortest_path'
+    dwell_s: float = 0.2
+    predict: bool = True
+    settle_timeout_s: float = 0.5
+    stale_after_s: float = 0.5
+    reconnect_max_s: float = 4.0
+    step_period_s: float = 0.1   # how often `step` runs: a settled axis is seen up to one period late
+
+    def __post_init__(self) -> None:
+        if self.policy not in POLICIES:
+            raise ValueError(f'unknown targeting policy {self.policy!r}; choose from {", ".join(POLICIES)}')
+        for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
+
+
+DEFAULTS = ControllerSettings()
+
+
+@dataclass(frozen=True)
+class Aim:
+    """Point the axes at `angles` (pan, tilt; commanded rad) for target `track_id`."""
+
+    angles: tuple[float, float]
+    track_id: int
+
+
+@dataclass(frozen=True)
+class Fire:
+    """Switch the laser on for `duration_s` at target `track_id`, measured in the frame captured at `stamp_ns`."""
+
+    duration_s: float
+    track_id: int
+    stamp_ns: int
+
+
+@dataclass(frozen=True)
+class MakeSafe:
+    """Laser off and disarmed, because of `reason`."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Reconnect:
+    """Open the link again: the back-off since the last attempt has passed."""
+
+
+Decision = Aim | Fire | MakeSafe | Reconnect | None
+
+
+class Report(Protocol):
+    """Where the controller's diagnostics go."""
+
+    def count(self, key: str, n: int = 1) -> None:
+        """Count an event."""
+
+    def error(self, key: str, text: str) -> None:
+        """Count an error under `key`; `text` says what happened."""
+
+    def set_value(self, key: str, value: object) -> None:
+        """A state value shown as is."""
+
+
+@dataclass
+class Tally:
+    """A Report kept in memory."""
+
+    counts: Counter[str] = field(default_factory=Counter)
+    errors: list[tuple[str, str]] = field(default_factory=list)
+    values: dict[str, object] = field(default_factory=dict)
+
+    def count(self, key: str, n: int = 1) -> None:
+        self.counts[key] += n
+
+    def error(self, key: str, text: str) -> None:
+        self.counts[key] += 1
+        self.errors.append((key, text))
+
+    def set_value(self, key: str, value: object) -> None:
+        self.values[key] = value
+
+
+class ShotController:
+    """The shot rules of one laser unit; see the module's docstring.
+
+    Feed it `receive` (targets), `estop`, and once per control period `step` with the device's
+    status; carry out what it decides, and tell it what became of the device: `connected`,
+    `connect_failed`, `link_lost`, `refused`, `protocol_error`, `set_fault`, and `may_arm` then
+    `armed` around arming. `make_safe` is for the runner's own reasons (a lifecycle transition).
+    """
+
+    def __init__(self, settings: ControllerSettings = DEFAULTS, *, clock: Callable[[], int] = time.monotonic_ns,
+                 stamp_clock: Callable[[], int] | None = None, report: Report | None = None) -> None:
+        self.settings = settings
+        self.clock = clock
+        self.stamp_clock = stamp_clock or clock
+        self.report = report if report is not None else Tally()
+        self.geometry: PanTiltGeometry | GalvoGeometry | None = None   # the unit's pointing model, from `connected`
+        self.slew_rate_rad_s = 1.0
+        self.fault: tuple[int, str] = (FaultCode.NONE, '')
+        self.estop_pressed = False
+        self._targets: TargetFrame | None = None
+        self._targets_received_ns = 0
+        self._shot: set[int] = set()
+        self._plan: tuple[Candidate, int] | None = None   # the target aimed at, and since when (clock ns)
+        self._firing_until_ns = 0
+        self._reconnect_delay_s = RECONNECT_FIRST_S
+        self._next_reconnect_ns = 0
+
+    @property
+    def aiming_at(self) -> int | None:
+        """The track id of the target the axes are being aimed at, if any."""
+        return None if self._plan is None else self._plan[0].track_id
+
+    # --- inputs ----------------------------------------------------------------------------
+    def receive(self, frame: TargetFrame) -> None:
+        """The newest targets; they replace the previous frame's."""
+        self._targets = frame
+        self._targets_received_ns = self.clock()
+
+    def estop(self, pressed: bool) -> MakeSafe | None:
+        """The e-stop input: pressing it makes safe and latches FAULT_ESTOP."""
+        decision = None
+        if pressed and not self.estop_pressed:
+            decision = self.make_safe('e-stop pressed')
+            self.set_fault(FaultCode.ESTOP, 'e-stop topic pressed: disarmed')
+        self.estop_pressed = pressed
+        return decision
+
+    def step(self, status: DeviceStatus | None, faults: Sequence[tuple[int, str]] = (), *,
+             active: bool = True) -> Decision:
+        """One control period: what to do now.
+
+        `status`: the device's status read just now, None while the link is down; `faults`: the
+        (code, text) FAULT frames it sent since the last step; `active`: the runner allows shooting
+        (the node's lifecycle state is active).
+        """
+        now = self.clock()
+        if status is None:
+            return Reconnect() if now >= self._next_reconnect_ns else None
+        decision = self._check_faults(status, faults)
+        if decision is not None or not (active and status.armed) or self.fault[0] != FaultCode.NONE:
+            return decision
+        return self._engage(status, now)
+
+    # --- what became of the device ---------------------------------------------------------
+    def connected(self, geometry: PanTiltGeometry | GalvoGeometry, slew_rate_rad_s: float) -> None:
+        """The link is up, the device disarmed; `geometry` is limited to what it reports it can reach."""
+        self.geometry = geometry
+        self.slew_rate_rad_s = slew_rate_rad_s
+        self._reconnect_delay_s = RECONNECT_FIRST_S
+        if self.fault[0] == FaultCode.LINK_LOST:
+            self.fault = (FaultCode.NONE, '')
+
+    def connect_failed(self) -> None:
+        """An attempt to open the link failed: the next waits twice as long, up to `reconnect_max_s`."""
+        self._reconnect_delay_s = min(2 * self._reconnect_delay_s, self.settings.reconnect_max_s)
+        self._schedule_reconnect()
+
+    def link_lost(self, text: str) -> None:
+        """The link failed (`text` says how): latches FAULT_LINK_LOST, drops the shot being aimed."""
+        self.set_fault(FaultCode.LINK_LOST, text)
+        self._plan = None
+        self._schedule_reconnect()
+
+    def refused(self, decision: Decision, text: str) -> None:
+        """The device refused a request (a NAK) while carrying out `decision`.
+
+        The aim is given up, and a refused shot does not count, so its target is chosen again.
+        """
+        self.report.error('refused', f'the laser unit refused a request: {text}')
+        self._plan = None
+        if isinstance(decision, Fire):
+            self._shot.discard(decision.track_id)
+            self._firing_until_ns = 0
+
+    def protocol_error(self, text: str) -> MakeSafe:
+        """The device answered something unreadable: make safe and latch FAULT_PROTOCOL."""
+        decision = self.make_safe('protocol error')
+        self.set_fault(FaultCode.PROTOCOL, text)
+        return decision
+
+    def set_fault(self, code: int, text: str) -> None:
+        """Latch a fault (shown until arming or, for a lost link, until the link is back)."""
+        self.fault = (code, text)
+        self.report.error(f'fault {code}', text)
+
+    def may_arm(self, status: DeviceStatus | None) -> bool:
+        """Whether arming may go ahead, given the device's status read just now (None: the link is down).
+
+        A refusal is latched as the fault.
+        """
+        if status is None:
+            self.set_fault(FaultCode.LINK_LOST, 'cannot arm: the laser unit is not connected')
+        elif self.estop_pressed:
+            self.set_fault(FaultCode.ESTOP, 'cannot arm: the e-stop topic is pressed')
+        elif not status.interlock_closed:
+            self.set_fault(FaultCode.INTERLOCK_OPEN, 'cannot arm: the interlock is open')
+        else:
+            return True
+        return False
+
+    def armed(self) -> None:
+        """The device accepted ARM: the fault is cleared, no track counts as shot, only newer targets count."""
+        self.fault = (FaultCode.NONE, '')
+        self._shot.clear()
+        self._targets = None
+
+    def make_safe(self, reason: str) -> MakeSafe:
+        """Give up the aim and the shot in progress; the decision to carry out."""
+        self._plan = None
+        self._firing_until_ns = 0
+        return MakeSafe(reason)
+
+    # --- the rules -------------------------------------------------------------------------
+    def _check_faults(self, status: DeviceStatus, faults: Sequence[tuple[int, str]]) -> MakeSafe | None:
+        decision = None
+        for code, text in faults:
+            decision = self.make_safe(f'device fault {code}')
+            self.set_fault(code, f'device fault: {text}')
+        # The device reports its fault until it is armed again: latch it once.
+        if status.fault_code != FaultCode.NONE and status.fault_code != self.fault[0]:
+            decision = self.make_safe(f'device fault {status.fault_code}')
+            self.set_fault(status.fault_code, f'device reports: {status.fault_text}')
+        return decision
+
+    def _engage(self, status: DeviceStatus, now: int) -> Decision:
+        s = self.settings
+        if now < self._firing_until_ns or self._targets is None:
+            return None
+        if now - self._targets_received_ns > s.stale_after_s * 1e9:
+            self.report.error('stale targets', f'no targets for {s.stale_after_s} s: disarmed')
+            return self.make_safe('target data stale')
+        if self._plan is None:
+            return self._aim(status, now)
+        candidate, aimed_ns = self._plan
+        if status.moving:
+            if now - aimed_ns > s.settle_timeout_s * 1e9:
+                self.report.error('settle timeout', f'target {candidate.track_id}: axes did not settle')
+                self._plan = None
+            return None
+        self._firing_until_ns = now + int(s.dwell_s * 1e9)
+        self._shot.add(candidate.track_id)
+        self._plan = None
+        return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns)
+
+    def _aim(self, status: DeviceStatus, now: int) -> Aim | None:
+        pointing = (status.pan, status.tilt)
+        now_stamp_ns = self.stamp_clock()
+        candidates = []
+        for target in self._targets.targets:
+            if target.track_id in self._shot:
+                continue
+            try:
+                candidates.append(self._candidate(target, self._targets.stamp_ns, now_stamp_ns, pointing))
+            except OutOfReach as exc:
+                self.report.count('targets out of reach')
+                self.report.set_value('last out of reach', str(exc))
+        chosen = choose(candidates, self.settings.policy, pointing)
+        if chosen is None:
+            return None
+        self._plan = (chosen, now)
+        return Aim(chosen.angles, chosen.track_id)
+
+    def _candidate(self, target: Target, stamp_ns: int, now_stamp_ns: int, pointing: tuple[float, float]) -> Candidate:
+        """The target with the angles of where it will be in the middle of the shot (predicted) or was seen."""
+        s = self.settings
+        angles = self.geometry.angles_for(target.position)
+        if s.predict and np.any(target.velocity):
+            middle_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s,
+                                       s.dwell_s)
+            angles = self.geometry.angles_for(predict(target.position, target.velocity, stamp_ns, middle_ns))
+        return Candidate(target.track_id, target.score, target.position, target.velocity, stamp_ns, angles)
+
+    def _schedule_reconnect(self) -> None:
+        self._next_reconnect_ns = self.clock() + int(self._reconnect_delay_s * 1e9)

@@ -1,0 +1,287 @@
+"""The shot controller's rules on a fake clock: choice, prediction, settle, stale data, faults, arming, reconnection."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from laser_driver.controller import (Aim, ControllerSettings, DEFAULTS, Fire, MakeSafe, Reconnect, ShotController,
+                                     Target, TargetFrame)
+from laser_driver.device import DeviceStatus
+from laser_driver.geometry import PanTiltGeometry
+from laser_driver.protocol import FaultCode
+from laser_driver.targeting import angular_distance, predict
+
+SLEW_RATE = 3.0                     # rad/s
+GEOMETRY = PanTiltGeometry(pan_limits=(-0.6, 0.6), tilt_limits=(-0.6, 0.6))
+SEEN = {7: (0.05, -0.02, 0.30), 9: (-0.04, 0.03, 0.32)}   # track id: aim point in the laser frame, m
+
+
+class FakeClock:
+    """A clock in ns that moves only when told."""
+
+    def __init__(self, start_s: float = 100.0) -> None:
+        self.ns = int(start_s * 1e9)
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def advance(self, seconds: float) -> None:
+        self.ns += int(round(seconds * 1e9))
+
+
+def status(*, armed: bool = True, moving: bool = False, angles: tuple[float, float] = (0.0, 0.0),
+           interlock_closed: bool = True, fault: tuple[int, str] = (FaultCode.NONE, '')) -> DeviceStatus:
+    return DeviceStatus(armed=armed, firing=False, moving=moving, interlock_closed=interlock_closed, estop=False,
+                        pan=angles[0], tilt=angles[1], fault_code=fault[0], fault_text=fault[1])
+
+
+def frame(clock: FakeClock, ids=SEEN, *, velocity=(0.0, 0.0, 0.0), score: dict[int, float] | None = None,
+          positions: dict[int, tuple[float, float, float]] = SEEN) -> TargetFrame:
+    return TargetFrame(clock(), tuple(Target(i, (score or {}).get(i, 0.8), np.array(positions[i]), np.array(velocity))
+                                      for i in ids))
+
+
+def armed_controller(clock: FakeClock, **settings) -> ShotController:
+    """A controller connected to a unit with GEOMETRY and SLEW_RATE, and armed."""
+    controller = ShotController(dataclasses.replace(DEFAULTS, **settings), clock=clock)
+    controller.connected(GEOMETRY, SLEW_RATE)
+    assert controller.may_arm(status(armed=False))
+    controller.armed()
+    return controller
+
+
+def shoot_one(controller: ShotController, clock: FakeClock, pointing=(0.0, 0.0)) -> tuple[Aim, Fire]:
+    """Steps through one aim, settle and shot; the aim's and the shot's decisions."""
+    aim = controller.step(status(angles=pointing))
+    assert isinstance(aim, Aim)
+    clock.advance(0.1)
+    assert controller.step(status(moving=True, angles=pointing)) is None     # no shot while the axes move
+    clock.advance(0.1)
+    fire = controller.step(status(angles=aim.angles))
+    assert isinstance(fire, Fire) and fire.track_id == aim.track_id
+    return aim, fire
+
+
+def test_each_target_is_aimed_at_its_angles_and_shot_once_for_the_dwell():
+    clock = FakeClock()
+    controller = armed_controller(clock, dwell_s=0.15)
+    fired = []
+    pointing = (0.0, 0.0)
+    for _ in range(2):
+        controller.receive(frame(clock))
+        aim, fire = shoot_one(controller, clock, pointing)
+        assert aim.angles == pytest.approx(GEOMETRY.angles_for(SEEN[aim.track_id]))
+        assert fire.duration_s == 0.15
+        fired.append(fire.track_id)
+        pointing = aim.angles
+        clock.advance(0.1)
+        controller.receive(frame(clock))
+        assert controller.step(status(angles=pointing)) is None            # the shot is still on
+        clock.advance(0.06)
+    assert sorted(fired) == sorted(SEEN)
+    for _ in range(5):                                                     # both stay in view: neither again
+        controller.receive(frame(clock))
+        assert controller.step(status(angles=pointing)) is None
+        clock.advance(0.1)
+
+
+@pytest.mark.parametrize('policy, pointing, first', [
+    ('highest_score', (0.0, 0.0), 9),                # 9 is the more confident
+    ('nearest', (0.2, -0.1), 7),                     # 7 is the smaller move from there
+    ('shortest_path', (0.2, -0.1), 7),
+])
+def test_the_policy_chooses_the_first_target(policy, pointing, first):
+    clock = FakeClock()
+    controller = armed_controller(clock, policy=policy)
+    controller.receive(frame(clock, score={7: 0.6, 9: 0.9}))
+    assert controller.step(status(angles=pointing)).track_id == first
+    assert controller.aiming_at == first
+
+
+def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
+    steady = FakeClock(5.0)
+    stamps = FakeClock(1000.0)            # the targets' time base (a ROS clock) is not the steady clock
+    velocity = np.array([0.05, 0.0, 0.0])
+    controller = ShotController(DEFAULTS, clock=steady, stamp_clock=stamps)
+    controller.connected(GEOMETRY, SLEW_RATE)
+    controller.armed()
+    seen = frame(stamps, [7], velocity=velocity)
+    stamps.advance(0.12)                  # the frame is 120 ms old when the controller plans
+    controller.receive(seen)
+    aim = controller.step(status())
+    slew_s = angular_distance((0.0, 0.0), GEOMETRY.angles_for(SEEN[7])) / SLEW_RATE
+    middle_ns = seen.stamp_ns + int((0.12 + slew_s + DEFAULTS.step_period_s + DEFAULTS.dwell_s / 2) * 1e9)
+    expected = GEOMETRY.angles_for(predict(np.array(SEEN[7]), velocity, seen.stamp_ns, middle_ns))
+    assert aim.angles == pytest.approx(expected, abs=1e-6)
+    assert abs(aim.angles[0] - GEOMETRY.angles_for(SEEN[7])[0]) > 0.01   # about 20 mm of belt travel
+
+    controller = ShotController(dataclasses.replace(DEFAULTS, predict=False), clock=steady, stamp_clock=stamps)
+    controller.connected(GEOMETRY, SLEW_RATE)
+    controller.armed()
+    controller.receive(seen)
+    assert controller.step(status()).angles == pytest.approx(GEOMETRY.angles_for(SEEN[7]))
+
+
+def test_axes_that_do_not_settle_give_the_target_up_and_it_is_chosen_afresh():
+    clock = FakeClock()
+    controller = armed_controller(clock, settle_timeout_s=0.5)
+    controller.receive(frame(clock, [7]))
+    assert isinstance(controller.step(status()), Aim)
+    for _ in range(4):
+        clock.advance(0.1)
+        controller.receive(frame(clock, [7]))
+        assert controller.step(status(moving=True)) is None and controller.aiming_at == 7
+    clock.advance(0.2)
+    controller.receive(frame(clock, [7]))
+    assert controller.step(status(moving=True)) is None and controller.aiming_at is None
+    assert [key for key, _ in controller.report.errors] == ['settle timeout']
+    assert isinstance(controller.step(status(moving=True)), Aim)           # not shot: aimed at again
+
+
+def test_stale_target_data_makes_safe_and_is_never_shot():
+    clock = FakeClock()
+    controller = armed_controller(clock, stale_after_s=0.4)
+    controller.receive(frame(clock, [7]))
+    aim = controller.step(status())
+    clock.advance(0.3)
+    assert controller.step(status(moving=True)) is None                    # still fresh, still moving
+    clock.advance(0.2)
+    decision = controller.step(status(angles=aim.angles))                 # settled, but the data is 0.5 s old
+    assert decision == MakeSafe('target data stale')
+    assert controller.aiming_at is None
+    # Fresh data arriving at frame rate keeps it going.
+    controller = armed_controller(clock, stale_after_s=0.4)
+    decisions = []
+    for _ in range(20):
+        controller.receive(frame(clock))
+        decisions.append(controller.step(status()))
+        clock.advance(0.1)
+    assert not any(isinstance(d, MakeSafe) for d in decisions)
+
+
+def test_a_lost_link_reconnects_with_a_doubling_back_off_and_clears_its_fault_when_back():
+    clock = FakeClock()
+    controller = armed_controller(clock, reconnect_max_s=4.0)
+    controller.receive(frame(clock))
+    controller.step(status())
+    controller.link_lost('serial link to /dev/ttyACM0 lost: gone')
+    assert controller.fault[0] == FaultCode.LINK_LOST and controller.aiming_at is None
+    waits = []
+    for _ in range(5):                 # each attempt fails
+        waited = 0.0
+        while controller.step(None) is None:
+            clock.advance(0.05)
+            waited += 0.05
+        waits.append(round(waited, 2))
+        controller.connect_failed()
+    assert waits == [0.5, 1.0, 2.0, 4.0, 4.0]
+    while not isinstance(controller.step(None), Reconnect):
+        clock.advance(0.05)
+    controller.connected(GEOMETRY, SLEW_RATE)
+    assert controller.fault == (FaultCode.NONE, '')
+    controller.link_lost('lost again')
+    clock.advance(0.45)
+    assert controller.step(None) is None
+    clock.advance(0.1)
+    assert controller.step(None) == Reconnect()                            # the back-off starts again at 0.5 s
+
+
+def test_a_device_fault_makes_safe_once_and_nothing_is_shot_until_armed_again():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock))
+    timeout = (FaultCode.HEARTBEAT_TIMEOUT, 'heartbeat timeout: no frame for 0.6 s')
+    assert controller.step(status(fault=timeout), [timeout]) == MakeSafe(f'device fault {timeout[0]}')
+    assert controller.fault == (timeout[0], f'device fault: {timeout[1]}')
+    # The device keeps reporting it; even were it still armed (a lost DISARM), nothing is aimed or fired.
+    for _ in range(5):
+        clock.advance(0.1)
+        controller.receive(frame(clock))
+        assert controller.step(status(fault=timeout)) is None
+    interlock = (FaultCode.INTERLOCK_OPEN, 'interlock open')
+    assert controller.step(status(fault=interlock)) == MakeSafe(f'device fault {interlock[0]}')   # a new fault
+    assert not controller.may_arm(status(armed=False, interlock_closed=False, fault=interlock))
+    assert controller.fault == (FaultCode.INTERLOCK_OPEN, 'cannot arm: the interlock is open')
+    assert controller.may_arm(status(armed=False))
+    controller.armed()
+    assert controller.fault == (FaultCode.NONE, '')
+    controller.receive(frame(clock))
+    assert isinstance(controller.step(status()), Aim)
+
+
+def test_a_protocol_error_makes_safe_and_latches_its_fault():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock))
+    controller.step(status())
+    assert controller.protocol_error('bad reply') == MakeSafe('protocol error')
+    assert controller.fault == (FaultCode.PROTOCOL, 'bad reply') and controller.aiming_at is None
+    assert controller.step(status()) is None
+
+
+def test_nothing_is_shot_while_disarmed_or_inactive():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    for _ in range(5):
+        controller.receive(frame(clock))
+        assert controller.step(status(armed=False)) is None
+        assert controller.step(status(), active=False) is None
+        clock.advance(0.1)
+    assert controller.aiming_at is None
+
+
+def test_the_estop_makes_safe_and_arming_waits_for_its_release():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock))
+    controller.step(status())
+    assert controller.estop(True) == MakeSafe('e-stop pressed')
+    assert controller.estop(True) is None                                  # held: once
+    assert controller.fault[0] == FaultCode.ESTOP and controller.aiming_at is None
+    assert not controller.may_arm(status(armed=False))
+    assert controller.fault == (FaultCode.ESTOP, 'cannot arm: the e-stop topic is pressed')
+    controller.estop(False)
+    assert controller.may_arm(status(armed=False))
+
+
+def test_arming_needs_the_link_and_starts_afresh():
+    clock = FakeClock()
+    controller = ShotController(DEFAULTS, clock=clock)
+    assert not controller.may_arm(None)
+    assert controller.fault == (FaultCode.LINK_LOST, 'cannot arm: the laser unit is not connected')
+    controller = armed_controller(clock)
+    controller.receive(frame(clock, [7]))
+    _, fire = shoot_one(controller, clock)
+    clock.advance(0.5)
+    controller.receive(frame(clock, [7]))
+    assert controller.step(status()) is None                               # shot already
+    controller.armed()
+    assert controller.step(status()) is None                               # targets from before arming do not count
+    controller.receive(frame(clock, [7]))
+    assert controller.step(status()).track_id == fire.track_id             # after arming, 7 is shot again
+
+
+def test_a_refused_shot_does_not_count_and_the_target_is_tried_again():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock, [7]))
+    _, fire = shoot_one(controller, clock)
+    controller.refused(fire, 'FIRE refused (MOVING)')
+    assert controller.report.errors[-1][0] == 'refused'
+    assert controller.step(status()).track_id == 7
+
+
+def test_targets_out_of_reach_are_counted_and_skipped():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    far = {7: (0.5, 0.0, 0.3), 9: SEEN[9]}                                 # 7 needs pan 1.03 rad
+    controller.receive(frame(clock, positions=far))
+    assert controller.step(status()).track_id == 9
+    assert controller.report.counts['targets out of reach'] == 1
+
+
+def test_settings_refuse_an_unknown_policy():
+    with pytest.raises(ValueError, match='unknown targeting policy'):
+        ControllerSettings(policy='random')
