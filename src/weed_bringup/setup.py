@@ -17,7 +17,7 @@ setup(
     zip_safe=True,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='weedbot bring-up: the graph files, the main command, frame gate, topic monitor, weeds report and relay.',
+    description='weedbot bring-up: graph files, the main command, frame gate, topic monitor, weeds report, relay.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

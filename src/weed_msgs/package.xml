@@ -13,16 +13,13 @@
   <depend>builtin_interfaces</depend>
   <depend>geometry_msgs</depend>
   <depend>std_msgs</depend>
-
   <exec_depend>rosidl_default_runtime</exec_depend>
-
   <test_depend>rclpy</test_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>weed_bag</test_depend>
   <test_depend>weed_common</test_depend>
   <test_depend>python3-pytest</test_depend>
-
   <member_of_group>rosidl_interface_packages</member_of_group>
 
   <export>

@@ -13,8 +13,8 @@ The hand-eye transform (camera optical frame -> laser frame) is read from `hand_
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
 from ament_index_python.packages import get_package_share_directory
 from builtin_interfaces.msg import Duration
@@ -31,9 +31,9 @@ from localizer.target_depth import DepthOptions
 from localizer.tracking import TrackerOptions
 from weed_common.colours import class_colour
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import ImageError, image_to_numpy, to_rgb
-from weed_common.node_main import StartupError, main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.images import image_to_numpy, ImageError, to_rgb
+from weed_common.node_main import main_for, StartupError
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.stereo import RectifiedStereo
 from weed_common.sync import stamp_ns
@@ -58,7 +58,7 @@ PARAMETERS = [
               maximum=100.0, read_only=True),
     Parameter('depth.min_plant_pixels', DEPTH.min_plant_pixels, 'Fewer plant pixels: a flat target, located on '
               'the ground plane.', minimum=1, maximum=100000, read_only=True),
-    Parameter('tracking.gate_m', TRACKING.gate_m, 'Largest distance (m) from a track\'s prediction to its next '
+    Parameter('tracking.gate_m', TRACKING.gate_m, "Largest distance (m) from a track's prediction to its next "
               'measurement.', minimum=1e-4, maximum=10.0, read_only=True),
     Parameter('tracking.max_unseen_s', TRACKING.max_unseen_s, 'A track not seen for this long ends (s).',
               minimum=0.01, maximum=60.0, read_only=True),

@@ -19,12 +19,12 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.estimator import DisparityEstimator
-from stereo_depth.sgbm import SgbmConfig, SgbmEstimator, search_range
+from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
 from stereo_depth.stage import DisparityStage
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import ImageError, numpy_to_image, to_rgb
-from weed_common.node_main import StartupError, main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.node_main import main_for, StartupError
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.stereo import RectifiedStereo
 from weed_common.sync import stamp_ns
@@ -92,7 +92,6 @@ class DisparityNode(Node):
 
     def _raft(self) -> DisparityEstimator:
         from stereo_depth.raft import RAFTStereoEstimator  # torch only for this backend
-
         from stereo_depth.raft.checkpoint import shipped_weights
 
         weights = self.params['weights'] or shipped_weights()

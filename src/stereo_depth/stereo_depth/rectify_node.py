@@ -22,9 +22,9 @@ from sensor_msgs.msg import CameraInfo, Image
 from stereo_depth.calibration import CameraModel
 from stereo_depth.rectification import StereoRectifier
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import ImageError, image_to_numpy, numpy_to_image
+from weed_common.images import image_to_numpy, ImageError, numpy_to_image
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_common.synced_inputs import SyncedInput, SyncedInputs
@@ -51,7 +51,7 @@ class RectifyNode(Node):
     def __init__(self) -> None:
         super().__init__('rectify')
         self.params = declare_parameters(self, PARAMETERS)
-        self.infos: dict[str, CameraInfo | None] = {side: None for side in SIDES}
+        self.infos: dict[str, CameraInfo | None] = dict.fromkeys(SIDES)
         self.rectifier: StereoRectifier | None = None
         self.rectifier_key: tuple | None = None
         self.diagnostics = NodeDiagnostics(self)

@@ -5,14 +5,14 @@ faster than a fake pipeline (this test) releases them.
 """
 from __future__ import annotations
 
-import time
 from pathlib import Path
+import time
 
-import yaml
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import CameraInfo, Image
+import yaml
 
-from weed_bringup.frame_gate import PARAMETERS, STREAMS, InFlight
+from weed_bringup.frame_gate import InFlight, PARAMETERS, STREAMS
 from weed_common.ament import find_executable
 from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.qos import publisher_qos

@@ -1,20 +1,22 @@
-"""The graph runner with real node processes (relays, bag player and recorder): data through a chain,
-restarts, shutdown."""
+"""The graph runner with real node processes: data through a chain, restarts, shutdown.
+
+The nodes are this package's relays and weed_bag's player and recorder.
+"""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 import re
 import signal
 import time
-from pathlib import Path
 
 import yaml
 
 from weed_bag import BagReader
 from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
-from weed_common.cdr import same_payload
 from weed_common.ament import find_executable
-from weed_common.testing import Process, pid_alive
+from weed_common.cdr import same_payload
+from weed_common.testing import pid_alive, Process
 
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
@@ -140,12 +142,14 @@ def test_invalid_graph_file_is_one_error_and_status_2(env, tmp_path):
 
 def test_hold_until_ends_when_the_graph_has_answered_the_last_frame(env, bundled_bag):
     """`--hold-until`: the player leaves once the awaited topic carries the last played stamp."""
-    relay = Process([find_executable('weed_bringup', 'relay'), '--ros-args', '-p', 'input_topic:=/stereo/left/image_rect',
-                     '-p', 'output_topic:=/answer', '-p', 'type:=sensor_msgs/msg/Image'], env)
+    relay = Process([find_executable('weed_bringup', 'relay'), '--ros-args',
+                     '-p', 'input_topic:=/stereo/left/image_rect', '-p', 'output_topic:=/answer',
+                     '-p', 'type:=sensor_msgs/msg/Image'], env)
     relay.wait_for_line('relaying')
     started = time.monotonic()
     player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/image_rect',
-                      '--wait-for-subscribers', '10', '--hold', '60', '--hold-until', '/answer:=/stereo/left/image_rect',
+                      '--wait-for-subscribers', '10', '--hold', '60',
+                      '--hold-until', '/answer:=/stereo/left/image_rect',
                       '--no-progress'], env)
     assert player.wait(90) == 0, player.output
     # The relay answers within milliseconds: far sooner than the 60 s the hold allows.

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from weed_bringup.pipeline import PipelineOptions, pipeline_graph
+from weed_bringup.pipeline import pipeline_graph, PipelineOptions
 from weed_graph.config import load_graph
 
 CAMERA_TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')

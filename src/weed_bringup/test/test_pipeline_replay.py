@@ -1,7 +1,8 @@
-"""Full-graph system tests: the main command replays the simulated bags through every node, each its own
-process, and what it recorded is held against the bags' exact ground truth.
+"""Full-graph system tests: the main command replays the simulated bags through every node.
 
-Each replay runs once for the module (15-25 s each on this 2-core machine); the tests read its recorded
+Each node is its own process, and what the graph recorded is held against the bags' exact ground truth.
+
+Each replay runs once for the module; the tests read its recorded
 bag. The simulated bags carry, with each left image's stamp (its capture time), `/ground_truth/targets`:
 per plant its class (crops 65535), the tight box of its visible pixels and its base centre in the left
 optical frame at that instant (on the belt of sim_conveyor, where the plant was when the frame was taken).
@@ -15,19 +16,20 @@ from pathlib import Path
 import subprocess
 import sys
 
+from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
-from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
 from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
-from weed_common.ament import find_executable
+from weed_bag.testing import BUNDLED_BAGS, messages_by_topic
 from weed_bringup.pipeline import DEFAULT_BAG
+from weed_common.ament import find_executable
 from weed_common.cdr import same_payload
+from weed_common.stereo import box_iou
 from weed_common.sync import stamp_ns
 from weed_common.testing import Process, reserved_domain_id, ros_env
 from weed_msgs.msg import LaserState, WeedDetectionArray, WeedTarget, WeedTargetArray
@@ -80,8 +82,11 @@ class Replay:
         return [stamp_ns(message.header) for message in self.recorded_as(topic, STAGE_OUTPUTS[topic])]
 
     def frame_losses(self) -> str:
-        """Where frames went missing, for a failure message: a synchroniser's drops, the gate's, or the graph
-        stopping before the detector was done (its /diagnostics lag up to a second behind)."""
+        """Where frames went missing, for a failure message.
+
+        A synchroniser's drops, the gate's, or the graph stopping before the detector was done (its
+        /diagnostics lag up to a second behind).
+        """
         counters = {'/frame_gate': 'frames dropped (busy) total', '/detector': 'detection arrays out total',
                     '/disparity': 'unpaired frames dropped total', '/wls_refiner': 'unpaired inputs dropped total',
                     '/localizer': 'unpaired inputs dropped total'}
@@ -131,16 +136,6 @@ def hand_eye() -> HandEye:
 
 def box_of(target: WeedTarget) -> tuple[float, float, float, float]:
     return target.x_min, target.y_min, target.x_max, target.y_max
-
-
-def box_iou(a, b) -> float:
-    """Intersection over union of two (x_min, y_min, x_max, y_max) boxes, as weed_eval.accuracy's (which this
-    package's tests cannot import: weed_eval depends on weed_bringup)."""
-    width = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    height = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = width * height
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 def xyz(point) -> np.ndarray:
@@ -303,8 +298,10 @@ def test_conveyor_tracks_keep_their_ids_and_move_with_the_belt(conveyor_replay, 
 
 
 def belt_velocity(replay: Replay) -> np.ndarray:
-    """The belt's velocity (m/s, camera frame) from the ground truth: the bases of the plants in the bag's
-    first and last frames."""
+    """The belt's velocity (m/s, camera frame) from the ground truth.
+
+    It is measured on the bases of the plants in the bag's first and last frames.
+    """
     frames = sorted(replay.true_weeds().items())
     (first_ns, first), (last_ns, last) = frames[0], frames[-1]
     start = {t.track_id: xyz(t.position_camera) for t in first}

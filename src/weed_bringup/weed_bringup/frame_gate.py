@@ -36,7 +36,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from weed_common.cdr import CdrError, header_stamp_ns
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_events, publisher_qos, sensor_qos, subscription_events
 from weed_common.synced_inputs import subscribe_overridable, SyncedInput, SyncedInputs
 from weed_msgs.msg import WeedTargetArray
@@ -64,11 +64,11 @@ PARAMETERS = [
               'pipeline; each goes in as a frame comes out, and one beyond this many is dropped. 0 = none: a capture '
               'that finds the pipeline full is dropped (the robot: a frame that waited would be stale); a lossless '
               'replay waits instead.', minimum=0, maximum=10000, read_only=True),
-    Parameter('release_after_s', 10.0, "A frame whose targets have not come out after this long (steady clock) "
+    Parameter('release_after_s', 10.0, 'A frame whose targets have not come out after this long (steady clock) '
               'no longer counts as in flight, so a frame lost downstream cannot close the gate for good. Longer '
               "than a frame's slowest pass (SGBM at 1280x800 on a busy 2-core CPU: about 4.5 s), short enough "
               'that a lost frame stops the robot only briefly.', minimum=0.1, maximum=3600.0, read_only=True),
-    Parameter('sync_queue_size', 4, "Messages per input kept while waiting for the rest of their capture; a "
+    Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the rest of their capture; a '
               'capture left incomplete is dropped once a newer one is complete.', minimum=1, maximum=100,
               read_only=True),
     *(Parameter(f'expect_subscribers.{key}', 0, f'Subscribe to the camera only once {output} has this many '
@@ -105,8 +105,11 @@ class InFlight:
         return len(expired)
 
     def complete(self, stamp_ns: int) -> tuple[bool, int]:
-        """The pipeline's output of `stamp_ns` is out: release it and every older frame (the pipeline has
-        passed them: they were lost on the way). Returns (whether it was in flight, older ones released)."""
+        """The pipeline's output of `stamp_ns` is out: release it and every older frame.
+
+        The pipeline has passed the older ones: they were lost on the way. Returns (whether it was in
+        flight, older ones released).
+        """
         released = [stamp for stamp in self._admitted if stamp <= stamp_ns]
         for stamp in released:
             del self._admitted[stamp]

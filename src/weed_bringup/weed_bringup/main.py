@@ -8,13 +8,13 @@ and a summary.
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import DEFAULT_BAG, PipelineOptions, pipeline_graph, workspace_root
+from weed_bringup.pipeline import DEFAULT_BAG, pipeline_graph, PipelineOptions, workspace_root
 from weed_graph.config import GraphConfigError
 from weed_graph.supervisor import GraphRunner
 

@@ -10,15 +10,15 @@ lossless ones (both in `lossless.yaml`), and per-node parameter overrides.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
+import os
 from pathlib import Path
 from typing import Any
 
 from ament_index_python.packages import get_package_share_directory
 
 from weed_common.ament import find_executable
-from weed_graph.config import GraphConfig, NodeSpec, load_graph
+from weed_graph.config import GraphConfig, load_graph, NodeSpec
 
 PLAYER = 'bag_player'
 RECORDER = 'bag_recorder'

@@ -14,8 +14,9 @@ from weed_bag.qos import subscription_for
 from weed_bag.types import message_class
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_events, publisher_qos, subscription_events
+
 
 def _known_type(type_name: str) -> str | None:
     if not type_name:

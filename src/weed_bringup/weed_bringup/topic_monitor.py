@@ -6,9 +6,9 @@ bytes of any message that starts with a std_msgs/Header.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import re
 import time
-from dataclasses import dataclass, field
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -17,7 +17,7 @@ from weed_bag.types import message_class
 from weed_common.cdr import CdrError, has_header, header_stamp_ns
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import sensor_qos
 
 

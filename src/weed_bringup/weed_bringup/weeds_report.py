@@ -20,7 +20,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from weed_common.colours import class_colour
 from weed_common.images import ImageError, to_rgb
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_msgs.msg import LaserState, WeedTargetArray
@@ -99,8 +99,9 @@ class WeedsReportNode(Node):
         for t in msg.targets:
             p = t.position_laser
             age_ms = t.age.sec * 1e3 + t.age.nanosec / 1e6
-            lines.append(f'  #{t.track_id:<3d} {t.label:<18s} {t.score:.2f}  laser ({p.x * 1000:7.1f}, {p.y * 1000:7.1f}, '
-                         f'{p.z * 1000:7.1f}) mm in {msg.laser_frame_id}  depth {t.depth * 1000:5.1f} mm  age {age_ms:.0f} ms')
+            lines.append(f'  #{t.track_id:<3d} {t.label:<18s} {t.score:.2f}  '
+                         f'laser ({p.x * 1000:7.1f}, {p.y * 1000:7.1f}, {p.z * 1000:7.1f}) mm in {msg.laser_frame_id}  '
+                         f'depth {t.depth * 1000:5.1f} mm  age {age_ms:.0f} ms')
         self.get_logger().info('\n'.join(lines))
         image = self.images.get(stamp)
         if self.output is None or image is None or (self.frames - 1) % self.params['annotate_every']:

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from weed_common.stereo import box_pixel_slices, OAK_D_SR, RectifiedStereo
+from weed_common.stereo import box_iou, box_pixel_slices, OAK_D_SR, RectifiedStereo
 
 STEREO = RectifiedStereo(width=200, height=100, fx=100.0, fy=110.0, cx=99.5, cy=49.5, baseline_m=0.02)
 
@@ -118,3 +118,10 @@ def test_an_impossible_geometry_is_refused():
         RectifiedStereo(0, 100, 100.0, 100.0, 99.5, 49.5, 0.02)
     with pytest.raises(ValueError, match='baseline must be positive'):   # a DisparityImage's T of the wrong sign
         RectifiedStereo.from_left_camera_info(info(**STEREO.camera_info_fields('left')), -0.02)
+
+
+def test_box_iou_of_identical_overlapping_disjoint_and_empty_boxes():
+    assert box_iou((0, 0, 10, 10), (0, 0, 10, 10)) == 1.0
+    assert box_iou((0, 0, 10, 10), (5, 0, 15, 10)) == pytest.approx(50 / 150)
+    assert box_iou((0, 0, 10, 10), (20, 20, 30, 30)) == 0.0
+    assert box_iou((0, 0, 0, 0), (0, 0, 0, 0)) == 0.0

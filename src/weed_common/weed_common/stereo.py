@@ -181,6 +181,15 @@ def box_pixel_slices(box, width: int, height: int) -> tuple[slice, slice]:
     return slice(r0, max(r0, r1)), slice(c0, max(c0, c1))
 
 
+def box_iou(a, b) -> float:
+    """Intersection over union of two (x_min, y_min, x_max, y_max) boxes; 0 when neither has area."""
+    width = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    height = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = width * height
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return inter / union if union > 0 else 0.0
+
+
 def _rectified_projection(values, side: str) -> np.ndarray:
     """A CameraInfo P as 3x4, checked to be a rectified one: [[fx, 0, cx, Tx], [0, fy, cy, 0], [0, 0, 1, 0]]."""
     p = np.asarray(values, dtype=np.float64)

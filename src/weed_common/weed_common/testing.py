@@ -6,17 +6,17 @@ never see each other's topics.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Sequence
 import contextlib
 import fcntl
 import os
+from pathlib import Path
 import random
 import signal
 import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from pathlib import Path
 
 _DOMAIN_FIRST, _DOMAIN_COUNT = 120, 100
 
@@ -149,8 +149,9 @@ def pid_alive(pid: int) -> bool:
 
 
 class DiagnosticsPeer:
-    """A test's own rclpy node (in its own context): publishers towards a node under test, and
-    that node's /diagnostics counters, for tests that feed bad input and check it was counted.
+    """A test's own rclpy node (in its own context): publishers towards a node under test, and its counters.
+
+    The counters are that node's /diagnostics values, for tests that feed bad input and check it was counted.
 
         with DiagnosticsPeer() as peer:
             publisher = peer.publisher(Image, '/stereo/left/image_rect')
@@ -158,8 +159,8 @@ class DiagnosticsPeer:
     """
 
     def __init__(self, name: str = 'test_peer') -> None:
-        import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
+        import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
         self.context = rclpy.Context()

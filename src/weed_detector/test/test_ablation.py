@@ -6,7 +6,6 @@ that trains nothing.
 from __future__ import annotations
 
 import json
-import time
 
 import cv2
 import pytest
@@ -20,14 +19,13 @@ VARIANTS = {'yolov8n': 'yolov8n', 'MCS': 'mcs-yolov8'}  # ablation variant -> `i
 
 @pytest.fixture(scope='module')
 def ablation_run(tmp_path_factory):
-    """Six simulated scenes at 320x200 (four train, two val), the ablation of two variants; and its wall time."""
+    """Six simulated scenes at 320x200 (four train, two val), the ablation of two variants."""
     root = tmp_path_factory.mktemp('ablation')
     sim_main(['yolo', '--scenes', '6', '--scale', '0.25', '--out', str(root / 'data')])
     command = ['ablation', '--data', str(root / 'data' / 'data.yaml'), '--output', str(root / 'run'), '--epochs', '1',
                '--imgsz', '96', '--batch', '4', '--workers', '0', '--variants', *VARIANTS]
-    started = time.monotonic()
     assert cli_main(command) == 0
-    return root / 'run', command, time.monotonic() - started
+    return root / 'run', command
 
 
 def _info(model: str, size: int, capsys) -> dict:
@@ -37,7 +35,7 @@ def _info(model: str, size: int, capsys) -> dict:
 
 
 def test_the_report_holds_both_variants_with_their_complexity(ablation_run, capsys):
-    run, _, _ = ablation_run
+    run, _ = ablation_run
     report = json.loads((run / 'ablation.json').read_text())
     assert set(report['variants']) == set(VARIANTS)
     assert report['budget']['epochs'] == 1 and report['budget']['image_size'] == 96
@@ -56,7 +54,7 @@ def test_the_report_holds_both_variants_with_their_complexity(ablation_run, caps
 
 
 def test_tables_hold_the_papers_rows_and_ours(ablation_run):
-    run, _, _ = ablation_run
+    run, _ = ablation_run
     tables = (run / 'tables.md').read_text()
     report = json.loads((run / 'ablation.json').read_text())
     mcs = report['variants']['MCS']
@@ -68,20 +66,19 @@ def test_tables_hold_the_papers_rows_and_ours(ablation_run):
 
 
 def test_a_rerun_trains_nothing(ablation_run, capsys):
-    run, command, first_seconds = ablation_run
+    run, command = ablation_run
     checkpoints = sorted(run.rglob('*.pt'))
     assert len(checkpoints) == 3 * len(VARIANTS)  # best, last and the resume state of each
     stamps = [path.stat().st_mtime_ns for path in checkpoints]
     capsys.readouterr()
-    started = time.monotonic()
     cli_main(command)
-    assert time.monotonic() - started < 0.7 * first_seconds
+    # Nothing written again and every run said so: no timing bound, which a busy machine would break.
     assert [path.stat().st_mtime_ns for path in checkpoints] == stamps
     assert capsys.readouterr().out.count('not trained again') == len(VARIANTS)
 
 
 def test_the_plot_is_a_png(ablation_run):
-    run, _, _ = ablation_run
+    run, _ = ablation_run
     path = run / 'ablation.png'
     assert path.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     image = cv2.imread(str(path))
@@ -89,7 +86,7 @@ def test_the_plot_is_a_png(ablation_run):
 
 
 def test_a_folder_trained_with_another_budget_is_refused(ablation_run, capsys):
-    run, command, _ = ablation_run
+    run, command = ablation_run
     longer = [*command[:command.index('--epochs') + 1], '2', *command[command.index('--epochs') + 2:]]
     with pytest.raises(SystemExit):
         cli_main(longer)

@@ -17,10 +17,10 @@ from weed_detector import checkpoint
 from weed_detector.box_losses import iou
 from weed_detector.inference import detect
 from weed_msgs.msg import WeedTargetArray
+from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from weed_sim.plants import CLASS_NAMES
 
 BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
-CROP = 65535  # the ground truth's class id of crop plants
 
 
 @pytest.fixture(scope='module')
@@ -44,7 +44,7 @@ def test_it_finds_the_weeds_of_the_bundled_bag(shipped):
     found = total = detected = true_detections = 0
     for image, truth in zip(images, truths):
         detections = detect(model, image, model.config.image_size, confidence=0.25)
-        weeds = [t for t in truth.targets if t.class_id != CROP]
+        weeds = [t for t in truth.targets if t.class_id != CROP_TARGET_CLASS_ID]
         boxes = torch.tensor([[t.x_min, t.y_min, t.x_max, t.y_max] for t in weeds])
         total += len(weeds)
         detected += len(detections)

@@ -4,9 +4,7 @@ The bags: each case malformed as it says, the same every time. The graphs: every
 the nodes meant to drop each case count it on /diagnostics (exactly: no bad input gets through, nothing
 else is dropped), and the good frames give the clean replay's targets.
 
-Each system test prints its summary table (`pytest -s` shows it; a failure shows it too). Measured on the
-2-core machine with other jobs on it (load 7-13): the camera graph's clean and bad replays 48-57 s together,
-the downstream graph's 31-49 s, the CLI's two player runs 12 s.
+Each system test prints its summary table (`pytest -s` shows it; a failure shows it too).
 """
 from __future__ import annotations
 

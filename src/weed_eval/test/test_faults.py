@@ -3,8 +3,8 @@
 The analysis on made-up records; the `faults` command: kill -9 of each node in turn, the laser unit's
 cable pulled, a stage slower than the camera; graph isolation by ROS domain.
 
-The system tests share one `faults` run (about 2 minutes on this 2-core machine, 4 under load) and read its
-faults.json; the summary table it printed is printed again here (pytest -s shows it).
+The system tests share one `faults` run (the slowest test module) and read its faults.json; the summary
+table it printed is printed again here (pytest -s shows it).
 """
 from __future__ import annotations
 

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from localizer.hand_eye import HandEye
 from localizer.target_depth import box_median_depth, DepthOptions, measure_target
 from stereo_depth.estimator import DisparityEstimator
-from weed_common.stereo import RectifiedStereo
+from weed_common.stereo import box_iou, RectifiedStereo
 from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from wls_refiner import refine
 from wls_refiner.refinement import DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN
@@ -68,14 +68,6 @@ def error_statistics(errors_m) -> dict[str, float]:
         return {'n': 0, 'mae': float('nan'), 'rmse': float('nan'), 'std': float('nan'), 'max': float('nan')}
     return {'n': int(errors.size), 'mae': float(np.mean(np.abs(errors))), 'rmse': float(np.sqrt(np.mean(errors ** 2))),
             'std': float(np.std(errors)), 'max': float(np.max(np.abs(errors)))}
-
-
-def box_iou(a, b) -> float:
-    width = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    height = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = width * height
-    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
-    return inter / union if union > 0 else 0.0
 
 
 @dataclass

@@ -21,17 +21,16 @@ from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import ImageError, image_to_numpy, numpy_to_image, to_rgb
+from weed_common.images import image_to_numpy, ImageError, numpy_to_image, to_rgb
 from weed_common.node_main import main_for
-from weed_common.parameters import Parameter, ParameterError, declare_parameters
+from weed_common.parameters import declare_parameters, Parameter, ParameterError
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_common.synced_inputs import SyncedInput, SyncedInputs
 from weed_msgs.msg import WeedDetectionArray
-from wls_refiner.refinement import (DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN,
-                                    refine)
 from wls_refiner import solvers
-from wls_refiner.weights import CONFIDENCE_MAPS
+from wls_refiner.refinement import DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN, refine
+from wls_refiner.weights import CONFIDENCE_MAPS, DEFAULT_EDGE_ALPHA, DEFAULT_EDGE_SIGMA
 
 PARAMETERS = [
     Parameter('lambda_background', DEFAULT_LAMBDA_BACKGROUND, 'λ_bg of eq. 9: smoothing weight outside '
@@ -47,9 +46,10 @@ PARAMETERS = [
     Parameter('solver', 'fast', 'fast (separable, linear time) or exact (sparse direct solve; slow, offline).',
               choices=['fast', 'exact']),
     Parameter('iterations', solvers.DEFAULT_ITERATIONS, 'Fast solver: row/column pass pairs.', minimum=1, maximum=10),
-    Parameter('edge_alpha', 2.0, 'Exponent of the edge weight w = exp(-|ΔI|^alpha / sigma), ΔI in [0, 1].',
+    Parameter('edge_alpha', DEFAULT_EDGE_ALPHA,
+              'Exponent of the edge weight w = exp(-|ΔI|^alpha / sigma), ΔI in [0, 1].',
               minimum=0.1, maximum=4.0),
-    Parameter('edge_sigma', 0.01, 'Sigma of the edge weight (smaller = stronger edge stops).',
+    Parameter('edge_sigma', DEFAULT_EDGE_SIGMA, 'Sigma of the edge weight (smaller = stronger edge stops).',
               minimum=1e-5, maximum=10.0),
     Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the same stamp on the others.',
               minimum=1, maximum=100, read_only=True),

@@ -90,7 +90,12 @@ def grey(guide: np.ndarray) -> np.ndarray:
     raise ValueError(f'guide must be HxW or HxWx3, got shape {guide.shape}')
 
 
-def edge_weights(intensity: np.ndarray, *, alpha: float = 2.0, sigma: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+DEFAULT_EDGE_ALPHA = 2.0
+DEFAULT_EDGE_SIGMA = 0.01
+
+
+def edge_weights(intensity: np.ndarray, *, alpha: float = DEFAULT_EDGE_ALPHA,
+                 sigma: float = DEFAULT_EDGE_SIGMA) -> tuple[np.ndarray, np.ndarray]:
     """w_pq = exp(-|I_p - I_q|^alpha / sigma) on the 4-neighbour edges, I in [0, 1].
 
     Returns (w_x, w_y): w_x[r, c] joins (r, c)-(r, c+1), shape (H, W-1); w_y[r, c] joins
