@@ -91,6 +91,9 @@ class BagPlayer(Node):
         # /clock runs on from it at `rate`, between messages and through --hold, until a pause.
         self._clock_start_ns = 0
         self._wall_origin: float | None = None
+        # A loop that replays the same stamps keeps /clock inside the played window, also while the next
+        # pass starts (a busy machine can take a while to read it): None = no limit.
+        self._clock_limit_ns: int | None = None
         self.create_service(Trigger, '~/pause', self._on_pause)
         self.create_service(Trigger, '~/resume', self._on_resume)
         self.create_service(Trigger, '~/toggle_paused', self._on_toggle)
@@ -120,6 +123,8 @@ class BagPlayer(Node):
         if self._wall_origin is not None and self._resumed.is_set():
             elapsed_ns = int((time.monotonic() - self._wall_origin) * self._options.rate * 1e9)
             now_ns = max(now_ns, self._clock_start_ns + elapsed_ns)
+            if self._clock_limit_ns is not None:
+                now_ns = min(now_ns, self._clock_limit_ns)
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(now_ns, 1_000_000_000)
         self._clock_publisher.publish(msg)
@@ -202,6 +207,9 @@ class BagPlayer(Node):
         published = 0
         progress = _Progress(self, total, enabled=opts.progress)
         restamp = opts.loop and opts.restamp
+        if opts.loop and not restamp:
+            metadata = self._reader.metadata
+            self._clock_limit_ns = end_ns if end_ns is not None else metadata.starting_time_ns + metadata.duration_ns
         stamped = {t: has_header(message_class(self._reader.topics[t].type)) for t in self._topics}  # restamp these
         shift_ns = 0                  # how much later than recorded this pass plays (restamp)
         first_pass_log_times: set[int] = set()

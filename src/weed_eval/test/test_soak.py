@@ -12,15 +12,15 @@ import pytest
 
 from weed_common.ament import find_executable
 from weed_common.testing import Process
+from weed_eval.fault_injection import theil_sen_slope
 
 SOAK_S = 60
 SAMPLE_PERIOD_S = 2
 SOAK_TIMEOUT_S = 420.0
-# Memory: the robust (Theil-Sen) growth rate of each process's RSS. Measured over 3 min at 5x, a
-# training job and other tests beside it: at most +0.4 MB/min but the recorder's +2.1 MB/min (its
-# MCAP index grows with every chunk); a stall of the machine near the end stepped several processes
-# by 10-40 MB once, which the rate ignores. A node keeping each admitted 320x200 frame would grow by
-# about 0.19 MB x 4 frames/s = 45 MB/min.
+# Memory: the robust (Theil-Sen) growth rate of each process's RSS over the second half of the soak. In
+# the first minute every process settles (allocator arenas, DDS buffers, the recorder's MCAP index), which
+# over a 60 s soak a rate of the whole run would count as growth; a leak keeps its rate after that. A node
+# keeping each admitted 320x200 frame would grow by about 0.19 MB x 4 frames/s = 45 MB/min.
 MAX_TREND_MB_PER_MIN = 5.0
 # Whatever the machine does, no process may end the soak this much above its start.
 MAX_GROWTH_MB = 120.0
@@ -52,7 +52,8 @@ def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_
     assert len(report['rss']) == 11
     for row in report['rss']:
         assert row['samples'] >= SOAK_S // SAMPLE_PERIOD_S - 2, row
-        assert row['trend_kb_per_min'] / 1024 <= MAX_TREND_MB_PER_MIN, row
+        settled = [(t, kb) for t, kb in report['rss_samples'][row['node']] if t >= SOAK_S / 2]
+        assert 60 * theil_sen_slope(settled) / 1024 <= MAX_TREND_MB_PER_MIN, (row, settled)
         assert (row['end_kb'] - row['start_kb']) / 1024 <= MAX_GROWTH_MB, row
 
     # Nothing lost by the recorder: each pipeline topic holds as many messages as its publisher counted,
