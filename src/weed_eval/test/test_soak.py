@@ -22,6 +22,9 @@ SOAK_TIMEOUT_S = 420.0
 # over a 60 s soak a rate of the whole run would count as growth; a leak keeps its rate after that. A node
 # keeping each admitted 320x200 frame would grow by about 0.19 MB x 4 frames/s = 45 MB/min.
 MAX_TREND_MB_PER_MIN = 5.0
+# The instrument, not a pipeline node: an MCAP writer keeps its chunk and message indexes in memory until
+# the bag is closed, so the recorder grows with the recording by design; only MAX_GROWTH_MB bounds it.
+RECORDER = 'bag_recorder'
 # Whatever the machine does, no process may end the soak this much above its start.
 MAX_GROWTH_MB = 120.0
 
@@ -53,7 +56,8 @@ def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_
     for row in report['rss']:
         assert row['samples'] >= SOAK_S // SAMPLE_PERIOD_S - 2, row
         settled = [(t, kb) for t, kb in report['rss_samples'][row['node']] if t >= SOAK_S / 2]
-        assert 60 * theil_sen_slope(settled) / 1024 <= MAX_TREND_MB_PER_MIN, (row, settled)
+        if row['node'] != RECORDER:
+            assert 60 * theil_sen_slope(settled) / 1024 <= MAX_TREND_MB_PER_MIN, (row, settled)
         assert (row['end_kb'] - row['start_kb']) / 1024 <= MAX_GROWTH_MB, row
 
     # Nothing lost by the recorder: each pipeline topic holds as many messages as its publisher counted,
