@@ -82,7 +82,7 @@ rosbag2_bagfile_information:
         \    sec: 9223372036\n    nsec: 854775807\n  liveliness: 1\n  liveliness_lease_duration:\n\
         \    sec: 9223372036\n    nsec: 854775807\n  avoid_ros_namespace_conventions:\
         \ false"
-      type_description_hash: RIHS01_c7c5893d9db1d177c5a6472d08c326e5965cce5e4374e26316375003348ea130
+      type_description_hash: RIHS01_7ce98a0cb531e28c64c815749c84bbbc5f13ea07d6011bed52fda4ee41a66249
     message_count: 6
   - topic_metadata:
       name: /ground_truth/markers

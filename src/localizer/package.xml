@@ -3,7 +3,7 @@
 <package format="3">
   <name>localizer</name>
   <version>0.1.0</version>
-  <description>3D localisation of detected weeds: representative depth from the refined disparity, base-centre aim point, hand-eye transform to the laser frame, tracking with velocity; publishes weed targets, poses and markers.</description>
+  <description>3D localisation of detected weeds: representative depth from the refined disparity, one target per plant (overlapping detections merged, crops apart), base aim point (the detector keypoint met with the local ground), hand-eye transform to the laser frame, tracking with velocity; publishes weed targets, crops, poses and markers.</description>
   <maintainer email="weedbot@example.com">weedbot developers</maintainer>
   <license>Apache-2.0</license>
 

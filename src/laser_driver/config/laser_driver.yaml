@@ -30,5 +30,8 @@ laser_driver:
     settle_timeout_s: 0.5
     # Target data older than this disarms the laser (s).
     stale_after_s: 0.5
+    # Never fire while the beam's ground point is closer than this to a crop's footprint (its radius
+    # around its position), the crops moving with the bed over the shot (m); 0 still spares the footprint.
+    crop_margin_m: 0.02
     # Longest wait between reconnection attempts (s).
     reconnect_max_s: 4.0

@@ -8,6 +8,10 @@ only turns messages into its inputs and its decisions into device calls:
 - shot timing: aim, wait for the axes to settle (a target whose axes have not settled within
   `settle_timeout_s` is given up and chosen afresh), fire for `dwell_s`, nothing new until the
   shot is over; each track is shot once;
+- crops (no-fire zone): a target is skipped, not shot and not marked shot, while its aim point
+  lies within `crop_margin_m` of any crop's extent (its radius around its position) at any time
+  of the shot, the crop predicted from its velocity to the shot's start and end (crop_clearance_m);
+  checked when aiming and again, with the newest frame's crops, just before firing;
 - stale targets: target data older than `stale_after_s` (since it was received) makes safe;
 - faults: a FAULT frame, a fault the status reports, a protocol error, a pressed e-stop and a lost
   link make safe (where the link allows) and latch the fault; nothing is shot while a fault is
@@ -26,6 +30,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+import math
 import time
 from typing import Protocol, TYPE_CHECKING
 
@@ -39,26 +44,32 @@ if TYPE_CHECKING:
     from laser_driver.device import DeviceStatus
 
 RECONNECT_FIRST_S = 0.5   # wait before the first reconnection attempt after a lost link
+# Clearance kept between the beam's ground point and a crop's measured footprint: the beam spot's
+# radius and the pointing error take a few millimetres of it; the rest is for the crop's leaves,
+# which reach past the footprint the localizer measures (half its box diagonal on the ground).
+CROP_MARGIN_M = 0.02
 
 
 @dataclass(frozen=True)
 class Target:
-    """One tracked weed as the localizer measured it, in the laser frame."""
+    """One tracked plant as the localizer measured it, in the laser frame: a weed to shoot or a crop to spare."""
 
     track_id: int
     score: float
-    position: np.ndarray     # aim point, m
+    position: np.ndarray     # aim point (the plant's base), m
     velocity: np.ndarray     # m/s
     class_id: int = 0
     label: str = ''
+    radius: float = 0.0      # of the plant's footprint on the ground around `position`, m
 
 
 @dataclass(frozen=True)
 class TargetFrame:
-    """The targets of one camera frame; `stamp_ns`: its capture time, on the stamp clock."""
+    """The targets and the crops of one camera frame; `stamp_ns`: its capture time, on the stamp clock."""
 
     stamp_ns: int
     targets: tuple[Target, ...]
+    crops: tuple[Target, ...] = ()   # never shot; the beam keeps `crop_margin_m` clear of each
 
 
 @dataclass(frozen=True)
@@ -72,6 +83,7 @@ class ControllerSettings:
     stale_after_s: float = 0.5
     reconnect_max_s: float = 4.0
     step_period_s: float = 0.1   # how often `step` runs: a settled axis is seen up to one period late
+    crop_margin_m: float = CROP_MARGIN_M   # least distance from the beam's ground point to a crop's extent
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -79,9 +91,36 @@ class ControllerSettings:
         for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
+        if not self.crop_margin_m >= 0:   # NaN fails too
+            raise ValueError(f'crop_margin_m must be a distance of 0 m or more, got {self.crop_margin_m!r}')
 
 
 DEFAULTS = ControllerSettings()
+
+
+def crop_clearance_m(point: np.ndarray, crops: Sequence[Target], stamp_ns: int, start_ns: int,
+                     end_ns: int) -> tuple[float, Target | None]:
+    """How close a beam held on `point` comes to the nearest crop's extent during a shot, and that crop.
+
+    The crops were seen at `stamp_ns` and move at their velocities (with the bed), so over a shot from
+    `start_ns` to `end_ns` (stamp clock) each crop's position sweeps the segment between its predicted
+    positions then. The clearance is the point's least distance to that segment less the crop's radius
+    (negative: inside the crop's footprint); inf without crops.
+    """
+    point = np.asarray(point, float)
+    clearance, nearest = math.inf, None
+    for crop in crops:
+        start = predict(crop.position, crop.velocity, stamp_ns, start_ns)
+        sweep = predict(crop.position, crop.velocity, stamp_ns, end_ns) - start
+        length_sq = float(sweep @ sweep)
+        along = 0.0 if length_sq == 0 else min(max(float((point - start) @ sweep) / length_sq, 0.0), 1.0)
+        # A negative radius counts as none; a NaN anywhere (unusable crop data) as no clearance at all.
+        distance = float(np.linalg.norm(point - (start + along * sweep))) - max(crop.radius, 0.0)
+        if math.isnan(distance):
+            distance = -math.inf
+        if distance < clearance or nearest is None:
+            clearance, nearest = distance, crop
+    return clearance, nearest
 
 
 @dataclass(frozen=True)
@@ -170,7 +209,9 @@ class ShotController:
         self._targets: TargetFrame | None = None
         self._targets_received_ns = 0
         self._shot: set[int] = set()
-        self._plan: tuple[Candidate, int] | None = None   # the target aimed at, and since when (clock ns)
+        # The target aimed at, its aim point (laser frame, m) and since when (clock ns).
+        self._plan: tuple[Candidate, np.ndarray, int] | None = None
+        self._skipped_near_crop: set[int] = set()   # track ids counted as skipped near a crop since arming
         self._firing_until_ns = 0
         self._reconnect_delay_s = RECONNECT_FIRST_S
         self._next_reconnect_ns = 0
@@ -272,6 +313,7 @@ class ShotController:
         """The device accepted ARM: the fault is cleared, no track counts as shot, only newer targets count."""
         self.fault = (FaultCode.NONE, '')
         self._shot.clear()
+        self._skipped_near_crop.clear()
         self._targets = None
 
     def make_safe(self, reason: str) -> MakeSafe:
@@ -301,11 +343,16 @@ class ShotController:
             return self.make_safe('target data stale')
         if self._plan is None:
             return self._aim(status, now)
-        candidate, aimed_ns = self._plan
+        candidate, aim_point, aimed_ns = self._plan
         if status.moving:
             if now - aimed_ns > s.settle_timeout_s * 1e9:
                 self.report.error('settle timeout', f'target {candidate.track_id}: axes did not settle')
                 self._plan = None
+            return None
+        # Checked again as the shot starts now: newer crops may have come in since the aim, and the
+        # settle may have taken longer than the aim assumed.
+        if self._near_crop(candidate.track_id, aim_point, self.stamp_clock()):
+            self._plan = None
             return None
         self._firing_until_ns = now + int(s.dwell_s * 1e9)
         self._shot.add(candidate.track_id)
@@ -315,30 +362,65 @@ class ShotController:
     def _aim(self, status: DeviceStatus, now: int) -> Aim | None:
         pointing = (status.pan, status.tilt)
         now_stamp_ns = self.stamp_clock()
-        candidates = []
+        aimable: list[tuple[Candidate, np.ndarray]] = []
         for target in self._targets.targets:
             if target.track_id in self._shot:
                 continue
             try:
-                candidates.append(self._candidate(target, self._targets.stamp_ns, now_stamp_ns, pointing))
+                candidate, aim_point, start_ns = self._candidate(target, self._targets.stamp_ns, now_stamp_ns,
+                                                                 pointing)
             except OutOfReach as exc:
                 self.report.count('targets out of reach')
                 self.report.set_value('last out of reach', str(exc))
-        chosen = choose(candidates, self.settings.policy, pointing)
+                continue
+            if not self._near_crop(target.track_id, aim_point, start_ns):
+                aimable.append((candidate, aim_point))
+        chosen = choose([candidate for candidate, _ in aimable], self.settings.policy, pointing)
         if chosen is None:
             return None
-        self._plan = (chosen, now)
+        aim_point = next(point for candidate, point in aimable if candidate is chosen)
+        self._plan = (chosen, aim_point, now)
         return Aim(chosen.angles, chosen.track_id)
 
-    def _candidate(self, target: Target, stamp_ns: int, now_stamp_ns: int, pointing: tuple[float, float]) -> Candidate:
-        """The target with the angles of where it will be in the middle of the shot (predicted) or was seen."""
+    def _candidate(self, target: Target, stamp_ns: int, now_stamp_ns: int,
+                   pointing: tuple[float, float]) -> tuple[Candidate, np.ndarray, int]:
+        """The target with the angles of where it will be in the middle of the shot (predicted) or was seen.
+
+        Also that aim point (laser frame, m) and when the shot would start (stamp clock ns).
+        """
         s = self.settings
         angles = self.geometry.angles_for(target.position)
+        start_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s, 0.0)
+        aim_point = np.asarray(target.position, float)
         if s.predict and np.any(target.velocity):
             middle_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s,
                                        s.dwell_s)
-            angles = self.geometry.angles_for(predict(target.position, target.velocity, stamp_ns, middle_ns))
-        return Candidate(target.track_id, target.score, target.position, target.velocity, stamp_ns, angles)
+            aim_point = predict(target.position, target.velocity, stamp_ns, middle_ns)
+            angles = self.geometry.angles_for(aim_point)
+        candidate = Candidate(target.track_id, target.score, target.position, target.velocity, stamp_ns, angles)
+        return candidate, aim_point, start_ns
+
+    def _near_crop(self, track_id: int, aim_point: np.ndarray, start_ns: int) -> bool:
+        """Whether a shot at `aim_point` starting at `start_ns` (stamp clock) comes within `crop_margin_m` of a crop.
+
+        The crops are the newest frame's. A target skipped for it is counted once per track id.
+        """
+        s = self.settings
+        frame = self._targets
+        clearance, crop = crop_clearance_m(aim_point, frame.crops, frame.stamp_ns, start_ns,
+                                           start_ns + int(s.dwell_s * 1e9))
+        if clearance >= s.crop_margin_m:
+            return False
+        if track_id not in self._skipped_near_crop:
+            self._skipped_near_crop.add(track_id)
+            self.report.count('targets skipped near a crop')
+            if math.isfinite(clearance):
+                text = (f'target {track_id}: the beam would come {clearance * 1e3:.0f} mm from the edge of crop '
+                        f'{crop.track_id}, under the margin of {s.crop_margin_m * 1e3:.0f} mm')
+            else:
+                text = f'target {track_id}: crop {crop.track_id} has no usable position, velocity or radius'
+            self.report.set_value('last skipped near a crop', text)
+        return True
 
     def _schedule_reconnect(self) -> None:
         self._next_reconnect_ns = self.clock() + int(self._reconnect_delay_s * 1e9)

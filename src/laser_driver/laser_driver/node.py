@@ -8,11 +8,12 @@ shutdown, on any device fault, on `estop` (std_msgs/Bool true), on a lost link a
 target data goes stale. Once disarmed for any reason other than a transition, it re-arms only
 through `~/arm` (std_srvs/SetBool) or deactivate + activate.
 
-The shot rules (which target, prediction, settle, stale data, faults, arming, reconnection) are
-the ROS-free `controller.ShotController`'s; this node wires it to the parameters, `weeds/targets`,
-`estop`, `~/arm`, the lifecycle and the serial device, and runs it once per heartbeat. It publishes
-`laser/state` (weed_msgs/LaserState) every heartbeat and /diagnostics. On a lost serial link it
-reports FAULT_LINK_LOST with the laser off and reconnects with back-off.
+The shot rules (which target, prediction, settle, the crops' no-fire zone, stale data, faults,
+arming, reconnection) are the ROS-free `controller.ShotController`'s; this node wires it to the
+parameters, `weeds/targets` (its targets and crops), `estop`, `~/arm`, the lifecycle and the serial
+device, and runs it once per heartbeat. It publishes `laser/state` (weed_msgs/LaserState) every
+heartbeat and /diagnostics. On a lost serial link it reports FAULT_LINK_LOST with the laser off and
+reconnects with back-off.
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import publisher_qos
 from weed_common.sync import stamp_ns
-from weed_msgs.msg import LaserState, WeedTargetArray
+from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
 
 LINK_ERRORS = (LinkLost, DeviceTimeout)
 PARAMETERS = [
@@ -68,6 +69,9 @@ PARAMETERS = [
               'time (s).', minimum=0.01, maximum=10.0),
     Parameter('stale_after_s', DEFAULTS.stale_after_s, 'Target data older than this disarms the laser (s).',
               minimum=0.01, maximum=60.0),
+    Parameter('crop_margin_m', DEFAULTS.crop_margin_m, "Never fire while the beam's ground point is closer than this "
+              "to a crop's footprint (its radius around its position), the crops moving with the bed over the shot "
+              '(m); 0 still spares the footprint itself.', minimum=0.0, maximum=0.5),
     Parameter('reconnect_max_s', DEFAULTS.reconnect_max_s, 'Longest wait between reconnection attempts (s).',
               minimum=0.1, maximum=60.0, read_only=True),
 ]
@@ -79,11 +83,15 @@ def controller_settings(params: dict) -> ControllerSettings:
     return ControllerSettings(step_period_s=params['heartbeat_period_s'], **{name: params[name] for name in names})
 
 
+def target(msg: WeedTarget) -> Target:
+    """The controller's view of one target or crop, in the laser frame."""
+    return Target(msg.track_id, msg.score, np.array([msg.position_laser.x, msg.position_laser.y, msg.position_laser.z]),
+                  np.array([msg.velocity.x, msg.velocity.y, msg.velocity.z]), msg.class_id, msg.label, msg.radius)
+
+
 def target_frame(msg: WeedTargetArray) -> TargetFrame:
-    """The controller's view of a targets message."""
-    return TargetFrame(stamp_ns(msg.header), tuple(
-        Target(t.track_id, t.score, np.array([t.position_laser.x, t.position_laser.y, t.position_laser.z]),
-               np.array([t.velocity.x, t.velocity.y, t.velocity.z]), t.class_id, t.label) for t in msg.targets))
+    """The controller's view of a targets message: its targets and its crops."""
+    return TargetFrame(stamp_ns(msg.header), tuple(map(target, msg.targets)), tuple(map(target, msg.crops)))
 
 
 class LaserDriverNode(LifecycleNode):

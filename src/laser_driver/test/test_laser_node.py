@@ -83,6 +83,33 @@ def test_each_target_is_shot_once_at_its_angles(env, ros_domain_id, device):
     assert not device.laser_on and not device.armed
 
 
+def test_a_target_next_to_a_crop_is_not_shot(env, ros_domain_id, device):
+    node = start_driver(env, device, 'dwell_s:=0.3', 'crop_margin_m:=0.02')
+    node.wait_for_line('armed')
+    lettuce = WeedTarget(track_id=101, score=0.9, label='lettuce', radius=0.015)
+    lettuce.position_laser.x, lettuce.position_laser.y, lettuce.position_laser.z = np.add(TARGETS[7], (0.03, 0, 0))
+
+    with DiagnosticsPeer() as peer:
+        publisher = peer.publisher(WeedTargetArray, '/weeds/targets')
+        states = []
+        peer.node.create_subscription(LaserState, '/laser/state', states.append, 10)
+
+        def publish() -> None:
+            msg = targets_message(peer)
+            msg.crops.append(lettuce)   # 15 mm from 7's aim point to its edge
+            publisher.publish(msg)
+        values = peer.publish_until(publish, '/laser_driver', 'targets skipped near a crop')
+        peer.spin_until(lambda: any(e.on for e in device.laser_log), each=publish)
+        finished = time.monotonic()
+        peer.spin_until(lambda: time.monotonic() > finished + 1.0, each=publish)
+    assert len([e for e in device.laser_log if e.on]) == 1
+    geometry = PanTiltGeometry(pan_limits=(-0.6, 0.6), tilt_limits=(-0.6, 0.6))
+    firing = [(s.pan, s.tilt) for s in states if s.firing]
+    assert firing and all(np.hypot(*np.subtract(a, geometry.angles_for(TARGETS[9]))) < 2e-3 for a in firing)
+    assert values['last skipped near a crop'].startswith('target 7: ')
+    assert node.stop() == 0
+
+
 @pytest.mark.parametrize('how', ['SIGINT', 'SIGTERM', 'SIGKILL'])
 def test_the_laser_goes_off_however_the_node_ends(env, ros_domain_id, device, how):
     node = start_driver(env, device, 'dwell_s:=2.5')

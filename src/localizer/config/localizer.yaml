@@ -2,7 +2,8 @@ localizer:
   ros__parameters:
     # YAML with the 4x4 camera-optical-to-laser transform; empty = the package's config/hand_eye.yaml.
     hand_eye_file: ''
-    # Detections below this score are not localised.
+    # Weed detections below this score are not localised; crop detections are all kept (a doubtful
+    # crop still makes its plant a crop, never a target).
     min_score: 0.0
     # A detection array holding more is dropped as malformed (the detector sends at most its
     # max_detections, up to 1000; localising takes about 1 ms a detection).
@@ -16,6 +17,26 @@ localizer:
       height_sigmas: 3.0
       # Fewer plant pixels: a flat target, located on the ground plane.
       min_plant_pixels: 6
+      # Ground ring pixels this close to vegetation (by colour) are left out of the ground fit; -1
+      # keeps them.
+      vegetation_margin_px: 3
+    aim:
+      # The detector's base keypoint is the aim point (its ray met with the local ground) from this
+      # confidence on; below it, the plant pixels' centroid dropped onto the ground.
+      min_keypoint_confidence: 0.5
+      # Aim at the base keypoint where it is confident; false: always at the plant pixels' centroid
+      # dropped onto the ground (the keypoints still tell touching plants apart).
+      use_keypoint: true
+    merge:
+      # Detections (any classes) whose boxes overlap by this IoU are one plant: one target (the
+      # highest score), or a crop if any of them is one.
+      iou: 0.3
+      # Or whose intersection covers this fraction of the smaller box.
+      cover: 0.6
+      # But two detections whose base keypoints are both confident (aim.min_keypoint_confidence)
+      # are one plant only if their bases lie within this many times the smaller box's diagonal of
+      # each other (two plants' overlapping boxes point at two bases); 0 = boxes alone decide.
+      base_distance: 0.2
     tracking:
       # Largest distance (m) from a track's prediction to its next measurement.
       gate_m: 0.02

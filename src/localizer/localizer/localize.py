@@ -1,13 +1,21 @@
-"""One frame's detections to tracked 3D targets in the camera and laser frames (ROS-free)."""
+"""One frame's detections to tracked 3D targets and crops in the camera and laser frames (ROS-free).
+
+Per frame: overlapping detections are merged into one per plant (merge.py: a group holding a
+crop detection is a crop, never a target); each plant's depth and aim point are measured
+(target_depth.py), moved into the laser frame (hand_eye.py) and tracked (tracking.py). Weeds and
+crops have a tracker each, so a crop never continues a weed's track (or the other way round);
+their ids count independently, so a weed and a crop may carry the same id.
+"""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from localizer.hand_eye import HandEye
+from localizer.merge import group_detections, MergeOptions
 from localizer.target_depth import DepthOptions, measure_target, TargetDepth
-from localizer.tracking import Measurement, Track, Tracker, TrackerOptions
+from localizer.tracking import Measurement, Tracker, TrackerOptions
 from weed_common.stereo import RectifiedStereo
 
 
@@ -17,12 +25,14 @@ class Detection:
     label: str
     score: float
     box: tuple[float, float, float, float]   # x_min, y_min, x_max, y_max, edge coordinates (px)
+    base: tuple[float, float] | None = None   # the detector's base keypoint (x, y), edge coordinates (px)
+    base_confidence: float = 0.0              # 0..1; 0 from a detector without a keypoint head
 
 
 @dataclass(frozen=True)
 class Target:
-    detection: Detection
-    depth: TargetDepth
+    detection: Detection          # the plant's representative detection (merge.py)
+    depth: TargetDepth            # depth, aim point, aim method, footprint radius
     position_camera: np.ndarray   # aim point, left optical frame, m
     position_laser: np.ndarray    # aim point, laser frame, m
     track_id: int
@@ -31,18 +41,23 @@ class Target:
 
 @dataclass
 class FrameResult:
-    targets: list[Target]
-    unmeasured: list[Detection]   # detections with no valid depth in or around their box
+    targets: list[Target]         # the weeds: what the laser may shoot
+    unmeasured: list[Detection]   # plants (weeds and crops) with no valid depth in or around their box
+    crops: list[Target] = field(default_factory=list)       # the crop plants, located as targets: never shot
+    merged: list[Detection] = field(default_factory=list)   # detections merged into another one's plant
 
 
 class Localizer:
-    """Representative depth, aim point, hand-eye transform and tracking for each frame."""
+    """Merging, representative depth, aim point, hand-eye transform and tracking for each frame."""
 
     def __init__(self, hand_eye: HandEye, depth_options: DepthOptions = DepthOptions(),
-                 tracker_options: TrackerOptions = TrackerOptions()) -> None:
+                 tracker_options: TrackerOptions = TrackerOptions(),
+                 merge_options: MergeOptions = MergeOptions()) -> None:
         self.hand_eye = hand_eye
         self.depth_options = depth_options
-        self.tracker = Tracker(tracker_options)
+        self.merge_options = merge_options
+        self.tracker = Tracker(tracker_options)        # weeds
+        self.crop_tracker = Tracker(tracker_options)   # crops
 
     def process(self, stamp_ns: int, disparity: np.ndarray, camera: RectifiedStereo,
                 detections: list[Detection], guide: np.ndarray | None = None) -> FrameResult:
@@ -53,17 +68,24 @@ class Localizer:
         if guide is not None and guide.shape[:2] != disparity.shape:
             raise ValueError(f'image is {guide.shape[1]}x{guide.shape[0]}, disparity '
                              f'{disparity.shape[1]}x{disparity.shape[0]}')
-        measured: list[tuple[Detection, TargetDepth]] = []
-        unmeasured = []
-        for detection in detections:
-            depth = measure_target(disparity, detection.box, camera, self.depth_options, guide)
+        groups = group_detections(detections, self.merge_options)
+        weeds: list[tuple[Detection, TargetDepth]] = []
+        crops: list[tuple[Detection, TargetDepth]] = []
+        result = FrameResult([], [], merged=[member for group in groups for member in group.merged])
+        for group in groups:
+            detection = group.representative
+            depth = measure_target(disparity, detection.box, camera, self.depth_options, guide,
+                                   detection.base, detection.base_confidence)
             if depth is None:
-                unmeasured.append(detection)
+                result.unmeasured.append(detection)
             else:
-                measured.append((detection, depth))
+                (crops if group.is_crop else weeds).append((detection, depth))
+        result.targets = self._track(self.tracker, stamp_ns, weeds)
+        result.crops = self._track(self.crop_tracker, stamp_ns, crops)
+        return result
+
+    def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]) -> list[Target]:
         in_laser = [self.hand_eye.to_laser(depth.base_camera) for _, depth in measured]
-        tracks: list[Track] = self.tracker.update(
-            stamp_ns, [Measurement(d.class_id, p) for (d, _), p in zip(measured, in_laser)])
-        targets = [Target(detection, depth, depth.base_camera, laser, track.track_id, track.velocity.copy())
-                   for (detection, depth), laser, track in zip(measured, in_laser, tracks)]
-        return FrameResult(targets, unmeasured)
+        tracks = tracker.update(stamp_ns, [Measurement(d.class_id, p) for (d, _), p in zip(measured, in_laser)])
+        return [Target(detection, depth, depth.base_camera, laser, track.track_id, track.velocity.copy())
+                for (detection, depth), laser, track in zip(measured, in_laser, tracks)]

@@ -7,6 +7,10 @@ median mixes all three (the soil pulls it far, more so the sparser the plant). I
    `ring_fraction` of the box's larger side), by total least squares with the points more than
    `inlier_sigmas` robust sigmas off the plane dropped and the fit repeated (neighbouring
    plants in the ring are off the plane). The ring's robust sigma is the depth noise here.
+   With colour, ring pixels within `vegetation_margin_px` of vegetation are left out first:
+   stereo matching carries a leaf's disparity a few pixels onto the soil beside it, a band of
+   soil-coloured points at leaf height that lifts the plane (the aim point comes out too near)
+   by less than the inlier test can see.
 2. Plant pixels, from colour when the guide image is RGB: vegetation by the excess-green index
    (2g - r - b of the chromaticities, Woebbecke et al. 1995) above its Otsu threshold over box and
    ring, when that split separates two classes (means at least `min_green_contrast` apart).
@@ -19,21 +23,39 @@ median mixes all three (the soil pulls it far, more so the sparser the plant). I
    reaching into the box covers only part of it.
 3. Representative depth: the median z of the plant pixels, spread their robust sigma
    (1.4826 MAD). A median is a maximally trimmed mean: leaf tips and mismatches do not move it.
-4. Aim point, the plant's base centre: the 3D centroid of the plant pixels moved along the
-   plane's normal onto the plane (the stem stands on the ground under the canopy's centre; going
-   along the normal rather than the viewing ray keeps this right for a tilted camera). On the
-   simulator's plants, whose true base is known, the centroid of even the exact visible mask lies
-   a median 7.6 mm from the base (asymmetric leaves); the box centre 7.7 mm; the densest point of
-   the mask (where blades converge) 12.0 mm: the centroid it is.
+4. Aim point, the plant's base (its growing point, where the laser must dwell), by the first of
+   these methods that applies (TargetDepth.method):
+   - 'keypoint', when the detector regressed the base as a keypoint with a confidence of at least
+     `min_keypoint_confidence`: where the keypoint pixel's viewing ray meets the ground plane of
+     step 1. The base stands on the ground, and a leaf over it does not matter: the ray goes
+     through the leaf to the ground point behind it. Where no plane is usable (no ring, or the ray
+     misses it), the keypoint's own depth instead: the median valid depth in a
+     `keypoint_window_px` square around the keypoint pixel, taken along its ray (a leaf over the
+     base pulls this one towards the camera). Where that window has no valid depth either, the
+     next method applies.
+   - 'canopy', when step 2 found at least `min_plant_pixels` plant pixels: their 3D centroid moved
+     along the plane's normal onto the plane (the stem stands on the ground under the canopy's
+     centre; going along the normal rather than the viewing ray keeps this right for a tilted
+     camera). On the simulator's plants, whose true base is known, the centroid of even the exact
+     visible mask lies a median 7.6 mm from the base (asymmetric leaves); the box centre 7.7 mm;
+     the densest point of the mask (where blades converge) 12.0 mm: of the estimates from the
+     mask alone the centroid it is, but the mask does not show where the stem is, which is why a
+     confident keypoint (the detector's estimate of the base itself) goes first.
+   - 'flat': a target with nothing above the ground (a flat marker, a seedling under the noise)
+     is taken at the ground plane where the box centre's viewing ray meets it; its depth is that
+     point's.
+   - 'box': with no usable ring (the box fills the image, or the ring has no valid depth) the
+     box's valid pixels give a median depth and the aim point is the box centre at that depth.
+   The representative depth and its spread do not depend on the keypoint: they are those of the
+   canopy, flat or box case that applies (the plant pixels' median, the flat point's depth, the box
+   median); a keypoint moves the aim point only.
 
-A target with nothing above the ground (a flat marker, a seedling under the noise) is taken at
-the ground plane where the box centre's viewing ray meets it. With no usable ring (the box fills
-the image, or the ring has no valid depth) the box's valid pixels give a median depth and the
-aim point is the box centre at that depth ('box' method).
+The plant's footprint radius (TargetDepth.radius_m) is half the box diagonal at the representative
+depth: a crop's extent for the laser's no-fire zone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 
 import cv2
@@ -56,11 +78,19 @@ class DepthOptions:
     min_height_m: float = 0.003      # and at least this high
     min_plant_pixels: int = 6        # fewer plant pixels than this: a flat target
     min_green_contrast: float = 0.05  # excess-green class means this far apart, or colour is not used
+    min_keypoint_confidence: float = 0.5  # a base keypoint this confident is the aim ('keypoint' method)
+    keypoint_window_px: int = 5      # side of the square around the keypoint pixel for its own depth
+    use_keypoint: bool = True        # False: always the canopy method (keypoints still tell plants apart in merging)
+    # Ground ring pixels within this many pixels of vegetation (by colour) are left out of the ground fit;
+    # -1 keeps them. Stereo matching spreads a leaf's disparity a few pixels onto the soil around it.
+    vegetation_margin_px: int = 3
 
     def __post_init__(self) -> None:
         if not (0 <= self.ring_fraction <= 2 and self.min_ring_px >= 1 and self.min_ring_points >= 3
                 and self.inlier_sigmas > 0 and self.plane_iterations >= 1 and self.height_sigmas >= 0
-                and self.min_height_m >= 0 and self.min_plant_pixels >= 1 and self.max_plane_points >= 3):
+                and self.min_height_m >= 0 and self.min_plant_pixels >= 1 and self.max_plane_points >= 3
+                and 0 <= self.min_keypoint_confidence <= 1 and self.keypoint_window_px >= 1
+                and self.vegetation_margin_px >= -1):
             raise ValueError(f'invalid depth options: {self}')
 
 
@@ -85,13 +115,17 @@ class GroundPlane:
         return t * direction if t > 0 else None
 
 
+AIM_METHODS = ('keypoint', 'canopy', 'flat', 'box')   # TargetDepth.method, as the module docstring orders them
+
+
 @dataclass(frozen=True)
 class TargetDepth:
     depth_m: float            # representative depth, z in the left optical frame
     spread_m: float           # robust sigma of the depths it was taken from
-    base_camera: np.ndarray   # aim point (the base centre), left optical frame, m
+    base_camera: np.ndarray   # aim point (the plant's base), left optical frame, m
     plant_pixels: int         # pixels the depth was taken from (0 for a flat target)
-    method: str               # 'plant', 'flat' or 'box' (see the module docstring)
+    method: str               # how the aim point was found: one of AIM_METHODS (see the module docstring)
+    radius_m: float           # footprint radius on the ground: half the box diagonal at depth_m
 
 
 def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions()) -> GroundPlane | None:
@@ -120,11 +154,14 @@ def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions())
 
 
 def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
-                   options: DepthOptions = DepthOptions(), guide: np.ndarray | None = None) -> TargetDepth | None:
+                   options: DepthOptions = DepthOptions(), guide: np.ndarray | None = None,
+                   base: tuple[float, float] | None = None, base_confidence: float = 0.0) -> TargetDepth | None:
     """Representative depth and aim point of the plant in `box` (edge coordinates, see weed_common.stereo).
 
     disparity: (H, W) left-view disparity in px of `camera`'s images, NaN or <= 0 where invalid.
     guide: the (H, W, 3) RGB left image, for the vegetation mask (optional).
+    base, base_confidence: the detector's base keypoint (x, y) in edge coordinates, as the box, and
+    its confidence; it is the aim when at least options.min_keypoint_confidence (the 'keypoint' method).
     None when neither the box nor its surroundings hold a valid disparity.
     """
     height, width = disparity.shape
@@ -142,17 +179,70 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
     inside = np.zeros(depth.shape, bool)
     inside[rows.start - outer_rows.start:rows.stop - outer_rows.start,
            cols.start - outer_cols.start:cols.stop - outer_cols.start] = True
-    plane = fit_ground_plane(points[valid & ~inside], options)
+    green = None if guide is None or guide.ndim != 3 else vegetation_mask(guide[outer_rows, outer_cols], options)
+    plane = fit_ground_plane(points[_ground_ring(valid & ~inside, green, options)], options)
     box_valid = valid & inside
     if plane is None:
-        return _box_median(points, box_valid, box, camera)
+        target = _box_median(points, box_valid, box, camera)
+    else:
+        target = _on_ground(points, box_valid, plane, box, camera, options, green, (outer_rows, outer_cols),
+                            (rows, cols))
+    if target is None:
+        return None
+    if options.use_keypoint and base is not None and base_confidence >= options.min_keypoint_confidence:
+        aim = keypoint_aim(disparity, base, camera, plane, options)
+        if aim is not None:
+            target = replace(target, base_camera=aim, method='keypoint')
+    return target
 
-    green = None if guide is None or guide.ndim != 3 else vegetation_mask(guide[outer_rows, outer_cols], options)
+
+def keypoint_aim(disparity: np.ndarray, base: tuple[float, float], camera: RectifiedStereo,
+                 plane: GroundPlane | None, options: DepthOptions = DepthOptions()) -> np.ndarray | None:
+    """The aim point of a base keypoint (edge coordinates): its ray met with `plane`, else at its window's depth.
+
+    None when the keypoint is not finite, or the ray misses the plane (or there is none) and the
+    keypoint_window_px square around the keypoint pixel holds no valid depth.
+    """
+    x, y = (float(value) for value in base)
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return None
+    ray = camera.ray(x - 0.5, y - 0.5)   # pixel-centre coordinates, as _box_centre
+    if plane is not None:
+        hit = plane.intersect(ray)
+        if hit is not None:
+            return hit
+    # Column c spans [c, c + 1): the keypoint lies in pixel (floor(y), floor(x)), the window's centre.
+    side = options.keypoint_window_px
+    top, left = math.floor(y) - (side - 1) // 2, math.floor(x) - (side - 1) // 2
+    window = disparity[max(top, 0):max(top + side, 0), max(left, 0):max(left + side, 0)]
+    depth = camera.depth_from_disparity(window)
+    depth = depth[np.isfinite(depth)]
+    return ray * float(np.median(depth)) if depth.size else None
+
+
+def _ground_ring(ring: np.ndarray, green: np.ndarray | None, options: DepthOptions) -> np.ndarray:
+    """The ring pixels the ground is fitted to: those away from vegetation, unless too few are left."""
+    if green is None or options.vegetation_margin_px < 0:
+        return ring
+    size = 2 * options.vegetation_margin_px + 1
+    near_leaves = cv2.dilate(green.astype(np.uint8), np.ones((size, size), np.uint8)) > 0
+    soil = ring & ~near_leaves
+    return soil if soil.sum() >= options.min_ring_points else ring
+
+
+def _on_ground(points: np.ndarray, box_valid: np.ndarray, plane: GroundPlane, box, camera: RectifiedStereo,
+               options: DepthOptions, green: np.ndarray | None, outer: tuple[slice, slice],
+               inner: tuple[slice, slice]) -> TargetDepth | None:
+    """The canopy, flat or (the box centre's ray missing the plane) box target, given the ground plane.
+
+    green: the vegetation mask of the outer region (None without usable colour).
+    """
+    (outer_rows, outer_cols), (rows, cols) = outer, inner
     if green is not None:
         candidates = green & box_valid
     else:
         threshold = max(options.min_height_m, options.height_sigmas * plane.noise_m)
-        candidates = np.zeros(depth.shape, bool)
+        candidates = np.zeros(box_valid.shape, bool)
         candidates[box_valid] = plane.height(points[box_valid]) > threshold
     plant = _boxed_component(candidates, slice(rows.start - outer_rows.start, rows.stop - outer_rows.start),
                              slice(cols.start - outer_cols.start, cols.stop - outer_cols.start))
@@ -163,11 +253,18 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
         median = float(np.median(z))
         centroid = plant_points.mean(axis=0)
         base = centroid - plane.height(centroid) * plane.normal
-        return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'plant')
+        return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'canopy',
+                           footprint_radius(box, median, camera))
     hit = plane.intersect(camera.ray(*_box_centre(box)))
     if hit is None:
         return _box_median(points, box_valid, box, camera)
-    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat')
+    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', footprint_radius(box, float(hit[2]), camera))
+
+
+def footprint_radius(box, depth_m: float, camera: RectifiedStereo) -> float:
+    """Half the box's diagonal at `depth_m` (m): the radius of the plant's footprint around its aim point."""
+    x_min, y_min, x_max, y_max = (float(value) for value in box)
+    return math.hypot((x_max - x_min) / camera.fx, (y_max - y_min) / camera.fy) / 2 * depth_m
 
 
 def _box_centre(box) -> tuple[float, float]:
@@ -182,7 +279,8 @@ def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: Rectifie
     z = points[box_valid][:, 2]
     median = float(np.median(z))
     base = camera.ray(*_box_centre(box)) * median
-    return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, int(box_valid.sum()), 'box')
+    return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, int(box_valid.sum()), 'box',
+                       footprint_radius(box, median, camera))
 
 
 def vegetation_mask(rgb: np.ndarray, options: DepthOptions = DepthOptions()) -> np.ndarray | None:

@@ -1,7 +1,8 @@
 """The WLS refiner and localizer nodes together on replayed simulator bags.
 
 One refined disparity and one targets/poses/markers message per frame with the capture stamp, targets
-near the truth, stable track ids, the belt's velocity; and the refusal of a bad hand-eye file.
+near the truth, the crops apart from them, stable track ids, the belt's velocity; and the refusal of a
+bad hand-eye file.
 """
 from __future__ import annotations
 
@@ -24,11 +25,11 @@ from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
 from weed_bag import BagReader
 from weed_bag.writer import BagWriter
 from weed_common.ament import find_executable
+from weed_common.classes import is_crop
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
 from weed_sim.bag_frames import read_frames
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 
 BAGS = Path(__file__).resolve().parents[3] / 'bags'
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
@@ -51,11 +52,12 @@ def test_yaml_defaults_match_the_declared_parameters():
     assert flat_yaml(values) == {spec.name: spec.default for spec in LOCALIZER_PARAMETERS}
 
 
-def input_bag(source: Path, out: Path) -> list:
+def input_bag(source: Path, out: Path, base_confidence: float = 0.0) -> list:
     """A bag of what the two nodes consume.
 
     Left image and camera_info from `source`, SGBM disparity of each pair (as the disparity node
-    computes it), and the true weeds as detections (score 0.9).
+    computes it), and the true weeds and crops as detections (score 0.9), their true bases as the
+    keypoints with `base_confidence` (0: the box centre, as a detector without a keypoint head sends).
     """
     frames = list(read_frames(source))
     # SGBM as the disparity node runs it by default: a search range reaching 0.2 m.
@@ -74,11 +76,17 @@ def input_bag(source: Path, out: Path) -> list:
                                        image=numpy_to_image(estimator(frame.left, frame.right), '32FC1', left.header),
                                        min_disparity=0.0, max_disparity=float(estimator.config.num_disparities - 1))
             detections = WeedDetectionArray(header=left.header, image_width=camera.width, image_height=camera.height)
-            for t in frame.messages['/ground_truth/targets'].targets:
-                if t.class_id != CROP_TARGET_CLASS_ID:
-                    detections.detections.append(WeedDetection(class_id=t.class_id, label=t.label, score=0.9,
-                                                               x_min=t.x_min, y_min=t.y_min,
-                                                               x_max=t.x_max, y_max=t.y_max))
+            truth = frame.messages['/ground_truth/targets']
+            for t in (*truth.targets, *truth.crops):
+                if base_confidence > 0:   # the base's pixel, in edge coordinates as the box
+                    base_x, base_y = camera.project(np.array([t.position_camera.x, t.position_camera.y,
+                                                              t.position_camera.z])) + 0.5
+                else:
+                    base_x, base_y = (t.x_min + t.x_max) / 2, (t.y_min + t.y_max) / 2
+                detections.detections.append(WeedDetection(class_id=t.class_id, label=t.label, score=0.9,
+                                                           x_min=t.x_min, y_min=t.y_min, x_max=t.x_max, y_max=t.y_max,
+                                                           base_x=float(base_x), base_y=float(base_y),
+                                                           base_confidence=base_confidence))
             for name, message in (('/stereo/left/image_rect', left),
                                   ('/stereo/left/camera_info', frame.messages['/stereo/left/camera_info']),
                                   ('/stereo/disparity', disparity), ('/detections', detections)):
@@ -114,11 +122,20 @@ def run_graph(env, tmp_path: Path, bag: Path, *localizer_args: str) -> dict[str,
     return recorded
 
 
-# Measured on sim_static_300mm (320x200, fx 190 px: 1 px of disparity is 24 mm of depth at 0.3 m):
-# 6 weeds a frame; aim point 3D error median 11.1 mm, 5 of 6 within 21 mm; the sixth, a barnyard grass
-# whose box spans half the image and holds other plants, is 50-86 mm off and changes id once.
-def test_static_bag_gives_one_output_per_frame_with_targets_near_the_truth(env, tmp_path):
-    frames = input_bag(BAGS / 'sim_static_300mm', tmp_path / 'in')
+def xyz(point) -> np.ndarray:
+    return np.array([point.x, point.y, point.z])
+
+
+# Measured on sim_static_300mm (320x200, fx 190 px: 1 px of disparity is 24 mm of depth at 0.3 m; 6 weeds and
+# 2 crops a frame), the true bases as keypoints: all 8 plants a frame, aimed by keypoint; weeds' aim point 3D
+# error 3.3-9.8 mm, median 7.7 mm, mostly depth (3-9 mm short: SGBM's ground disparity is too large); the crops
+# 13-14 mm and 28 mm (a seedling 11x3 px under two weeds' leaves, whose ring is mostly leaves). Footprint radii
+# 84-97 % of the truth's (the truth's is at the base's depth, the localizer's at the plant's nearer one). Before
+# keypoints (the canopy aim) the weeds' median error was 11.1 mm, the barnyard grass 50-86 mm off.
+# Without keypoints, boxes alone merge this dense scene (a seedling's box lies inside two weeds' boxes) into 2
+# crops and 1 weed: the merge.base_distance test is what keeps the plants apart.
+def test_static_bag_gives_one_output_per_frame_with_targets_and_crops_near_the_truth(env, tmp_path):
+    frames = input_bag(BAGS / 'sim_static_300mm', tmp_path / 'in', base_confidence=0.9)
     recorded = run_graph(env, tmp_path, tmp_path / 'in')
     stamps = [f.messages['/stereo/left/image_rect'].header.stamp for f in frames]
     for topic in OUTPUTS:
@@ -128,28 +145,37 @@ def test_static_bag_gives_one_output_per_frame_with_targets_near_the_truth(env, 
         values = image_to_numpy(refined.image)
         assert values.shape == (200, 320) and np.isfinite(values).mean() > 0.99
     hand_eye = HandEye.load(default_hand_eye_file())
-    errors, ids = [], []
+    errors, crop_errors, ids, crop_ids = [], [], [], []
     for frame, targets, poses, markers in zip(frames, *(recorded[t] for t in OUTPUTS[1:])):
         assert targets.header.stamp == poses.header.stamp == frame.messages['/stereo/left/image_rect'].header.stamp
         assert targets.laser_frame_id == poses.header.frame_id == 'laser_link'
-        truth = {t.track_id: t for t in frame.messages['/ground_truth/targets'].targets
-                 if t.class_id != CROP_TARGET_CLASS_ID}
-        assert len(targets.targets) == len(truth) == 6
+        truth = frame.messages['/ground_truth/targets']
+        assert len(targets.targets) == len(truth.targets) == 6 and len(targets.crops) == len(truth.crops) == 2
+        assert not any(is_crop(t.label) for t in targets.targets) and all(is_crop(c.label) for c in targets.crops)
         ids.append(sorted(t.track_id for t in targets.targets))
-        for target, pose in zip(targets.targets, poses.poses):
-            assert (pose.position.x, pose.position.y, pose.position.z) == (
-                target.position_laser.x, target.position_laser.y, target.position_laser.z)
-            measured = np.array([target.position_camera.x, target.position_camera.y, target.position_camera.z])
-            np.testing.assert_allclose(hand_eye.to_laser(measured), [pose.position.x, pose.position.y, pose.position.z],
-                                       atol=1e-6)
-            nearest = min(truth.values(), key=lambda t: abs(t.x_min - target.x_min) + abs(t.y_min - target.y_min))
-            reference = np.array([nearest.position_camera.x, nearest.position_camera.y, nearest.position_camera.z])
-            errors.append(np.linalg.norm(measured - reference))
-            assert target.age.sec > 0 or target.age.nanosec > 0
-        assert markers.markers[0].action == Marker.DELETEALL and len(markers.markers) == 1 + 2 * len(targets.targets)
+        crop_ids.append(sorted(c.track_id for c in targets.crops))
+        # Only the weeds are poses: what a subscriber without weed_msgs would shoot at.
+        np.testing.assert_array_equal([xyz(p.position) for p in poses.poses],
+                                      [xyz(t.position_laser) for t in targets.targets])
+        for found, true, found_errors in ((targets.targets, truth.targets, errors),
+                                          (targets.crops, truth.crops, crop_errors)):
+            for target in found:
+                assert target.aim_method == 'keypoint'
+                np.testing.assert_allclose(hand_eye.to_laser(xyz(target.position_camera)), xyz(target.position_laser),
+                                           atol=1e-6)
+                nearest = min(true, key=lambda t: abs(t.x_min - target.x_min) + abs(t.y_min - target.y_min))
+                found_errors.append(np.linalg.norm(xyz(target.position_camera) - xyz(nearest.position_camera)))
+                assert 0.75 * nearest.radius < target.radius < 1.05 * nearest.radius
+                assert target.age.sec > 0 or target.age.nanosec > 0
+        assert markers.markers[0].action == Marker.DELETEALL
+        namespaces = [m.ns for m in markers.markers[1:]]
+        assert sorted(namespaces) == sorted(['weeds', 'weed_labels'] * 6 + ['crops', 'crop_labels'] * 2)
+        discs = [m for m in markers.markers if m.ns == 'crops']
+        assert sorted(m.scale.x / 2 for m in discs) == pytest.approx(sorted(c.radius for c in targets.crops))
     # A static scene keeps its track ids.
-    assert len(set(ids[0]) & set(ids[1]) & set(ids[2])) >= 5
-    assert np.median(errors) < 0.015 and np.sort(errors)[int(0.8 * len(errors))] < 0.025
+    assert ids[0] == ids[1] == ids[2] and crop_ids[0] == crop_ids[1] == crop_ids[2]
+    assert np.median(errors) < 0.012 and np.max(errors) < 0.015
+    assert np.max(crop_errors) < 0.035
 
 
 # Measured on sim_conveyor (belt at 50 mm/s along the camera's x): speed 50-55 mm/s across the belt plane and
@@ -161,6 +187,8 @@ def test_conveyor_tracks_get_the_belt_velocity(env, tmp_path):
     seen = {}
     for targets in recorded['/weeds/targets']:
         for target in targets.targets:
+            # Detections without a keypoint (base_confidence 0): the plant pixels' centroid is the aim.
+            assert target.aim_method == 'canopy', target
             seen.setdefault(target.track_id, []).append(target)
     long_tracks = [history for history in seen.values() if len(history) >= 3]
     assert long_tracks

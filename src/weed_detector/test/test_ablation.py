@@ -12,7 +12,7 @@ import pytest
 
 from weed_detector.cli import main as cli_main
 from weed_sim.cli import main as sim_main
-from weed_sim.plants import CLASS_NAMES
+from weed_sim.export import DATASET_CLASSES
 
 VARIANTS = {'yolov8n': 'yolov8n', 'MCS': 'mcs-yolov8'}  # ablation variant -> `info --model`
 
@@ -30,7 +30,9 @@ def ablation_run(tmp_path_factory):
 
 def _info(model: str, size: int, capsys) -> dict:
     capsys.readouterr()
-    cli_main(['info', '--model', model, '--imgsz', str(size), '--json'])
+    # The simulated set: six weeds and the crop, with the base keypoint.
+    cli_main(['info', '--model', model, '--imgsz', str(size), '--classes', str(len(DATASET_CLASSES)),
+              '--keypoints', '1', '--json'])
     return json.loads(capsys.readouterr().out)
 
 
@@ -39,13 +41,13 @@ def test_the_report_holds_both_variants_with_their_complexity(ablation_run, caps
     report = json.loads((run / 'ablation.json').read_text())
     assert set(report['variants']) == set(VARIANTS)
     assert report['budget']['epochs'] == 1 and report['budget']['image_size'] == 96
-    assert report['class_names'] == list(CLASS_NAMES) and report['train_images'] == 4 and report['val_images'] == 2
+    assert report['class_names'] == list(DATASET_CLASSES) and report['train_images'] == 4 and report['val_images'] == 2
     for name, model in VARIANTS.items():
         record = report['variants'][name]
         for size, key in ((640, 'gflops_640'), (96, 'gflops_at_image_size')):
             info = _info(model, size, capsys)
             assert record['params'] == info['params'] and record[key] == pytest.approx(info['gflops'], abs=1e-3)
-        assert set(record['per_class']) == set(CLASS_NAMES)
+        assert set(record['per_class']) == set(DATASET_CLASSES)
         assert 0 <= record['map50_95'] <= record['map50'] <= 1 and record['train_seconds'] > 0
     yolo, mcs = report['variants']['yolov8n'], report['variants']['MCS']
     assert 0.45 < mcs['params'] / yolo['params'] < 0.6 and mcs['file_size_mb'] < yolo['file_size_mb']

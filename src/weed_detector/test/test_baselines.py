@@ -14,7 +14,7 @@ from weed_detector import checkpoint
 from weed_detector.cli import main as cli_main
 from weed_detector.detector_comparison import ENTRY_NAMES, PAPER_TABLE5
 from weed_detector.export import export_onnx
-from weed_detector.inference import detect
+from weed_detector.inference import detect, DETECTION_COLUMNS
 from weed_detector.models import baseline, BaselineDetector, BASELINES
 from weed_detector.models.baselines import _torchvision_targets, MAX_DETECTIONS
 from weed_detector.train import train, TrainOptions
@@ -73,7 +73,7 @@ def test_a_baseline_trains_with_our_trainer_and_its_checkpoint_reloads(tiny_set,
     assert model.config.builder == 'ssdlite-mobilenet-v3' and metadata['epochs'] == 30
     image = (torch.rand(SIZE, SIZE, 3) * 255).to(torch.uint8).numpy()
     found = detect(model, image, SIZE, confidence=0.0)
-    assert found.shape[1] == 6 and len(found) > 0  # the node's path runs a baseline too
+    assert found.shape[1] == DETECTION_COLUMNS and len(found) > 0 and (found[:, 8] == 0).all()  # no keypoint head
 
 
 def test_baselines_command_writes_table5_beside_the_paper(tiny_set, tmp_path, capsys):

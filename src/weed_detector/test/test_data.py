@@ -57,12 +57,13 @@ def test_letterboxed_boxes_match_the_pixels(dataset_dir):
     data = YoloDataset(dataset_dir / 'data.yaml', 'train', image_size=128)
     assert data.class_names == ('red', 'blue') and len(data) == 3
     image, boxes = data[0]
-    assert image.shape == (3, 128, 128) and boxes.shape == (2, 5)
+    assert image.shape == (3, 128, 128) and boxes.shape == (2, 8)
     # 200x100 scaled by 0.64 into 128x64, padded 32 above: the blue box is at 120..170, 50..90 -> exact.
-    assert boxes[1].tolist() == pytest.approx([1, 120 * 0.64, 50 * 0.64 + 32, 170 * 0.64, 90 * 0.64 + 32])
-    assert colour_inside(image, boxes[0, 1:].tolist(), 0) > 0.98
+    assert boxes[1, :5].tolist() == pytest.approx([1, 120 * 0.64, 50 * 0.64 + 32, 170 * 0.64, 90 * 0.64 + 32])
+    assert boxes[:, 7].tolist() == [-1, -1]   # detection rows: no keypoint labelled
+    assert colour_inside(image, boxes[0, 1:5].tolist(), 0) > 0.98
     val = YoloDataset(dataset_dir / 'data.yaml', 'val', image_size=64)
-    assert val[0][1].shape == (0, 5)  # an image without a label file has no boxes
+    assert val[0][1].shape == (0, 8)  # an image without a label file has no boxes
 
 
 # In a mosaic, a tile's rectangle cut to under 20 % of its area loses its box (as in YOLOv8),
@@ -76,10 +77,10 @@ def test_augmented_boxes_follow_the_image(dataset_dir, mosaic, covered):
         for index in range(len(data)):
             image, boxes = data[index]
             assert image.shape == (3, 160, 160)
-            assert torch.all(boxes[:, 1:] >= 0) and torch.all(boxes[:, 1:] <= 160)
+            assert torch.all(boxes[:, 1:5] >= 0) and torch.all(boxes[:, 1:5] <= 160)
             for class_id, channel in ((0, 0), (1, 2)):
                 mask = colour_mask(image, channel)
-                own = boxes[boxes[:, 0] == class_id, 1:].tolist()
+                own = boxes[boxes[:, 0] == class_id, 1:5].tolist()
                 # Every pixel of the colour lies in a box of its class (rotation grows the box)...
                 assert inside_any(mask, own) > covered
                 # ...and every box of the class covers its colour (rectangles rotated by <= 10 degrees).
@@ -93,7 +94,7 @@ def test_augmented_boxes_follow_the_image(dataset_dir, mosaic, covered):
 def test_collate_adds_the_image_index(dataset_dir):
     data = YoloDataset(dataset_dir / 'data.yaml', 'train', image_size=64)
     images, targets = collate([data[0], data[1]])
-    assert images.shape == (2, 3, 64, 64) and targets.shape == (4, 6)
+    assert images.shape == (2, 3, 64, 64) and targets.shape == (4, 9)
     assert targets[:, 0].tolist() == [0, 0, 1, 1]
 
 

@@ -32,7 +32,7 @@ def test_nms_is_class_aware_and_ordered():
     kept = non_max_suppression(decoded, confidence=0.25, iou_threshold=0.5)
     assert kept[:, 4].tolist() == pytest.approx([0.9, 0.7])
     assert kept[:, 5].tolist() == [0.0, 1.0]       # the class-1 box survives its overlap with class 0
-    assert non_max_suppression(decoded, confidence=0.95).shape == (0, 6)
+    assert non_max_suppression(decoded, confidence=0.95).shape == (0, 9)
 
 
 def test_checkpoint_round_trip(tmp_path):

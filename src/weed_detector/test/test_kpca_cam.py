@@ -18,6 +18,7 @@ from weed_detector.kpca_cam import (activation_area_ratio, capture_activations, 
                                     target_attention_ratio)
 from weed_detector.models import mcs_yolov8, yolov8n
 from weed_detector.side_by_side import class_examples
+from weed_sim.export import DATASET_CLASSES
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 SQUARE = (slice(4, 10), slice(8, 14))  # rows, columns of the strong region in a 16 x 20 map
@@ -121,7 +122,7 @@ def simulated(tmp_path_factory):
 
     root = tmp_path_factory.mktemp('cam')
     sim_main(['yolo', '--scenes', '2', '--scale', '0.25', '--out', str(root / 'data')])
-    checkpoint.save(yolov8n(image_size=160), root / 'yolov8n.pt')
+    checkpoint.save(yolov8n(DATASET_CLASSES, image_size=160, keypoints=1), root / 'yolov8n.pt')
     return root / 'data' / 'data.yaml', [str(root / 'yolov8n.pt'), str(checkpoint.shipped_weights())]
 
 

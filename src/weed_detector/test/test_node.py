@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
+import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Image
@@ -14,6 +15,7 @@ from weed_common.testing import DiagnosticsPeer, Process
 from weed_detector import checkpoint
 from weed_detector.models import ablation_config, Detector
 from weed_msgs.msg import WeedDetectionArray
+from weed_sim.export import DATASET_CLASSES
 from weed_sim.plants import CLASS_NAMES
 
 BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
@@ -26,6 +28,15 @@ def weights(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope='module')
+def keypoint_weights(tmp_path_factory):
+    """A checkpoint with the base keypoint head and the crop class (its own name: its own .onnx beside it)."""
+    path = tmp_path_factory.mktemp('weights') / 'untrained_keypoints.pt'
+    checkpoint.save(Detector(ablation_config('MCS', DATASET_CLASSES, 64, keypoints=1)), path,
+                    trained_on='nothing (test)')
+    return path
+
+
 def start_detector(env, weights, backend: str = 'torch', *qos: str) -> Process:
     return Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
                     '-p', f'backend:={backend}', *qos,
@@ -33,13 +44,14 @@ def start_detector(env, weights, backend: str = 'torch', *qos: str) -> Process:
                     '-r', 'detections:=/weedbot/detections'], env)
 
 
-@pytest.mark.parametrize('backend', ['torch', 'onnxruntime'])
-def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_path, backend):
+@pytest.mark.parametrize('backend, keypoints', [('torch', 0), ('onnxruntime', 0), ('torch', 1), ('onnxruntime', 1)])
+def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, keypoint_weights, tmp_path, backend,
+                                                             keypoints):
     # A lossless image subscription (through the node's QoS overrides), so that this counts frames, not load:
     # by default the node keeps only the newest frame and drops what it cannot keep up with.
     lossless = ['-p', 'qos_overrides./stereo/left/image_rect.subscription.reliability:=reliable',
                 '-p', 'qos_overrides./stereo/left/image_rect.subscription.depth:=10']
-    detector = start_detector(env, weights, backend, *lossless)
+    detector = start_detector(env, keypoint_weights if keypoints else weights, backend, *lossless)
     detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu')
     bag = find_executable('weed_bag', 'bag')
     recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
@@ -61,7 +73,16 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, tmp_p
         assert (array.image_width, array.image_height) == (320, 200)
         for d in array.detections:  # boxes in the image's own pixels, labels from the checkpoint
             assert 0 <= d.x_min <= d.x_max <= 320 and 0 <= d.y_min <= d.y_max <= 200
-            assert d.label in CLASS_NAMES
+            assert d.label in (DATASET_CLASSES if keypoints else CLASS_NAMES)
+            assert isinstance(d.base_x, float) and isinstance(d.base_y, float)
+            assert np.isfinite([d.base_x, d.base_y]).all() and 0.0 <= d.base_confidence <= 1.0
+            if not keypoints:  # no keypoint head: no confidence in a base
+                assert d.base_confidence == 0.0
+    detections = [d for array in arrays for d in array.detections]
+    assert detections   # an untrained model still scores above the 0.001 threshold somewhere
+    if keypoints:   # the head's own keypoints: not the box centres, with a confidence of their own
+        assert any(d.base_confidence > 0.0 for d in detections)
+        assert any(abs(d.base_x - (d.x_min + d.x_max) / 2) > 0.01 for d in detections)
 
 
 def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):

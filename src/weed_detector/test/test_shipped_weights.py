@@ -6,9 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import Image
+from sensor_msgs.msg import CameraInfo, Image
 import torch
 
 from weed_bag import BagReader
@@ -17,8 +18,7 @@ from weed_detector import checkpoint
 from weed_detector.box_losses import iou
 from weed_detector.inference import detect
 from weed_msgs.msg import WeedTargetArray
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
-from weed_sim.plants import CLASS_NAMES
+from weed_sim.export import DATASET_CLASSES
 
 BAG = Path(__file__).resolve().parents[3] / 'bags' / 'sim_static_300mm'
 
@@ -31,28 +31,41 @@ def shipped():
 def test_the_file_is_small_and_says_what_it_was_trained_on(shipped):
     model, metadata = shipped
     assert checkpoint.shipped_weights().stat().st_size < 25 * 2 ** 20
-    assert model.config.variant == 'mcs-yolov8' and model.config.class_names == CLASS_NAMES
+    assert model.config.variant == 'mcs-yolov8' and model.config.class_names == DATASET_CLASSES
+    assert model.config.keypoints == 1 and metadata['scene_seeds'][0] >= 10_000   # weed_sim.scene_seeds
     assert 'weed_sim' in metadata['data_source'] and metadata['val_images'] > 100
+    assert metadata['val']['keypoints']['median_px'] < 6   # base keypoint on held-out scenes, 320 px input
     assert metadata['val']['map50'] > 0.5  # held-out simulated scenes; the figures are in MODEL_CARD.md
 
 
-def test_it_finds_the_weeds_of_the_bundled_bag(shipped):
+def test_it_finds_the_plants_of_the_bundled_bag_and_their_bases(shipped):
     model, _ = shipped
     reader = BagReader(BAG)
     images = [to_rgb(deserialize_message(m.data, Image)) for m in reader.messages(['/stereo/left/image_rect'])]
     truths = [deserialize_message(m.data, WeedTargetArray) for m in reader.messages(['/ground_truth/targets'])]
+    info = deserialize_message(next(iter(reader.messages(['/stereo/left/camera_info']))).data, CameraInfo)
+    fx, cx, fy, cy = info.k[0], info.k[2], info.k[4], info.k[5]
     found = total = detected = true_detections = 0
+    base_errors, centre_errors = [], []
     for image, truth in zip(images, truths):
         detections = detect(model, image, model.config.image_size, confidence=0.25)
-        weeds = [t for t in truth.targets if t.class_id != CROP_TARGET_CLASS_ID]
-        boxes = torch.tensor([[t.x_min, t.y_min, t.x_max, t.y_max] for t in weeds])
-        total += len(weeds)
+        plants = [*truth.targets, *truth.crops]
+        boxes = torch.tensor([[t.x_min, t.y_min, t.x_max, t.y_max] for t in plants])
+        total += len(truth.targets)
         detected += len(detections)
-        if len(detections) and len(weeds):
+        if len(detections) and len(plants):
             overlaps = iou(boxes[:, None, :], detections[None, :, :4]) >= 0.5
-            found += int(overlaps.any(1).sum())
+            found += int(overlaps[:len(truth.targets)].any(1).sum())
             true_detections += int(overlaps.any(0).sum())
-    # Measured: 18 of 18 weeds found (3 frames of one scene, IoU 0.5, confidence 0.25); 19 of the 22 detections
-    # lie on a weed.
+            for k, plant in enumerate(truth.targets):
+                if overlaps[k].any():
+                    best = detections[int(torch.nonzero(overlaps[k])[0])]
+                    p = plant.position_camera
+                    u, v = fx * p.x / p.z + cx + 0.5, fy * p.y / p.z + cy + 0.5   # edge coordinates
+                    base_errors.append(float(torch.hypot(best[6] - u, best[7] - v)))
+                    centre_errors.append(float(torch.hypot((best[0] + best[2]) / 2 - u, (best[1] + best[3]) / 2 - v)))
     assert total == 18 and found / total >= 0.8, f'{found} of {total} weeds found'
-    assert true_detections / max(detected, 1) >= 0.8, f'{true_detections} of {detected} detections are weeds'
+    assert true_detections / max(detected, 1) >= 0.8, f'{true_detections} of {detected} detections are plants'
+    # 320x200 images at 0.3 m: fx 190 px, a pixel is 1.6 mm on the ground.
+    median_base, median_centre = np.median(base_errors), np.median(centre_errors)
+    assert median_base < 6.0, f'median base error {median_base} px (box centres: {median_centre} px)'

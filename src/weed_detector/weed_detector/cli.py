@@ -32,9 +32,9 @@ from weed_detector.ablation import run_ablation, VARIANT_NAMES
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
 from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
-from weed_detector.evaluate import coco_metrics, confusion_matrix, predict_dataset
+from weed_detector.evaluate import coco_metrics, confusion_matrix, keypoint_metrics, predict_dataset
 from weed_detector.export import export_onnx, OnnxDetector
-from weed_detector.inference import detect, draw
+from weed_detector.inference import detect, draw, keypoint_count
 from weed_detector.kpca_cam import DEFAULT_LANDMARKS, DEFAULT_LAYERS, DEFAULT_THRESHOLD, NECK_OUTPUTS, run_cam
 from weed_detector.models import ablation_config, BASELINES, Detector, WEED_CLASSES
 from weed_detector.plots import save_confusion_matrix, save_pr_curves
@@ -48,11 +48,12 @@ MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
 def command_info(args: argparse.Namespace) -> None:
     modules = args.ablation if args.ablation is not None else MODELS[args.model]
     class_names = tuple(f'class{i}' for i in range(args.classes)) if args.classes else WEED_CLASSES
-    config = ablation_config(modules.replace(',', ''), class_names, args.imgsz)
+    config = ablation_config(modules.replace(',', ''), class_names, args.imgsz, args.keypoints)
     torch.set_num_threads(args.threads)
     model = Detector(config)
     info = {'variant': config.variant, 'image_size': args.imgsz, 'num_classes': config.num_classes,
             'mobilenet': config.mobilenet, 'cbam': config.cbam, 'shape_iou': config.shape_iou,
+            'keypoints': config.keypoints,
             'params': parameter_count(model), 'gflops': round(gflops(model, args.imgsz), 3)}
     if args.json:
         print(json.dumps(info))
@@ -80,7 +81,9 @@ def command_predict(args: argparse.Namespace) -> None:
             cv2.imwrite(str(output / f'{path.stem}.png'), draw(rgb, found, model.config.class_names)[..., ::-1])
             lines.write(json.dumps({'image': str(path), 'detections': [
                 {'label': model.config.class_names[int(c)], 'class_id': int(c), 'score': round(sc, 4),
-                 'box': [round(v, 1) for v in (x0, y0, x1, y1)]} for x0, y0, x1, y1, sc, c in found.tolist()]}) + '\n')
+                 'box': [round(v, 1) for v in (x0, y0, x1, y1)], 'base': [round(bx, 1), round(by, 1)],
+                 'base_confidence': round(bc, 4)}
+                for x0, y0, x1, y1, sc, c, bx, by, bc in found.tolist()]}) + '\n')
     print(f'{len(files)} images -> {output}')
 
 
@@ -103,6 +106,9 @@ def command_val(args: argparse.Namespace) -> None:
         report.update(peak_memory_mb(args.device))
     predictions, targets = predict_dataset(model, dataset, batch=args.batch, device=args.device)
     metrics = coco_metrics(predictions, targets, names, [(size, size)] * len(predictions), confidence=args.conf)
+    if keypoint_count(model) and dataset.keypoints:
+        metrics['keypoints'] = keypoint_metrics(predictions, targets, names, [(size, size)] * len(predictions),
+                                                confidence=args.conf)
     matrix = confusion_matrix(predictions, targets, len(names), confidence=args.conf, iou_threshold=args.iou)
     output = Path(args.output)
     output.mkdir(parents=True, exist_ok=True)
@@ -123,6 +129,13 @@ def command_val(args: argparse.Namespace) -> None:
           f"P {metrics['precision']:.3f}  R {metrics['recall']:.3f} (conf >= {args.conf})")
     for name, ap in metrics['per_class'].items():
         print(f"  {name:>20}: AP@0.5 {ap['ap50']:.3f}  AP@0.5:0.95 {ap['ap50_95']:.3f}")
+    if 'keypoints' in metrics:
+        kp = metrics['keypoints']
+        print(f"  base keypoint (OKS sigma {kp['sigma']}): AP {kp['kpt_ap']:.3f}  AP@0.5 {kp['kpt_ap50']:.3f}  "
+              f"median error {_number(kp['median_px'])} px = {_number(kp['median_relative'])} of the box size")
+        for name, per in kp['per_class'].items():
+            print(f"  {name:>20}: keypoint AP {per['kpt_ap']:.3f}  median {_number(per['median_px'])} px "
+                  f"({_number(per['median_relative'])} of the box, {per['bases']} bases)")
     print(f"  {report['params']:,} parameters, {report['gflops']:.2f} GFLOPs at {size}, "
           f"{report['file_size_mb']:.2f} MB file")
     if args.runs:
@@ -132,6 +145,10 @@ def command_val(args: argparse.Namespace) -> None:
               f'mean of {args.runs} after {args.warmup} warm-ups, {args.device}, {args.threads} threads); '
               f"peak RSS {report['peak_rss_mb']:.0f} MB")
     print(f'  plots and metrics.json in {output}')
+
+
+def _number(value: float | None) -> str:
+    return 'n/a' if value is None else f'{value:.3f}'
 
 
 def command_bench(args: argparse.Namespace) -> None:
@@ -164,6 +181,7 @@ def main(argv: list[str] | None = None) -> int:
                       help='modules on the YOLOv8n base, any of M, C, S (e.g. MC); overrides --model')
     info.add_argument('--imgsz', type=int, default=640, help='square input size, a multiple of 32')
     info.add_argument('--classes', type=int, default=0, help='number of classes (default: the six weeds)')
+    info.add_argument('--keypoints', type=int, choices=[0, 1], default=0, help='1: with the base keypoint head')
     info.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     info.add_argument('--json', action='store_true', help='print one JSON object')
     defaults = TrainOptions(data='')
@@ -185,6 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     training.add_argument('--device', default='cpu', help='cpu or cuda[:N]')
     training.add_argument('--output', default=defaults.output, help='folder for checkpoints and history')
     training.add_argument('--resume', action='store_true', help='continue from OUTPUT/last_state.pt')
+    training.add_argument('--init', default='', metavar='WEIGHTS',
+                          help='start from this checkpoint where layer shapes match (fine-tune; other classes or '
+                               'no keypoint head are fine: those layers start afresh)')
     validation = commands.add_parser('val', help='COCO metrics, latency, memory, PR curves and confusion matrix '
                                                  'of a checkpoint on a split of a data.yaml')
     validation.add_argument('--weights', required=True)

@@ -1,7 +1,14 @@
 """COCO-protocol detection metrics through pycocotools (no hand-written AP), and a confusion matrix.
 
-Predictions per image are (K, 6) rows x1, y1, x2, y2, score, class; ground truth per
-image (n, 5) rows class, x1, y1, x2, y2; all in the same pixel frame.
+Predictions per image are (K, 9) rows x1, y1, x2, y2, score, class, base x, base y, base
+confidence (inference.DETECTION_COLUMNS); ground truth per image (n, 8) rows class, x1, y1, x2,
+y2, base x, base y, visibility (data.py); all in the same pixel frame.
+
+Base keypoint accuracy: pycocotools' keypoint AP (OKS with loss.KEYPOINT_SIGMA and the box area
+as the object's scale, over the objects whose base is labelled in the image), and the median
+distance from each such object's base to the keypoint of the detection matched to it (same
+class, IoU >= 0.5, score >= the confidence), in pixels and as a fraction of the box's size
+(the square root of its area).
 """
 from __future__ import annotations
 
@@ -15,7 +22,8 @@ import torch
 
 from weed_detector.box_losses import iou
 from weed_detector.data import collate, YoloDataset
-from weed_detector.inference import image_detections
+from weed_detector.inference import image_detections, keypoint_count
+from weed_detector.loss import KEYPOINT_SIGMA
 from weed_detector.models import BaselineDetector, Detector
 
 
@@ -82,6 +90,64 @@ def coco_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], c
     return result
 
 
+def keypoint_metrics(predictions: list[torch.Tensor], targets: list[torch.Tensor], class_names: tuple[str, ...],
+                     image_sizes: list[tuple[int, int]], confidence: float = 0.25,
+                     sigma: float = KEYPOINT_SIGMA) -> dict:
+    """Base keypoint AP (OKS, pycocotools) and the median base error of matched detections, overall and per class."""
+    result = {'sigma': sigma, 'kpt_ap': 0.0, 'kpt_ap50': 0.0, 'median_px': None, 'median_relative': None,
+              'per_class': {name: {'kpt_ap': 0.0, 'median_px': None, 'median_relative': None, 'bases': 0}
+                            for name in class_names}}
+    images = [{'id': i, 'width': w, 'height': h} for i, (w, h) in enumerate(image_sizes)]
+    annotations, errors = [], {name: [] for name in class_names}
+    for i, (rows, found) in enumerate(zip(targets, predictions)):
+        found = found[found[:, 4] >= confidence]
+        for row in rows.tolist():
+            box = _xywh(row[1:5])
+            labelled = row[7] >= 1
+            annotations.append({'id': len(annotations) + 1, 'image_id': i, 'category_id': int(row[0]), 'bbox': box,
+                                'area': box[2] * box[3], 'iscrowd': 0, 'num_keypoints': int(labelled),
+                                'keypoints': [row[5], row[6], 2] if labelled else [0.0, 0.0, 0]})
+            same = found[found[:, 5] == row[0]]
+            if not labelled or not len(same):
+                continue
+            overlaps = iou(torch.tensor(row[1:5])[None], same[:, :4])   # (detections,)
+            best = int(overlaps.argmax())
+            if overlaps[best] >= 0.5:
+                distance = float(np.hypot(same[best, 6].item() - row[5], same[best, 7].item() - row[6]))
+                errors[class_names[int(row[0])]].append((distance, distance / max(np.sqrt(box[2] * box[3]), 1.0)))
+    for name, pairs in errors.items():
+        result['per_class'][name]['bases'] = len(pairs)
+        if pairs:
+            result['per_class'][name]['median_px'] = float(np.median([p for p, _ in pairs]))
+            result['per_class'][name]['median_relative'] = float(np.median([r for _, r in pairs]))
+    every = [pair for pairs in errors.values() for pair in pairs]
+    if every:
+        result['median_px'] = float(np.median([p for p, _ in every]))
+        result['median_relative'] = float(np.median([r for _, r in every]))
+    detections = [{'image_id': i, 'category_id': int(row[5]), 'bbox': _xywh(row[:4]), 'score': float(row[4]),
+                   'keypoints': [row[6], row[7], 1]}
+                  for i, rows in enumerate(predictions) for row in rows.tolist()]
+    if not any(a['num_keypoints'] for a in annotations) or not detections:
+        return result
+    ground_truth = COCO()
+    ground_truth.dataset = {'images': images, 'annotations': annotations,
+                            'categories': [{'id': k, 'name': n, 'keypoints': ['base'], 'skeleton': []}
+                                           for k, n in enumerate(class_names)]}
+    with contextlib.redirect_stdout(io.StringIO()):
+        ground_truth.createIndex()
+        evaluation = COCOeval(ground_truth, ground_truth.loadRes(detections), 'keypoints')
+        evaluation.params.kpt_oks_sigmas = np.array([sigma])
+        evaluation.evaluate()
+        evaluation.accumulate()
+        evaluation.summarize()
+    result['kpt_ap'], result['kpt_ap50'] = float(max(evaluation.stats[0], 0.0)), float(max(evaluation.stats[1], 0.0))
+    precision = evaluation.eval['precision']
+    for k, name in enumerate(class_names):
+        all_oks = precision[:, :, k, 0, -1]
+        result['per_class'][name]['kpt_ap'] = float(all_oks[all_oks > -1].mean()) if (all_oks > -1).any() else 0.0
+    return result
+
+
 def confusion_matrix(predictions: list[torch.Tensor], targets: list[torch.Tensor], num_classes: int,
                      confidence: float = 0.25, iou_threshold: float = 0.45) -> np.ndarray:
     """(C + 1) x (C + 1) counts, rows the predicted class, columns the true one; index C is background.
@@ -118,18 +184,25 @@ def predict_dataset(model: Detector | BaselineDetector, dataset: YoloDataset, *,
     model.eval()
     loader = torch.utils.data.DataLoader(dataset, batch_size=batch, shuffle=False, collate_fn=collate)
     predictions, targets = [], []
+    keypoints = keypoint_count(model)
     for images, rows in loader:
         output = model(images.to(device))
         for i in range(len(images)):
-            predictions.append(image_detections(output, i, confidence, iou_threshold))
+            predictions.append(image_detections(output, i, confidence, iou_threshold, keypoints=keypoints))
             targets.append(rows[rows[:, 0] == i, 1:])
     return predictions, targets
 
 
 def validate(model: Detector | BaselineDetector, dataset: YoloDataset, *, device: str = 'cpu', confidence: float = 0.25,
              **options) -> dict:
-    """COCO metrics of `model` on `dataset`, precision and recall at `confidence` (options as `predict_dataset`'s)."""
+    """COCO metrics of `model` on `dataset`, precision and recall at `confidence` (options as `predict_dataset`'s).
+
+    With a keypoint head and a data set that labels the base, `keypoints` holds keypoint_metrics'.
+    """
     predictions, targets = predict_dataset(model, dataset, device=device, **options)
     size = dataset.image_size
-    return coco_metrics(predictions, targets, dataset.class_names, [(size, size)] * len(predictions),
-                        confidence=confidence)
+    sizes = [(size, size)] * len(predictions)
+    metrics = coco_metrics(predictions, targets, dataset.class_names, sizes, confidence=confidence)
+    if keypoint_count(model) and dataset.keypoints:
+        metrics['keypoints'] = keypoint_metrics(predictions, targets, dataset.class_names, sizes, confidence)
+    return metrics

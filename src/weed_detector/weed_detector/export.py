@@ -1,9 +1,9 @@
 """ONNX export with the box decoding inside the graph.
 
 The exported model takes `images` (N, 3, S, S) float RGB in [0, 1] and returns
-`detections` (N, 4 + C, A): xyxy boxes in input pixels, then class probabilities, exactly
-the torch model's eval output. NMS stays outside (weed_detector.inference), where its
-thresholds can change at run time.
+`detections` (N, 4 + C + 3K, A): xyxy boxes in input pixels, class probabilities, then the K
+keypoints' x, y and confidence, exactly the torch model's eval output. NMS stays outside
+(weed_detector.inference), where its thresholds can change at run time.
 """
 from __future__ import annotations
 
@@ -36,15 +36,19 @@ def export_onnx(model: Detector, path: str | Path, image_size: int | None = None
 
 
 class OnnxDetector:
-    """onnxruntime session with the torch model's eval-mode call signature."""
+    """onnxruntime session with the torch model's eval-mode call signature.
 
-    def __init__(self, path: str | Path, threads: int = 2) -> None:
+    `keypoints`: the exported model's (its checkpoint's config.keypoints), for splitting its output rows.
+    """
+
+    def __init__(self, path: str | Path, threads: int = 2, keypoints: int = 0) -> None:
         import onnxruntime
 
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = threads
         self.session = onnxruntime.InferenceSession(str(path), options, providers=['CPUExecutionProvider'])
         self.input_size = int(self.session.get_inputs()[0].shape[2])  # exported graphs have a fixed square input
+        self.keypoints = keypoints
 
     def __call__(self, images: torch.Tensor) -> torch.Tensor:
         return torch.from_numpy(self.session.run(None, {'images': images.numpy()})[0])

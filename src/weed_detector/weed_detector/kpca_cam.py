@@ -294,13 +294,13 @@ def run_cam(weights: Sequence[str | Path], data: str | Path, output: str | Path,
         path = dataset.images[index]
         rgb = read_rgb(path)
         truth = ground_truth(dataset, index, rgb.shape[1], rgb.shape[0])
-        rows: dict[str, list[Panel]] = {layer: [(draw_boxes(rgb, truth[:, 1:], truth[:, 0], names),
+        rows: dict[str, list[Panel]] = {layer: [(draw_boxes(rgb, truth[:, 1:5], truth[:, 0], names),
                                                  f'input: {path.name}\nground truth, {len(truth)} objects')]
                                         for layer in layers}
         for named, modules in zip(models, resolved):
             heatmaps, found = model_heatmaps(named, rgb, modules, landmarks=landmarks, confidence=confidence,
                                              device=device)
-            boxes = truth[:, 1:] if labelled else found[:, :4].numpy()
+            boxes = truth[:, 1:5] if labelled else found[:, :4].numpy()
             record = {'image': path.name}
             for layer, (heatmap, stride) in heatmaps.items():
                 aar, tar = activation_area_ratio(heatmap, threshold), target_attention_ratio(heatmap, boxes)

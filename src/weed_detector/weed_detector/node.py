@@ -1,8 +1,10 @@
 """Detector node: left rectified image in, weed detections out, with the image's header.
 
 Subscribes `image` (sensor_msgs/Image; remap to /stereo/left/image_rect), publishes
-`detections` (weed_msgs/WeedDetectionArray) and, optionally, `detections/image` with the
-boxes drawn. A slow detector drops stale frames (sensor-data QoS, depth 1).
+`detections` (weed_msgs/WeedDetectionArray: per plant its class, score, box and, from a
+model with the keypoint head, its base keypoint and confidence; crops are the class
+`crop`) and, optionally, `detections/image` with the boxes and bases drawn. A slow detector
+drops stale frames (sensor-data QoS, depth 1).
 """
 from __future__ import annotations
 
@@ -59,7 +61,7 @@ class DetectorNode(Node):
             onnx_path = Path(weights).with_suffix('.onnx')
             if not onnx_path.is_file():
                 export_onnx(self.model, onnx_path, self.image_size)
-            self.forward = OnnxDetector(onnx_path, self.params['threads'])
+            self.forward = OnnxDetector(onnx_path, self.params['threads'], keypoints=self.model.config.keypoints)
             self.image_size = self.forward.input_size  # an .onnx found beside the weights fixes the input size
         self.class_names = self.model.config.class_names
         # One pass before the first frame: lazy initialisation would otherwise delay it by a second or more.
@@ -97,9 +99,10 @@ class DetectorNode(Node):
         # The stage's own compute time, without the message and its publishing (the graph's transport).
         elapsed_ms = (time.perf_counter() - started) * 1000
         out = WeedDetectionArray(header=msg.header, image_width=msg.width, image_height=msg.height)
-        for x0, y0, x1, y1, score, class_id in kept.tolist():
+        for x0, y0, x1, y1, score, class_id, base_x, base_y, base_confidence in kept.tolist():
             out.detections.append(WeedDetection(class_id=int(class_id), label=self.class_names[int(class_id)],
-                                                score=float(score), x_min=x0, y_min=y0, x_max=x1, y_max=y1))
+                                                score=float(score), x_min=x0, y_min=y0, x_max=x1, y_max=y1,
+                                                base_x=base_x, base_y=base_y, base_confidence=base_confidence))
         self.publisher.publish(out)
         self.diagnostics.count('detection arrays out')
         self.diagnostics.latency(stamp_ns(msg.header))

@@ -179,7 +179,7 @@ def run_compare(weights: Sequence[str | Path], data: str | Path, output: str | P
             if index not in rows_by_image:
                 rgb = read_rgb(dataset.images[index])
                 truth = ground_truth(dataset, index, rgb.shape[1], rgb.shape[0])
-                rows_by_image[index] = [(draw_boxes(rgb, truth[:, 1:], truth[:, 0], names), '')] + [
+                rows_by_image[index] = [(draw_boxes(rgb, truth[:, 1:5], truth[:, 0], names), '')] + [
                     _detections_panel(m, rgb, names, confidence, iou_threshold, device) for m in models]
             (truth_image, _), *detections = rows_by_image[index]
             shown = int((dataset.labels[index][:, 0] == class_id).sum())

@@ -48,6 +48,7 @@ class TrainOptions:
     seed: int = 0
     resume: bool = False
     val_interval: int = 1            # validate (and checkpoint) every this many epochs, and after the last
+    init: str = ''                   # start from this checkpoint's weights where the shapes match (fine-tuning)
 
 
 class ModelEMA:
@@ -80,12 +81,30 @@ def _optimizer(model: nn.Module, options: TrainOptions) -> torch.optim.SGD:
                            lr=options.lr0, momentum=options.momentum, nesterov=True)
 
 
-def build_model(options: TrainOptions, class_names: tuple[str, ...]) -> Detector | BaselineDetector:
-    """The untrained model `options.model` names: one of ours or a torchvision baseline (Table 5)."""
+def build_model(options: TrainOptions, class_names: tuple[str, ...], keypoints: int = 0) -> Detector | BaselineDetector:
+    """The untrained model `options.model` names.
+
+    One of ours (with the base keypoint head when the data labels it) or a torchvision baseline (Table 5,
+    boxes only).
+    """
     if options.model in BASELINES:
         return BaselineDetector(BaselineConfig(options.model, class_names, options.image_size))
     modules = MODEL_MODULES.get(options.model, options.model)
-    return Detector(ablation_config(modules, class_names, options.image_size))
+    return Detector(ablation_config(modules, class_names, options.image_size, keypoints))
+
+
+def initialise_from(model: nn.Module, path: str) -> list[str]:
+    """Copy a checkpoint's weights into `model` wherever name and shape match; the names copied.
+
+    How a detector trained on other classes (or without the keypoint head) starts a new training:
+    the backbone, neck and box branch carry over, a class layer of another size starts afresh.
+    """
+    source, _ = checkpoint.load(path)
+    own = model.state_dict()
+    matching = {name: value for name, value in source.state_dict().items()
+                if name in own and own[name].shape == value.shape}
+    model.load_state_dict({**own, **matching})
+    return sorted(matching)
 
 
 @dataclass(frozen=True)
@@ -147,7 +166,11 @@ class Trainer:
         augment = Augmentations() if options.augment else None
         self.train_set = YoloDataset(options.data, 'train', options.image_size, augment, seed=options.seed + job.rank)
         self.val_set = YoloDataset(options.data, 'val', options.image_size)
-        self.model = build_model(options, self.train_set.class_names).to(device)
+        self.model = build_model(options, self.train_set.class_names, self.train_set.keypoints).to(device)
+        if options.init and not options.resume:
+            copied = initialise_from(self.model, options.init)
+            if job.main:
+                tqdm.write(f'started from {options.init}: {len(copied)} of {len(self.model.state_dict())} tensors')
         # torchvision's detectors compute their own losses in their forward pass.
         self.criterion = None if isinstance(self.model, BaselineDetector) else DetectionLoss(self.model,
                                                                                              box=options.box_loss)
@@ -240,13 +263,17 @@ class Trainer:
         """Validate the EMA weights; write the history, last/best checkpoints and the resume state."""
         metrics = validate(self.ema.model, self.val_set, device=self.device)
         record = {'epoch': epoch + 1, **losses, **{k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall')}}
+        if 'keypoints' in metrics:
+            record.update(kpt_ap=metrics['keypoints']['kpt_ap'], kpt_median_px=metrics['keypoints']['median_px'])
         self.history.append(record)
         tqdm.write(json.dumps(record))
         metadata = {'trained_on': str(self.options.data), 'data_source': self.train_set.source,
+                    'scene_seeds': self.train_set.spec.get('scene_seeds'),
                     'epochs': epoch + 1, 'options': asdict(self.options),
                     'train_images': len(self.train_set), 'val_images': len(self.val_set),
                     'processes': self.job.world_size, 'train_seconds': round(train_seconds, 1),
-                    'val': {k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall', 'per_class')}}
+                    'val': {k: metrics[k] for k in ('map50', 'map50_95', 'precision', 'recall', 'per_class',
+                                                    'keypoints') if k in metrics}}
         checkpoint.save(self.ema.model, self.output / 'last.pt', **metadata)
         if metrics['map50_95'] > self.best['map50_95']:
             self.best = {**record, 'per_class': metrics['per_class']}

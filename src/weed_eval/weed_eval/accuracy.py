@@ -34,7 +34,7 @@ from localizer.hand_eye import HandEye
 from localizer.target_depth import box_median_depth, DepthOptions, measure_target
 from stereo_depth.estimator import DisparityEstimator
 from weed_common.stereo import box_iou, RectifiedStereo
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
+from weed_eval.perception import load_detector, sgbm_for
 from wls_refiner import refine
 from wls_refiner.refinement import DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN
 
@@ -87,7 +87,7 @@ class Evaluation:
         self.estimator = estimator
         self.boxes = boxes
         self.truth_score = truth_score
-        self.detector = detector      # callable rgb -> (K, 6) x1 y1 x2 y2 score class, for boxes='detector'
+        self.detector = detector      # callable rgb -> (K, 9) rows box, score, class, base; for boxes='detector'
         self.settings = settings
         self.depth_options = depth_options
         self.seconds: dict[str, list[float]] = {'disparity': [], 'fixed WLS': [], 'adaptive WLS': []}
@@ -107,7 +107,7 @@ class Evaluation:
 
     def _targets(self, frame) -> tuple[list[tuple[tuple, float, int]], int]:
         """(box, score, truth instance) of each scored weed, and the number of weeds no detection matched."""
-        weeds = [t for t in frame.messages['/ground_truth/targets'].targets if t.class_id != CROP_TARGET_CLASS_ID]
+        weeds = list(frame.messages['/ground_truth/targets'].targets)
         truth_boxes = [(t.x_min, t.y_min, t.x_max, t.y_max) for t in weeds]
         if self.boxes == 'truth':
             return [(box, self.truth_score, t.track_id - 1) for box, t in zip(truth_boxes, weeds)], 0
@@ -171,22 +171,6 @@ class Evaluation:
                         errors[name][axis].append(float(value))
                     errors[name]['3d'].append(float(np.linalg.norm(difference)))
         return errors
-
-
-def sgbm_for(stereo: RectifiedStereo, min_depth_m: float = 0.2) -> DisparityEstimator:
-    """SGBM with the disparity node's defaults for images of `stereo`: search range reaching min_depth_m."""
-    from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
-
-    return SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, min_depth_m)))
-
-
-def shipped_detector(confidence: float = 0.25):
-    """The detector the weed_detector package ships, as rgb -> (K, 6) x1 y1 x2 y2 score class."""
-    from weed_detector import checkpoint
-    from weed_detector.inference import detect
-
-    model, _ = checkpoint.load(checkpoint.shipped_weights())
-    return lambda rgb: detect(model, rgb, model.config.image_size, confidence=confidence).numpy()
 
 
 def format_table9(rows: dict[int, dict[str, dict]]) -> str:
@@ -297,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
         estimator = sgbm_for(camera)
     hand_eye = HandEye.load(args.hand_eye) if args.hand_eye else HandEye.load(_default_hand_eye())
     evaluation = Evaluation(estimator, boxes=args.boxes, truth_score=args.truth_score,
-                            detector=shipped_detector() if args.boxes == 'detector' else None,
+                            detector=load_detector().detect if args.boxes == 'detector' else None,
                             settings=RefineSettings(args.lambda_background, args.lambda_target, args.s_min))
     table9, details = {}, {}
     for distance, name in tqdm(STATIC_BAGS.items(), desc='Table 9', unit='bag'):

@@ -48,7 +48,6 @@ from weed_common.markdown import markdown_table
 from weed_common.sync import stamp_ns
 from weed_eval.recorded_run import CAMERA_TOPICS, last_status_values
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 
 LEFT, RIGHT, LEFT_INFO, RIGHT_INFO = CAMERA_TOPICS
 DISPARITY = '/stereo/disparity'
@@ -105,11 +104,18 @@ class Frame:
         return len(self.message(DETECTIONS).detections)
 
 
-def detections_from_truth(truth: WeedTargetArray, width: int, height: int) -> WeedDetectionArray:
-    """The ground truth's weeds as a perfect detector would report them."""
-    return WeedDetectionArray(header=truth.header, image_width=width, image_height=height, detections=[
-        WeedDetection(class_id=t.class_id, label=t.label, score=t.score, x_min=t.x_min, y_min=t.y_min,
-                      x_max=t.x_max, y_max=t.y_max) for t in truth.targets if t.class_id != CROP_TARGET_CLASS_ID])
+def detections_from_truth(truth: WeedTargetArray, info: CameraInfo) -> WeedDetectionArray:
+    """The ground truth's weeds as a perfect detector with the base keypoint would report them."""
+    fx, cx, fy, cy = info.k[0], info.k[2], info.k[4], info.k[5]
+
+    def detection(t) -> WeedDetection:
+        p = t.position_camera   # the base, projected; + 0.5: edge coordinates, as the box
+        return WeedDetection(class_id=t.class_id, label=t.label, score=t.score, x_min=t.x_min, y_min=t.y_min,
+                             x_max=t.x_max, y_max=t.y_max, base_x=fx * p.x / p.z + cx + 0.5,
+                             base_y=fy * p.y / p.z + cy + 0.5, base_confidence=1.0)
+
+    return WeedDetectionArray(header=truth.header, image_width=info.width, image_height=info.height,
+                              detections=[detection(t) for t in truth.targets])
 
 
 def load_frames(bag: Path) -> list[Frame]:
@@ -123,9 +129,8 @@ def load_frames(bag: Path) -> list[Frame]:
     for stamp, data in sorted(by_stamp.items()):
         if len(data) < len(CAMERA_TOPICS) + 2:
             continue   # a frame the bag holds only in part is no good frame
-        left = deserialize_message(data[LEFT], Image)
         detections = detections_from_truth(deserialize_message(data[TRUE_TARGETS], WeedTargetArray),
-                                           left.width, left.height)
+                                           deserialize_message(data[LEFT_INFO], CameraInfo))
         frames.append(Frame(stamp, {**{t: data[t] for t in CAMERA_TOPICS}, DISPARITY: data[TRUE_DISPARITY],
                                     DETECTIONS: canonical_cdr(detections)}))
     if len(frames) < 2:

@@ -70,32 +70,30 @@ class Trial:
 
 
 class Perception:
-    """The detector, disparity, WLS and localizer stages in one process, as the nodes chain them."""
+    """The detector, disparity, WLS and localizer stages as the nodes chain them; the localizer tracks across frames."""
 
-    def __init__(self, hand_eye) -> None:
+    def __init__(self, hand_eye, detector=None) -> None:
+        """detector: a perception.LoadedDetector; the shipped one if None."""
         from localizer.localize import Localizer
-        from weed_eval.accuracy import shipped_detector
+        from weed_eval.perception import load_detector
 
-        self.detector = shipped_detector()
+        self.detector = detector or load_detector()
         self.localizer = Localizer(hand_eye)
         self.estimator = None
 
     def reset(self) -> None:
         self.localizer.tracker.tracks.clear()
+        self.localizer.crop_tracker.tracks.clear()
 
     def __call__(self, frame, camera):
-        from localizer.localize import Detection
-        from weed_eval.accuracy import sgbm_for
-        from wls_refiner import refine
+        """The localizer's result (weed targets and crops) for one rendered frame."""
+        from weed_eval.perception import refined, sgbm_for
 
         if self.estimator is None:
             self.estimator = sgbm_for(camera)
-        found = np.asarray(self.detector(frame.left)).reshape(-1, 6)
-        detections = [Detection(int(c), '', float(s), (x0, y0, x1, y1)) for x0, y0, x1, y1, s, c in found.tolist()]
-        initial = self.estimator(frame.left, frame.right)
-        refined = refine(initial, frame.left, np.array([d.box for d in detections]).reshape(-1, 4),
-                         np.array([d.score for d in detections]))
-        return self.localizer.process(frame.stamp_ns, refined, camera, detections, frame.left).targets
+        detections = self.detector.detections(frame.left)
+        disparity = refined(self.estimator(frame.left, frame.right), frame.left, detections)
+        return self.localizer.process(frame.stamp_ns, disparity, camera, detections, frame.left)
 
 
 class ClosedLoop:
@@ -143,18 +141,19 @@ class ClosedLoop:
         self.perception.reset()
         self.controller.settings = replace(self.settings, predict=use_prediction)
         self._arm()   # the tracker starts afresh with the scene: so does the controller, with no track shot
-        targets, processed_ns = [], 0
+        targets, crops, processed_ns = [], [], 0
         for index, frame in enumerate(frames):
             self.capture = (frame.stamp_ns, time.monotonic_ns())
-            targets = self.perception(frame, self.camera)
+            result = self.perception(frame, self.camera)
+            targets, crops = result.targets, result.crops
             processed_ns = time.monotonic_ns()
             if condition == 'switching' and index == 0:
-                self.controller.receive(target_frame(frame.stamp_ns, targets))
+                self.controller.receive(target_frame(frame.stamp_ns, targets, crops))
                 for _ in self._shots():   # the first frame's weeds are shot: only the new one is left
                     pass
         if condition == 'conveyor':
             targets = [t for t in targets if np.any(t.velocity_laser)]   # a track seen once has no velocity yet
-        self.controller.receive(target_frame(frames[-1].stamp_ns, targets))
+        self.controller.receive(target_frame(frames[-1].stamp_ns, targets, crops))
         shot = next(self._shots(), None)
         if shot is None:
             return None
@@ -224,10 +223,13 @@ class ClosedLoop:
         return float(np.linalg.norm(hit - base))
 
 
-def target_frame(stamp_ns: int, targets) -> TargetFrame:
-    """The controller's view of the localizer's targets of one frame."""
-    return TargetFrame(stamp_ns, tuple(Target(t.track_id, t.detection.score, t.position_laser, t.velocity_laser,
-                                              t.detection.class_id, t.detection.label) for t in targets))
+def target_frame(stamp_ns: int, targets, crops=()) -> TargetFrame:
+    """The controller's view of the localizer's targets (and crops: its no-fire zones) of one frame."""
+    def controller_target(t) -> Target:
+        return Target(t.track_id, t.detection.score, t.position_laser, t.velocity_laser, t.detection.class_id,
+                      t.detection.label, radius=t.depth.radius_m)
+
+    return TargetFrame(stamp_ns, tuple(map(controller_target, targets)), tuple(map(controller_target, crops)))
 
 
 def summary(trials: list[Trial]) -> list[dict]:

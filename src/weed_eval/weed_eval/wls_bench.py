@@ -22,7 +22,6 @@ import numba
 import numpy as np
 
 from weed_common.stereo import box_pixel_slices
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
 from wls_refiner.refinement import refine
 
 SIZES = ((1280, 800), (640, 400))
@@ -36,8 +35,8 @@ def bench_input(bag: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     frame = next(read_frames(bag))
     disparity = SgbmEstimator(SgbmConfig(num_disparities=32))(frame.left, frame.right)
-    boxes = np.array([[t.x_min, t.y_min, t.x_max, t.y_max] for t in frame.messages['/ground_truth/targets'].targets
-                      if t.class_id != CROP_TARGET_CLASS_ID], dtype=np.float64).reshape(-1, 4)
+    boxes = np.array([[t.x_min, t.y_min, t.x_max, t.y_max] for t in frame.messages['/ground_truth/targets'].targets],
+                     dtype=np.float64).reshape(-1, 4)
     return frame.left, disparity, boxes
 
 

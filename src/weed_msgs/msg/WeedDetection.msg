@@ -13,3 +13,10 @@ float32 x_min
 float32 y_min
 float32 x_max
 float32 y_max
+
+# The plant's base (its growing point, where the laser aims) in the same pixel frame, the
+# detector's keypoint; base_confidence 0..1 that it is visible there. A detector without a
+# keypoint head sends the box centre with base_confidence 0.
+float32 base_x
+float32 base_y
+float32 base_confidence

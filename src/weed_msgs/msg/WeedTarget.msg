@@ -18,10 +18,19 @@ float32 y_max
 float32 depth
 float32 depth_spread
 
-# Aim point (the plant's base centre), metres, in the left camera optical frame
+# Aim point (the plant's base, its growing point), metres, in the left camera optical frame
 # (header.frame_id of the array) and in the laser frame (laser_frame_id of the array).
 geometry_msgs/Point position_camera
 geometry_msgs/Point position_laser
+
+# How the aim point was found: "keypoint" (the detector's base keypoint, its viewing ray met
+# with the local ground), "canopy" (the plant pixels' centroid dropped onto the local ground),
+# "flat" (the box centre's ray met with the ground) or "box" (the box centre at the box's median depth).
+string aim_method
+
+# Radius of the plant's footprint on the ground around the aim point (half the box diagonal
+# at its depth), metres: a crop's extent for the laser's no-fire zone.
+float32 radius
 
 # Velocity of the aim point in the laser frame, metres per second.
 geometry_msgs/Vector3 velocity

@@ -8,3 +8,7 @@ string laser_frame_id
 
 # The targets of this frame; track_id identifies each across frames.
 WeedTarget[] targets
+
+# The crop plants of this frame, located as targets are: never shot; the laser driver keeps
+# its beam crop_margin_m away from each one's radius.
+WeedTarget[] crops

@@ -25,7 +25,8 @@ from weed_sim.camera import StereoCamera
 from weed_sim.imaging import Sensor
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.render import StereoRenderer
-from weed_sim.scene import generate_scene, LIGHTING_NAMES, SCENE_KINDS
+from weed_sim.scene import generate_scene, LIGHTING_NAMES
+from weed_sim.scene_seeds import dataset_scene, dataset_seeds
 from weed_sim.sequences import board_sequence, conveyor_sequence, render_sequence, SequenceSpec, static_sequence
 
 DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
@@ -64,14 +65,6 @@ def command_bags(args: argparse.Namespace) -> None:
         print(f'wrote {args.out / name} ({count} frames, {spec.camera.stereo.width}x{spec.camera.stereo.height})')
 
 
-def dataset_scene(index: int, camera: StereoCamera) -> SequenceSpec:
-    """Scene `index` of a dataset: heights, tilts, kinds and lightings cycle through their ranges."""
-    rng = np.random.default_rng(10_000 + index)
-    at = camera.at(float(rng.uniform(0.25, 1.0)), float(rng.uniform(0.0, 0.25)))
-    return static_sequence(10_000 + index, at, at.height_m, frames=1, kind=SCENE_KINDS[index % len(SCENE_KINDS)],
-                           lighting=LIGHTING_NAMES[(index // len(SCENE_KINDS)) % len(LIGHTING_NAMES)])
-
-
 def command_dataset(args: argparse.Namespace) -> None:
     camera = StereoCamera().scaled(args.scale)
     renderer = StereoRenderer(camera)
@@ -83,7 +76,7 @@ def command_dataset(args: argparse.Namespace) -> None:
             else:
                 export.write_stereo_frame(args.out, index, frame)
     if args.command == 'yolo':
-        export.write_yolo_yaml(args.out, DATASET_DESCRIPTION)
+        export.write_yolo_yaml(args.out, DATASET_DESCRIPTION, dataset_seeds(args.scenes))
     print(f'wrote {args.scenes} scenes to {args.out}')
 
 

@@ -14,9 +14,10 @@ from stereo_msgs.msg import DisparityImage
 import yaml
 
 from weed_bag.writer import BagWriter
+from weed_common.classes import CROP_LABEL
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 from weed_sim.camera import StereoCamera
-from weed_sim.ground_truth import CROP_TARGET_CLASS_ID
+from weed_sim.ground_truth import PlantTruth
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.sequences import Frame
 
@@ -67,14 +68,7 @@ def frame_messages(frame: Frame, camera: StereoCamera) -> dict[str, object]:
     targets = WeedTargetArray(laser_frame_id='')
     _stamp(targets.header, stamp, LEFT_FRAME)
     for plant in truth.plants:
-        target = WeedTarget(track_id=plant.instance + 1,
-                            class_id=max(plant.class_id, 0) if plant.is_weed else CROP_TARGET_CLASS_ID,
-                            label=plant.label, score=1.0, x_min=float(plant.box[0]), y_min=float(plant.box[1]),
-                            x_max=float(plant.box[2]), y_max=float(plant.box[3]),
-                            depth=float(plant.reference_camera[2]))
-        (target.position_camera.x, target.position_camera.y,
-         target.position_camera.z) = map(float, plant.reference_camera)
-        targets.targets.append(target)
+        (targets.targets if plant.is_weed else targets.crops).append(truth_target(plant, camera))
     markers = PoseArray()
     _stamp(markers.header, stamp, LEFT_FRAME)
     for x, y, z in truth.markers_camera:
@@ -93,6 +87,18 @@ def frame_messages(frame: Frame, camera: StereoCamera) -> dict[str, object]:
     }
 
 
+def truth_target(plant: PlantTruth, camera: StereoCamera) -> WeedTarget:
+    """A plant's ground truth as a target: its true base is the aim point (aim_method 'truth')."""
+    x0, y0, x1, y1 = plant.box
+    depth = float(plant.reference_camera[2])
+    target = WeedTarget(track_id=plant.instance + 1, class_id=yolo_class(plant), label=plant.label, score=1.0,
+                        x_min=float(x0), y_min=float(y0), x_max=float(x1), y_max=float(y1), depth=depth,
+                        aim_method='truth',
+                        radius=float(np.hypot(x1 - x0, y1 - y0) / 2 * depth / camera.stereo.fx))
+    target.position_camera.x, target.position_camera.y, target.position_camera.z = map(float, plant.reference_camera)
+    return target
+
+
 def write_bag(path: Path, frames: Iterable[Frame], camera: StereoCamera, *, description: str = '') -> int:
     """Write frames as a bag; ground truth rides on /ground_truth/* with the images' stamps."""
     count = 0
@@ -106,16 +112,32 @@ def write_bag(path: Path, frames: Iterable[Frame], camera: StereoCamera, *, desc
     return count
 
 
+# The dataset's classes: the six weeds, then the crop.
+DATASET_CLASSES = (*CLASS_NAMES, CROP_LABEL)
+
+
+def yolo_class(plant: PlantTruth) -> int:
+    """The plant's index in DATASET_CLASSES."""
+    return plant.class_id if plant.is_weed else len(CLASS_NAMES)
+
+
 def yolo_label_lines(frame: Frame) -> list[str]:
-    """YOLO rows (class cx cy w h, normalised) for the weeds of a frame; crops are not labelled."""
+    """Pose rows `class cx cy w h kx ky v` (normalised) for every plant of a frame, crops included.
+
+    The keypoint is the plant's base in edge coordinates (as the box): visibility 2 where the
+    base is seen, 1 where a leaf covers it, and 0 0 0 where it lies outside the image.
+    """
     h, w = frame.left.shape[:2]
     lines = []
     for plant in frame.truth.plants:
-        if not plant.is_weed:
-            continue
         x0, y0, x1, y1 = plant.box
-        lines.append(f'{plant.class_id} {(x0 + x1) / 2 / w:.6f} {(y0 + y1) / 2 / h:.6f} '
-                     f'{(x1 - x0) / w:.6f} {(y1 - y0) / h:.6f}')
+        if plant.base_in_image(w, h):
+            u, v = plant.reference_pixel + 0.5
+            keypoint = f'{u / w:.6f} {v / h:.6f} {2 if plant.base_visible else 1}'
+        else:
+            keypoint = '0 0 0'
+        lines.append(f'{yolo_class(plant)} {(x0 + x1) / 2 / w:.6f} {(y0 + y1) / 2 / h:.6f} '
+                     f'{(x1 - x0) / w:.6f} {(y1 - y0) / h:.6f} {keypoint}')
     return lines
 
 
@@ -134,10 +156,12 @@ def write_yolo_frame(root: Path, scene_index: int, frame: Frame) -> None:
     (root / 'labels' / split / f'{name}.txt').write_text(''.join(line + '\n' for line in yolo_label_lines(frame)))
 
 
-def write_yolo_yaml(root: Path, description: str) -> None:
+def write_yolo_yaml(root: Path, description: str, scene_seeds: list[int]) -> None:
+    """data.yaml: splits, classes, the pose layout (one keypoint: the base), and the scene seeds (first, last)."""
     (root / 'data.yaml').write_text(yaml.safe_dump({
         'path': str(root.resolve()), 'train': 'images/train', 'val': 'images/val',
-        'nc': len(CLASS_NAMES), 'names': list(CLASS_NAMES), 'source': description,
+        'nc': len(DATASET_CLASSES), 'names': list(DATASET_CLASSES), 'kpt_shape': [1, 3], 'flip_idx': [0],
+        'source': description, 'scene_seeds': scene_seeds,
     }, sort_keys=False))
 
 

@@ -13,8 +13,9 @@ if TYPE_CHECKING:   # the renderer (OpenGL) is not needed to read the truth, onl
     from weed_sim.render import StereoRender
 
 MIN_VISIBLE_PIXELS = 12  # fewer visible pixels than this is not a detectable plant
-# class_id of a crop in /ground_truth/targets (weed_msgs/WeedTarget.class_id is unsigned; no detector class has it).
-CROP_TARGET_CLASS_ID = 65535
+# The base counts as hidden when the surface seen at its pixel is this much nearer the camera
+# (a leaf over the stem), as a pose label's visibility 1 says.
+BASE_COVER_M = 0.002
 
 
 @dataclass(frozen=True)
@@ -25,11 +26,16 @@ class PlantTruth:
     box: tuple[int, int, int, int]   # x_min, y_min, x_max, y_max in pixels; max edges exclusive
     visible_pixels: int
     reference_camera: np.ndarray     # base centre, left optical frame, metres
-    reference_pixel: np.ndarray      # its projection into the left image
+    reference_pixel: np.ndarray      # its projection into the left image (pixel-centre coordinates)
+    base_visible: bool               # nothing covers the base at that pixel (it may still lie outside the image)
 
     @property
     def is_weed(self) -> bool:
         return self.class_id >= 0
+
+    def base_in_image(self, width: int, height: int) -> bool:
+        u, v = self.reference_pixel
+        return -0.5 <= u < width - 0.5 and -0.5 <= v < height - 0.5
 
 
 @dataclass
@@ -58,9 +64,20 @@ def frame_truth(scene: Scene, camera: StereoCamera, render: StereoRender, *, off
             continue
         rows, cols = np.nonzero(instance == plant.instance)
         reference = camera.to_left_optical((plant.reference_world + offset)[None])[0]
+        pixel = camera.stereo.project(reference)
         plants.append(PlantTruth(
             instance=plant.instance, class_id=plant.class_id, label=plant.label,
             box=(int(cols.min()), int(rows.min()), int(cols.max()) + 1, int(rows.max()) + 1),
-            visible_pixels=len(rows), reference_camera=reference, reference_pixel=camera.stereo.project(reference)))
+            visible_pixels=len(rows), reference_camera=reference, reference_pixel=pixel,
+            base_visible=_base_uncovered(depth, pixel, float(reference[2]))))
     markers = camera.to_left_optical(scene.markers + offset) if len(scene.markers) else np.zeros((0, 3))
     return FrameTruth(depth, disparity, instance, plants, markers)
+
+
+def _base_uncovered(depth: np.ndarray, pixel: np.ndarray, base_depth: float) -> bool:
+    """Whether the surface seen at the base's pixel is the base (soil or stem), not a leaf above it."""
+    column, row = int(round(pixel[0])), int(round(pixel[1]))
+    if not (0 <= row < depth.shape[0] and 0 <= column < depth.shape[1]):
+        return False
+    seen = float(depth[row, column])
+    return seen <= 0 or seen >= base_depth - BASE_COVER_M

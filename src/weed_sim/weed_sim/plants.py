@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from weed_common.classes import CROP_LABEL
 from weed_sim import geometry as g
 
 CLASS_NAMES = ('barnyard_grass', 'crabgrass', 'canada_thistle', 'shepherds_purse', 'carolina_geranium',
@@ -140,4 +141,4 @@ GENERATORS: dict[int, Callable[..., None]] = {
 
 
 def class_label(class_id: int) -> str:
-    return 'crop' if class_id == CROP_CLASS else CLASS_NAMES[class_id]
+    return CROP_LABEL if class_id == CROP_CLASS else CLASS_NAMES[class_id]

@@ -175,7 +175,7 @@ def pixel_to_ground(camera: StereoCamera, u: float, v: float, ground_z: float = 
     return origin + ray * (ground_z - origin[2]) / ray[2]
 
 
-def generate_scene(seed: int, camera: StereoCamera, *, kind: str = 'mixed', lighting: str = 'overcast',
+def generate_scene(seed: int | list[int], camera: StereoCamera, *, kind: str = 'mixed', lighting: str = 'overcast',
                    classes: tuple[int, ...] | None = None, extent_x: float = 0.0) -> Scene:
     """A random field scene seen by `camera`; the same arguments give the same scene.
 

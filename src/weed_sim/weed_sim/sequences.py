@@ -45,7 +45,7 @@ class SequenceSpec:
     frames: int
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # belt velocity, m/s in the world frame
     switches: tuple[tuple[int, int, int], ...] = ()         # (frame, instance removed, instance placed)
-    seed: int = 0
+    seed: int | list[int] = 0   # a numpy seed: an integer or a list of entropy words
 
 
 def render_sequence(spec: SequenceSpec, *, sensor: Sensor = Sensor(), renderer: StereoRenderer | None = None,
@@ -76,8 +76,8 @@ def render_sequence(spec: SequenceSpec, *, sensor: Sensor = Sensor(), renderer: 
         yield Frame(index, START_NS + index * FRAME_PERIOD_NS, left, right, current, spot)
 
 
-def static_sequence(seed: int, camera: StereoCamera, height_m: float, *, frames: int = 10, kind: str = 'mixed',
-                    lighting: str = 'overcast') -> SequenceSpec:
+def static_sequence(seed: int | list[int], camera: StereoCamera, height_m: float, *, frames: int = 10,
+                    kind: str = 'mixed', lighting: str = 'overcast') -> SequenceSpec:
     at = camera.at(height_m)
     return SequenceSpec(generate_scene(seed, at, kind=kind, lighting=lighting), at, frames, seed=seed)
 

@@ -124,7 +124,7 @@ BUILDERS: dict[str, Builder] = {
 
 
 def _torchvision_targets(targets: torch.Tensor, batch: int, label_offset: int) -> list[dict[str, torch.Tensor]]:
-    """Our (K, 6) rows to torchvision's per-image boxes and labels.
+    """Our (K, 9) target rows to torchvision's per-image boxes and labels.
 
     Boxes an augmentation squeezed to no width or height are left out: torchvision refuses them.
     """

@@ -184,22 +184,27 @@ class DFL(nn.Module):
 
 
 class Detect(nn.Module):
-    """YOLOv8's anchor-free decoupled head.
+    """YOLOv8's anchor-free decoupled head, with YOLOv8-pose's keypoint branch when `keypoints` > 0.
 
-    Per level a box branch (4 x reg_max DFL logits) and a class branch (logits), 3x3 convs then a 1x1
-    prediction.
+    Per level a box branch (4 x reg_max DFL logits), a class branch (logits) and optionally a
+    keypoint branch (x, y offsets and a visibility logit per keypoint), each 3x3 convs then a
+    1x1 prediction.
     """
 
     def __init__(self, num_classes: int, channels: tuple[int, ...], reg_max: int = 16,
-                 strides: tuple[int, ...] = (8, 16, 32)) -> None:
+                 strides: tuple[int, ...] = (8, 16, 32), keypoints: int = 0) -> None:
         super().__init__()
-        self.num_classes, self.reg_max, self.strides = num_classes, reg_max, strides
+        self.num_classes, self.reg_max, self.strides, self.keypoints = num_classes, reg_max, strides, keypoints
         box_hidden = max(16, channels[0] // 4, reg_max * 4)
         class_hidden = max(channels[0], min(num_classes, 100))
         self.box = nn.ModuleList(nn.Sequential(ConvBNAct(c, box_hidden, 3), ConvBNAct(box_hidden, box_hidden, 3),
                                                nn.Conv2d(box_hidden, 4 * reg_max, 1)) for c in channels)
         self.cls = nn.ModuleList(nn.Sequential(ConvBNAct(c, class_hidden, 3), ConvBNAct(class_hidden, class_hidden, 3),
                                                nn.Conv2d(class_hidden, num_classes, 1)) for c in channels)
+        keypoint_hidden = max(channels[0] // 4, 3 * keypoints)
+        self.keypoint = nn.ModuleList(
+            nn.Sequential(ConvBNAct(c, keypoint_hidden, 3), ConvBNAct(keypoint_hidden, keypoint_hidden, 3),
+                          nn.Conv2d(keypoint_hidden, 3 * keypoints, 1)) for c in channels) if keypoints else None
         self.dfl = DFL(reg_max)
         self.initialise_biases()
 
@@ -210,5 +215,8 @@ class Detect(nn.Module):
             cls[-1].bias.data[:] = math.log(5 / self.num_classes / (640 / stride) ** 2)
 
     def forward(self, features: list[torch.Tensor]) -> list[torch.Tensor]:
-        """Raw maps per level: (N, 4 * reg_max + num_classes, H_l, W_l)."""
-        return [torch.cat([box(x), cls(x)], 1) for x, box, cls in zip(features, self.box, self.cls)]
+        """Raw maps per level: (N, 4 * reg_max + num_classes + 3 * keypoints, H_l, W_l)."""
+        if self.keypoint is None:
+            return [torch.cat([box(x), cls(x)], 1) for x, box, cls in zip(features, self.box, self.cls)]
+        return [torch.cat([box(x), cls(x), keypoint(x)], 1)
+                for x, box, cls, keypoint in zip(features, self.box, self.cls, self.keypoint)]

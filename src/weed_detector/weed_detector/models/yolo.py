@@ -3,9 +3,14 @@
 Input/output contract
 - input: (N, 3, H, W) float RGB in [0, 1], H and W multiples of 32 (letterboxed);
 - training mode: a list of three raw maps, strides 8/16/32, each
-  (N, 4 * reg_max + num_classes, H/s, W/s): DFL box logits then class logits;
-- eval mode: (N, 4 + num_classes, A) with A = sum over levels of (H/s)(W/s) anchors:
-  boxes as x_min, y_min, x_max, y_max in input pixels, then class probabilities (sigmoid).
+  (N, 4 * reg_max + num_classes + 3 * keypoints, H/s, W/s): DFL box logits, class logits,
+  then per keypoint its raw x, y offsets and visibility logit;
+- eval mode: (N, 4 + num_classes + 3 * keypoints, A) with A = sum over levels of (H/s)(W/s)
+  anchors: boxes as x_min, y_min, x_max, y_max in input pixels, class probabilities (sigmoid),
+  then per keypoint x, y in input pixels and its confidence (sigmoid).
+
+`keypoints` is 0 (boxes only) or 1: the plant's base, the growing point a laser aims at
+(YOLOv8-pose's head and decoding: x = (2 t_x + c_x - 0.5) * stride from the anchor centre c_x).
 
 Variants (Table 3): M swaps the C2f backbone for MobileNetV3 bnecks (with a neck and
 head slimmed to fit the paper's budget, see MOBILENET_NECK); C adds CBAM after each of
@@ -66,10 +71,16 @@ class DetectorConfig:
     shape_iou: bool = False
     reg_max: int = 16
     cbam_reduction: int = 16
+    keypoints: int = 0      # 1: the base keypoint head
 
     @property
     def num_classes(self) -> int:
         return len(self.class_names)
+
+    @property
+    def outputs(self) -> int:
+        """Rows per anchor of the eval-mode output: box, classes, keypoints."""
+        return 4 + self.num_classes + 3 * self.keypoints
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -169,7 +180,7 @@ class Detector(nn.Module):
             self.backbone = YOLOv8Backbone()
             neck_widths = YOLOV8N_NECK
         self.neck = PANNeck(self.backbone.channels, neck_widths, config.cbam, config.cbam_reduction)
-        self.head = Detect(config.num_classes, neck_widths, config.reg_max)
+        self.head = Detect(config.num_classes, neck_widths, config.reg_max, keypoints=config.keypoints)
         self.strides = self.head.strides
 
     def forward(self, images: torch.Tensor) -> list[torch.Tensor] | torch.Tensor:
@@ -177,13 +188,25 @@ class Detector(nn.Module):
         return maps if self.training else self.decode(maps)
 
     def decode(self, maps: list[torch.Tensor]) -> torch.Tensor:
-        """Raw maps to (N, 4 + num_classes, A): xyxy boxes in input pixels, class probabilities."""
+        """Raw maps to (N, outputs, A): xyxy boxes in input pixels, class probabilities, keypoints."""
         anchors, strides = make_anchors(maps, self.strides)
         flat = torch.cat([m.flatten(2) for m in maps], 2)
-        box_logits, class_logits = flat.split((4 * self.config.reg_max, self.config.num_classes), 1)
+        box_logits, class_logits, keypoint_raw = flat.split(
+            (4 * self.config.reg_max, self.config.num_classes, 3 * self.config.keypoints), 1)
         distances = self.head.dfl(box_logits)  # left, top, right, bottom in stride units
         boxes = torch.cat([anchors - distances[:, :2], anchors + distances[:, 2:]], 1) * strides
-        return torch.cat([boxes, class_logits.sigmoid()], 1)
+        if not self.config.keypoints:
+            return torch.cat([boxes, class_logits.sigmoid()], 1)
+        return torch.cat([boxes, class_logits.sigmoid(), decode_keypoints(keypoint_raw, anchors, strides)], 1)
+
+
+def decode_keypoints(raw: torch.Tensor, anchors: torch.Tensor, strides: torch.Tensor) -> torch.Tensor:
+    """(N, 3K, A) raw keypoint outputs to x, y in input pixels and a confidence, per keypoint (YOLOv8-pose)."""
+    batch, channels, count = raw.shape
+    raw = raw.view(batch, channels // 3, 3, count)
+    x = (raw[:, :, 0] * 2.0 + (anchors[:, 0:1] - 0.5)) * strides
+    y = (raw[:, :, 1] * 2.0 + (anchors[:, 1:2] - 0.5)) * strides
+    return torch.stack([x, y, raw[:, :, 2].sigmoid()], 2).view(batch, channels, count)
 
 
 def make_anchors(maps: list[torch.Tensor], strides: tuple[int, ...], offset: float = 0.5):
@@ -202,20 +225,24 @@ def make_anchors(maps: list[torch.Tensor], strides: tuple[int, ...], offset: flo
 ABLATION_FLAGS = {'M': 'mobilenet', 'C': 'cbam', 'S': 'shape_iou'}
 
 
-def ablation_config(modules: str, class_names=WEED_CLASSES, image_size: int = 640) -> DetectorConfig:
-    """Table 3's rows: '' is YOLOv8n, 'M', 'C', 'S', 'MC', 'MS', 'MCS' (= MCS-YOLOv8)."""
+def ablation_config(modules: str, class_names=WEED_CLASSES, image_size: int = 640,
+                    keypoints: int = 0) -> DetectorConfig:
+    """Table 3's rows: '' is YOLOv8n, 'M', 'C', 'S', 'MC', 'MS', 'MCS' (= MCS-YOLOv8); `keypoints` 1 adds the base."""
     unknown = set(modules.upper()) - set(ABLATION_FLAGS)
     if unknown:
         raise ValueError(f"unknown ablation module(s) {''.join(sorted(unknown))}: choose from M, C, S")
     flags = {flag: key in modules.upper() for key, flag in ABLATION_FLAGS.items()}
     chosen = ''.join(f'+{k}' for k in 'MCS' if k in modules.upper())
     name = 'mcs-yolov8' if all(flags.values()) else f'yolov8n{chosen}'
-    return DetectorConfig(variant=name, class_names=tuple(class_names), image_size=image_size, **flags)
+    if keypoints not in (0, 1):
+        raise ValueError(f'keypoints must be 0 or 1 (the base), got {keypoints}')
+    return DetectorConfig(variant=name, class_names=tuple(class_names), image_size=image_size, keypoints=keypoints,
+                          **flags)
 
 
-def yolov8n(class_names=WEED_CLASSES, image_size: int = 640) -> Detector:
-    return Detector(ablation_config('', class_names, image_size))
+def yolov8n(class_names=WEED_CLASSES, image_size: int = 640, keypoints: int = 0) -> Detector:
+    return Detector(ablation_config('', class_names, image_size, keypoints))
 
 
-def mcs_yolov8(class_names=WEED_CLASSES, image_size: int = 640) -> Detector:
-    return Detector(ablation_config('MCS', class_names, image_size))
+def mcs_yolov8(class_names=WEED_CLASSES, image_size: int = 640, keypoints: int = 0) -> Detector:
+    return Detector(ablation_config('MCS', class_names, image_size, keypoints))

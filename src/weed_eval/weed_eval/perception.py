@@ -1,0 +1,60 @@
+"""The perception stages as the nodes chain them, in one process, for the measuring tools.
+
+The detector (the shipped checkpoint or a user's), SGBM with the disparity node's defaults, the
+adaptive WLS with the refiner node's defaults, and the localizer (which the tools create with
+the options they compare).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from localizer.localize import Detection
+from stereo_depth.estimator import DisparityEstimator
+from weed_common.stereo import RectifiedStereo
+
+
+@dataclass(frozen=True)
+class LoadedDetector:
+    """A detector checkpoint ready to run: rgb -> (K, 9) detection rows (weed_detector.inference)."""
+
+    detect: Callable[[np.ndarray], np.ndarray]
+    class_names: tuple[str, ...]
+    path: str
+
+    def detections(self, rgb: np.ndarray) -> list[Detection]:
+        """The localizer's detections of an image, labelled with the class names (a crop is told by its label)."""
+        return [Detection(int(c), self.class_names[int(c)], float(s), (x0, y0, x1, y1), (bx, by), float(bc))
+                for x0, y0, x1, y1, s, c, bx, by, bc in self.detect(rgb).tolist()]
+
+
+def load_detector(weights: str = '', confidence: float = 0.25, image_size: int = 0) -> LoadedDetector:
+    """The checkpoint `weights` (default: the one weed_detector ships) at the node's confidence threshold.
+
+    image_size: the square network input (0: the checkpoint's), as the node's image_size parameter.
+    """
+    from weed_detector import checkpoint
+    from weed_detector.inference import detect
+
+    path = weights or str(checkpoint.shipped_weights())
+    model, _ = checkpoint.load(path)
+    size = image_size or model.config.image_size
+    return LoadedDetector(lambda rgb: detect(model, rgb, size, confidence=confidence).numpy(),
+                          tuple(model.config.class_names), path)
+
+
+def sgbm_for(stereo: RectifiedStereo, min_depth_m: float = 0.2) -> DisparityEstimator:
+    """SGBM with the disparity node's defaults for images of `stereo`: search range reaching min_depth_m."""
+    from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
+
+    return SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, min_depth_m)))
+
+
+def refined(initial: np.ndarray, guide: np.ndarray, detections: list[Detection]) -> np.ndarray:
+    """The adaptive WLS of the refiner node, guided by the detections' boxes and scores."""
+    from wls_refiner import refine
+
+    boxes = np.array([d.box for d in detections], dtype=np.float64).reshape(-1, 4)
+    return refine(initial, guide, boxes, np.array([d.score for d in detections], dtype=np.float64))
