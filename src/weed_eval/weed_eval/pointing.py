@@ -99,8 +99,9 @@ class Perception:
 class ClosedLoop:
     """The simulated robot end to end: the rendered camera, perception, the driver's shot controller, the unit."""
 
-    def __init__(self, scale: float, policy: str = DEFAULTS.policy) -> None:
+    def __init__(self, scale: float, policy: str = DEFAULTS.policy, weights: str = '') -> None:
         from localizer.hand_eye import HandEye
+        from weed_eval.perception import load_detector
         from weed_sim.camera import StereoCamera
         from weed_sim.laser import LaserUnit
 
@@ -111,7 +112,7 @@ class ClosedLoop:
         matrix[:3, :3] = self.unit.rotation_camera.T
         matrix[:3, 3] = -self.unit.rotation_camera.T @ self.unit.position_camera
         self.hand_eye = HandEye(matrix)
-        self.perception = Perception(self.hand_eye)
+        self.perception = Perception(self.hand_eye, load_detector(weights))
         reach = (-REACH_RAD, REACH_RAD)
         self.simulator = DeviceSimulator(heartbeat_timeout_s=WATCHDOG_S, max_on_time_s=1.0, pan_limits=reach,
                                          tilt_limits=reach).start()
@@ -301,8 +302,8 @@ def plot_errors(trials: list[Trial], path: Path) -> None:
 
 
 def run(trials: int, scale: float, conditions=CONDITIONS, first_seed: int = 2000,
-        policy: str = DEFAULTS.policy) -> list[Trial]:
-    loop = ClosedLoop(scale, policy)
+        policy: str = DEFAULTS.policy, weights: str = '') -> list[Trial]:
+    loop = ClosedLoop(scale, policy, weights)
     results: list[Trial] = []
     try:
         loop.trial('static', first_seed - 1, True)   # warm-up: compiles the WLS solver, warms torch
@@ -333,9 +334,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--first-seed', type=int, default=2000, help='scene seed of the first trial of each condition')
     p.add_argument('--policy', choices=POLICIES, default=DEFAULTS.policy,
                    help="the driver's target choice (its `policy` parameter)")
+    p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
     p.add_argument('--output', type=Path, default=Path('runs/pointing'))
     args = p.parse_args(argv)
-    trials = run(args.trials, args.scale, args.conditions, args.first_seed, args.policy)
+    trials = run(args.trials, args.scale, args.conditions, args.first_seed, args.policy, args.weights)
     rows = summary(trials)
     print('\n' + format_table(rows))
     args.output.mkdir(parents=True, exist_ok=True)
