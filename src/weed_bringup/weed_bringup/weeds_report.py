@@ -2,10 +2,11 @@
 
 Subscribes `weeds/targets`, `stereo/left/image_rect`, `stereo/left/camera_info` and
 `laser/state`. For each targets message it prints one line per weed (track id, class,
-score, aim point in mm in the laser frame, depth, age since capture), and every
-`annotate_every`-th frame it writes `<output_dir>/frame_<stamp>.png`: the left image with each
-target's box and label in its class colour, its depth and laser-frame coordinates, a cross
-at its aim point (the base centre) and a ring on the target the laser is aimed at.
+score, aim point in mm in the laser frame, aim method, depth, age since capture) and one per crop,
+and every `annotate_every`-th frame it writes `<output_dir>/frame_<stamp>.png`: the left image
+with each target's box and label in its class colour, its depth and laser-frame coordinates, a
+cross at its aim point (the plant's base) and a ring on the target the laser is aimed at; each
+crop's box in white, labelled "crop: no fire".
 """
 from __future__ import annotations
 
@@ -53,16 +54,29 @@ def annotate(rgb: np.ndarray, targets: WeedTargetArray, projection: np.ndarray |
             y = max(y0 - 6 - int((len(lines) - 1 - k) * 22 * scale), 12)
             for ink, width in (((0, 0, 0), 3), (colour, 1)):   # a dark outline keeps it legible on leaves
                 cv2.putText(canvas, text, (x0, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5 * scale, ink, width, cv2.LINE_AA)
-        if projection is not None:
-            c = t.position_camera
-            u, v, w = projection @ np.array([c.x, c.y, c.z, 1.0])
-            if w > 0:
-                # Pixel centres: OpenCV u is edge coordinate u + 0.5 before zooming.
-                centre = (int(round((u / w + 0.5) * zoom)), int(round((v / w + 0.5) * zoom)))
-                cv2.drawMarker(canvas, centre, (0, 0, 255), cv2.MARKER_CROSS, int(16 * scale) + 4, 2)
-                if t.track_id == aimed_track:
-                    cv2.circle(canvas, centre, int(14 * scale) + 4, (0, 0, 255), 2)
+        _aim_marker(canvas, t, projection, zoom, scale, t.track_id == aimed_track)
+    for t in targets.crops:
+        x0, y0, x1, y1 = (int(round(v * zoom)) for v in (t.x_min, t.y_min, t.x_max, t.y_max))
+        cv2.rectangle(canvas, (x0, y0), (x1 - 1, y1 - 1), (255, 255, 255), 2)
+        for ink, width in (((0, 0, 0), 3), ((255, 255, 255), 1)):
+            cv2.putText(canvas, f'crop: no fire {t.score:.2f}', (x0, max(y0 - 6, 12)), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.5 * scale, ink, width, cv2.LINE_AA)
     return canvas
+
+
+def _aim_marker(canvas: np.ndarray, t, projection: np.ndarray | None, zoom: float, scale: float,
+                aimed: bool) -> None:
+    """A cross at the target's aim point, ringed when the laser is aimed at it."""
+    if projection is None:
+        return
+    c = t.position_camera
+    u, v, w = projection @ np.array([c.x, c.y, c.z, 1.0])
+    if w > 0:
+        # Pixel centres: OpenCV u is edge coordinate u + 0.5 before zooming.
+        centre = (int(round((u / w + 0.5) * zoom)), int(round((v / w + 0.5) * zoom)))
+        cv2.drawMarker(canvas, centre, (0, 0, 255), cv2.MARKER_CROSS, int(16 * scale) + 4, 2)
+        if aimed:
+            cv2.circle(canvas, centre, int(14 * scale) + 4, (0, 0, 255), 2)
 
 
 class WeedsReportNode(Node):
@@ -95,13 +109,17 @@ class WeedsReportNode(Node):
     def on_targets(self, msg: WeedTargetArray) -> None:
         stamp = stamp_ns(msg.header)
         self.frames += 1
-        lines = [f'frame {stamp / 1e9:.3f}: {len(msg.targets)} weed target(s)']
+        lines = [f'frame {stamp / 1e9:.3f}: {len(msg.targets)} weed target(s), {len(msg.crops)} crop(s)']
         for t in msg.targets:
             p = t.position_laser
             age_ms = t.age.sec * 1e3 + t.age.nanosec / 1e6
             lines.append(f'  #{t.track_id:<3d} {t.label:<18s} {t.score:.2f}  '
                          f'laser ({p.x * 1000:7.1f}, {p.y * 1000:7.1f}, {p.z * 1000:7.1f}) mm in {msg.laser_frame_id}  '
-                         f'depth {t.depth * 1000:5.1f} mm  age {age_ms:.0f} ms')
+                         f'{t.aim_method or "?":<8s} depth {t.depth * 1000:5.1f} mm  age {age_ms:.0f} ms')
+        for t in msg.crops:
+            p = t.position_laser
+            lines.append(f'  crop {t.score:.2f}  laser ({p.x * 1000:7.1f}, {p.y * 1000:7.1f}, {p.z * 1000:7.1f}) mm  '
+                         f'radius {t.radius * 1000:.0f} mm: no fire')
         self.get_logger().info('\n'.join(lines))
         image = self.images.get(stamp)
         if self.output is None or image is None or (self.frames - 1) % self.params['annotate_every']:
