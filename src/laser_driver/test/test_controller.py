@@ -12,23 +12,11 @@ from laser_driver.device import DeviceStatus
 from laser_driver.geometry import PanTiltGeometry
 from laser_driver.protocol import FaultCode
 from laser_driver.targeting import angular_distance, predict
+from weed_common.testing import FakeClock
 
 SLEW_RATE = 3.0                     # rad/s
 GEOMETRY = PanTiltGeometry(pan_limits=(-0.6, 0.6), tilt_limits=(-0.6, 0.6))
 SEEN = {7: (0.05, -0.02, 0.30), 9: (-0.04, 0.03, 0.32)}   # track id: aim point in the laser frame, m
-
-
-class FakeClock:
-    """A clock in ns that moves only when told."""
-
-    def __init__(self, start_s: float = 100.0) -> None:
-        self.ns = int(start_s * 1e9)
-
-    def __call__(self) -> int:
-        return self.ns
-
-    def advance(self, seconds: float) -> None:
-        self.ns += int(round(seconds * 1e9))
 
 
 def status(*, armed: bool = True, moving: bool = False, angles: tuple[float, float] = (0.0, 0.0),

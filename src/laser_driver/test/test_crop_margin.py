@@ -12,25 +12,13 @@ from laser_driver.device import DeviceStatus
 from laser_driver.geometry import PanTiltGeometry
 from laser_driver.node import controller_settings, PARAMETERS, target_frame
 from laser_driver.protocol import FaultCode
+from weed_common.testing import FakeClock
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 
 SLEW_RATE = 3.0                     # rad/s
 GEOMETRY = PanTiltGeometry(pan_limits=(-0.6, 0.6), tilt_limits=(-0.6, 0.6))
 WEEDS = {7: (0.05, -0.02, 0.30), 9: (-0.04, 0.03, 0.32)}   # track id: aim point in the laser frame, m
 SKIPPED = 'targets skipped near a crop'
-
-
-class FakeClock:
-    """A clock in ns that moves only when told."""
-
-    def __init__(self, start_s: float = 100.0) -> None:
-        self.ns = int(start_s * 1e9)
-
-    def __call__(self) -> int:
-        return self.ns
-
-    def advance(self, seconds: float) -> None:
-        self.ns += int(round(seconds * 1e9))
 
 
 def status(*, moving: bool = False, angles: tuple[float, float] = (0.0, 0.0)) -> DeviceStatus:

@@ -209,3 +209,16 @@ class DiagnosticsPeer:
             if int(values.get(f'{counter} total', 0)):
                 return values
         raise AssertionError(f'{node_name} never counted {counter!r}: {self.values(node_name)}')
+
+
+class FakeClock:
+    """A clock in ns that moves only when told."""
+
+    def __init__(self, start_s: float = 100.0) -> None:
+        self.ns = int(start_s * 1e9)
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def advance(self, seconds: float) -> None:
+        self.ns += int(round(seconds * 1e9))
