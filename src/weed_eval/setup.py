@@ -28,5 +28,6 @@ setup(
         'laser-calibrate = weed_eval.laser_calibration:entry_point',
         'wls-bench = weed_eval.wls_bench:entry_point',
         'aim-eval = weed_eval.aim_eval:entry_point',
+        'field-trial = weed_eval.field_trial:entry_point',
     ]},
 )

@@ -13,6 +13,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WeedTarget.msg"
   "msg/WeedTargetArray.msg"
   "msg/LaserState.msg"
+  "msg/LaserBeam.msg"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 

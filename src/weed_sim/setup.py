@@ -1,3 +1,5 @@
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = 'weed_sim'
@@ -10,12 +12,16 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='Stereo weed-scene simulator with exact ground truth; bags and datasets.',
+    description='Stereo weed-scene simulator with exact ground truth; bags, datasets and a field-bed camera node.',
     license='Apache-2.0',
-    entry_points={'console_scripts': ['sim = weed_sim.cli:entry_point']},
+    entry_points={'console_scripts': [
+        'sim = weed_sim.cli:entry_point',
+        'sim_camera_node = weed_sim.camera_node:main',
+    ]},
 )

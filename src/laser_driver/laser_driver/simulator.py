@@ -8,7 +8,9 @@ Two layers:
 - `DeviceSimulator`: the model behind a pty in a background thread, with injected latency,
   frame loss and damage, and a disconnect/reconnect of the port.
 
-`laser-device-sim --link PATH` runs a simulator as its own process (see `main`).
+`laser-device-sim --link PATH` runs a simulator as its own process (see `main`); with `--beam-topic`
+it also publishes each laser transition as weed_msgs/LaserBeam (`BeamPublisher`), the unit's own account
+of where its beam was and when, for a judge that does not trust the driver.
 """
 from __future__ import annotations
 
@@ -65,12 +67,15 @@ class DeviceLimits:
 class LaserEvent:
     """A laser transition: `stamp` in the model's time (time.monotonic() in DeviceSimulator).
 
-    `reason` says why the laser went off: 'duration' (the shot ended), 'stop', 'disarm', 'aim'
-    (a new AIM ends the shot), 'watchdog', 'interlock', 'estop', 'shutdown'; '' for on.
+    `pan` and `tilt` are the axes' angles (rad) at the transition. `reason` says why the laser went
+    off: 'duration' (the shot ended), 'stop', 'disarm', 'aim' (a new AIM ends the shot), 'watchdog',
+    'interlock', 'estop', 'shutdown'; '' for on.
     """
 
     stamp: float
     on: bool
+    pan: float
+    tilt: float
     reason: str = ''
 
 
@@ -233,7 +238,7 @@ class DeviceModel:
         granted_ms = min(requested_ms, round(self.limits.max_on_time_s * 1000))
         self.laser_on = True
         self._shot_end = now + granted_ms / 1000
-        self.laser_log.append(LaserEvent(now, True))
+        self.laser_log.append(LaserEvent(now, True, self.pan, self.tilt))
         return (str(granted_ms),)
 
     def _stop(self, frame: Frame, now: float) -> tuple[str, ...]:
@@ -250,7 +255,7 @@ class DeviceModel:
     def _laser_off(self, now: float, reason: str) -> None:
         if self.laser_on:
             self.laser_on = False
-            self.laser_log.append(LaserEvent(now, False, reason))
+            self.laser_log.append(LaserEvent(now, False, self.pan, self.tilt, reason))
 
     def _trip(self, now: float, reason: str, code: FaultCode, text: str) -> Frame:
         self._laser_off(now, reason)
@@ -486,14 +491,80 @@ class DeviceSimulator:
             self.link.unlink(missing_ok=True)
 
 
+# --- the beam on ROS -----------------------------------------------------------------------------
+
+BEAM_HISTORY_DEPTH = 1000   # transitions kept for a late subscriber: every shot of a field trial
+BEAM_ACK_TIMEOUT_S = 1.0    # how long closing waits for subscribers to acknowledge the last transitions
+
+
+class BeamPublisher:
+    """The unit's laser transitions as weed_msgs/LaserBeam on `topic`, from an rclpy node of its own.
+
+    Reliable and transient-local with a deep history, so a subscriber that comes late (a recorder
+    started after the first shot) still gets every transition; stamps are on the ROS system clock.
+    rclpy and weed_msgs are imported only here: the rest of laser_driver runs without ROS.
+    """
+
+    def __init__(self, topic: str, frame_id: str = 'laser_link', ros_args: Sequence[str] | None = None) -> None:
+        import rclpy
+        from rclpy.exceptions import NameValidationException
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+
+        from weed_msgs.msg import LaserBeam
+
+        # The events are stamped with time.monotonic(), which steps of the system clock (NTP) never move.
+        # One offset, taken once, puts them on the system clock the other nodes stamp with and keeps the
+        # time between two transitions what the device timed, whatever the system clock does meanwhile.
+        self._offset_ns = time.time_ns() - time.monotonic_ns()
+        self._message = LaserBeam
+        self.frame_id = frame_id
+        self._context = rclpy.Context()
+        # No rclpy signal handlers: the owner of the process handles SIGINT and SIGTERM, and publishes the
+        # last transitions before it closes this.
+        rclpy.init(args=None if ros_args is None else list(ros_args), context=self._context,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        try:
+            self._node = rclpy.create_node('laser_device_sim', context=self._context)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=BEAM_HISTORY_DEPTH,
+                             reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+            self._publisher = self._node.create_publisher(LaserBeam, topic, qos)
+        except NameValidationException as exc:
+            self._context.try_shutdown()
+            raise ValueError(f'beam topic: {exc}') from None
+        except BaseException:
+            self._context.try_shutdown()
+            raise
+
+    def publish(self, events: Sequence[LaserEvent]) -> None:
+        """One LaserBeam per event, in order."""
+        for event in events:
+            message = self._message(on=event.on, pan=event.pan, tilt=event.tilt, reason=event.reason)
+            message.header.frame_id = self.frame_id
+            stamp_ns = round(event.stamp * 1e9) + self._offset_ns
+            message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+            self._publisher.publish(message)
+
+    def close(self) -> None:
+        """Let the matched subscribers acknowledge what was published (up to a timeout), then leave."""
+        from rclpy.duration import Duration
+
+        self._publisher.wait_for_all_acked(Duration(seconds=BEAM_ACK_TIMEOUT_S))
+        self._node.destroy_node()
+        self._context.try_shutdown()
+
+
 # --- the command-line simulator ------------------------------------------------------------------
 
 def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog='laser-device-sim',
         description='A simulated laser unit on a pseudo-terminal. Prints "laser-device-sim: ready on PATH", then '
-                    'each laser transition ("laser on t=..." / "laser off t=... reason=..."; t is '
-                    'time.monotonic(), the machine-wide CLOCK_MONOTONIC). SIGUSR1 pulls the cable (the pty and '
+                    'each laser transition ("laser on t=... pan=... tilt=..." / "laser off t=... pan=... tilt=... '
+                    'reason=..."; t is time.monotonic(), the machine-wide CLOCK_MONOTONIC; pan and tilt the axes\' '
+                    'angles in rad). With --beam-topic it is also a ROS node (laser_device_sim) publishing each '
+                    'transition as weed_msgs/LaserBeam on that topic (reliable, transient-local, the last '
+                    f'{BEAM_HISTORY_DEPTH}), stamped on the system clock. SIGUSR1 pulls the cable (the pty and '
                     'the link go; the unit keeps running, its watchdog too), SIGUSR2 plugs it back in (a new '
                     'pty behind the same link); each prints a line ("unplugged t=...", "plugged in t=..."). '
                     'Runs until SIGINT or SIGTERM.')
@@ -507,31 +578,49 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument('--drop', type=float, default=0.0, metavar='P', help='probability a frame is lost')
     parser.add_argument('--corrupt', type=float, default=0.0, metavar='P', help='probability a frame is damaged')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--beam-topic', metavar='TOPIC', help='publish each laser transition on this topic '
+                                                              '(weed_msgs/LaserBeam)')
+    parser.add_argument('--frame-id', default='laser_link', help='header.frame_id of the LaserBeam messages')
     return parser.parse_args(argv)
 
 
 def _print_event(event: LaserEvent) -> None:
+    angles = f'pan={event.pan:.6f} tilt={event.tilt:.6f}'
     if event.on:
-        print(f'laser on t={event.stamp:.6f}', flush=True)
+        print(f'laser on t={event.stamp:.6f} {angles}', flush=True)
     else:
-        print(f'laser off t={event.stamp:.6f} reason={event.reason}', flush=True)
+        print(f'laser off t={event.stamp:.6f} {angles} reason={event.reason}', flush=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     from weed_common.node_main import split_ros_args
 
-    # Started by the graph runner, it gets ROS arguments too; it is no ROS node, so it ignores them.
-    args = _parse_args(split_ros_args(sys.argv if argv is None else [sys.argv[0], *argv])[0])
+    # Started by the graph runner, it gets ROS arguments too: with --beam-topic they are its node's,
+    # without it is no ROS node and ignores them.
+    own_args, ros_args = split_ros_args(sys.argv if argv is None else [sys.argv[0], *argv])
+    args = _parse_args(own_args)
+    beam: BeamPublisher | None = None
     try:
         simulator = DeviceSimulator(
             heartbeat_timeout_s=args.heartbeat_timeout, max_on_time_s=args.max_on_time,
             slew_rate_rad_s=args.slew_rate, pan_limits=tuple(args.pan_limits), tilt_limits=tuple(args.tilt_limits),
             latency_s=args.latency, drop_probability=args.drop, corrupt_probability=args.corrupt, seed=args.seed,
             link=args.link)
+        if args.beam_topic is not None:
+            beam = BeamPublisher(args.beam_topic, args.frame_id, ros_args)
         simulator.start()
-    except (ValueError, OSError) as exc:
+    except (ValueError, OSError, RuntimeError) as exc:     # RuntimeError: rcl refused the ROS arguments
+        if beam is not None:
+            beam.close()
         print(f'laser-device-sim: {exc}', file=sys.stderr)
         return 2
+
+    def report(events: Sequence[LaserEvent]) -> None:
+        for event in events:
+            _print_event(event)
+        if beam is not None:
+            beam.publish(events)
+
     stopping = threading.Event()
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, lambda *_: stopping.set())
@@ -541,9 +630,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGUSR1, lambda *_: cable.append(False))
     signal.signal(signal.SIGUSR2, lambda *_: cable.append(True))
     print(f'laser-device-sim: ready on {args.link}', flush=True)
-    printed = 0
+    reported = 0
     try:
-        # Transitions carry their own stamps; polling only delays the printing, not the times.
+        # Transitions carry their own stamps; polling only delays the reports, not the times.
         while not stopping.wait(0.005):
             while cable:
                 if cable.popleft():
@@ -553,13 +642,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                     simulator.disconnect()
                     print(f'laser-device-sim: unplugged t={time.monotonic():.6f}', flush=True)
             log = simulator.laser_log
-            for event in log[printed:]:
-                _print_event(event)
-            printed = len(log)
+            report(log[reported:])
+            reported = len(log)
     finally:
         simulator.stop()
-        for event in simulator.laser_log[printed:]:
-            _print_event(event)
+        report(simulator.laser_log[reported:])
+        if beam is not None:
+            beam.close()
     return 0
 
 

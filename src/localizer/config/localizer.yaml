@@ -40,8 +40,9 @@ localizer:
     tracking:
       # Largest distance (m) from a track's prediction to its next measurement.
       gate_m: 0.02
-      # A track not seen for this long ends (s).
-      max_unseen_s: 0.5
+      # A track not seen for this long ends (s); longer than the time between two frames through the
+      # pipeline (one at a time through the gate), or each frame's weeds become new tracks.
+      max_unseen_s: 2.0
       # Position gain of the alpha-beta filter.
       alpha: 0.7
       # Velocity gain of the alpha-beta filter.

@@ -16,7 +16,10 @@ import numpy as np
 @dataclass(frozen=True)
 class TrackerOptions:
     gate_m: float = 0.02          # largest distance from a track's prediction to its new measurement
-    max_unseen_s: float = 0.5     # a track not matched for this long ends
+    # A track not matched for this long ends. Longer than the time between the frames that get through
+    # the pipeline on the robot's CPU (the gate admits one at a time), or every track ends between two
+    # frames and the laser takes each weed for a new one.
+    max_unseen_s: float = 2.0
     alpha: float = 0.7            # position gain of the filter (1 = take the measurement)
     beta: float = 0.3             # velocity gain
     match_class: bool = True      # associate only targets of the track's class

@@ -3,10 +3,11 @@
 `config/replay.graph.yaml` is the one description of the node graph (bag player → frame
 gate → detector → disparity → WLS → localizer → laser driver, with the report, monitor and
 recorder). The main command, the pipeline benchmark and the evaluation report start it
-through `pipeline_graph`, which changes only what a run asks for: the camera node in
-place of the player (`live`), a real laser unit in place of its simulator, the disparity
-backend, the robot's keep-newest QoS and one-frame-at-a-time gate instead of the replay's
-lossless ones (both in `lossless.yaml`), and per-node parameter overrides.
+through `pipeline_graph`, which changes only what a run asks for: a camera node in place of
+the player (`live`: the OAK-D-SR, or another such as the simulator's), a real laser unit in
+place of its simulator, the disparity backend, the robot's keep-newest QoS and one-frame-at-
+a-time gate instead of the replay's lossless ones (both in `lossless.yaml`), and per-node
+parameter overrides.
 """
 from __future__ import annotations
 
@@ -44,11 +45,25 @@ def replay_graph_file() -> Path:
 
 
 @dataclass(frozen=True)
+class CameraSource:
+    """A camera node that publishes what the OAK-D-SR camera node publishes (`stereo/...`)."""
+
+    package: str = 'stereo_depth'
+    executable: str = 'camera_node'
+    parameters: dict[str, Any] = field(default_factory=dict)
+    arguments: tuple[str, ...] = ()   # its command line before the ROS arguments
+
+
+OAK_D_SR = CameraSource()
+
+
+@dataclass(frozen=True)
 class PipelineOptions:
     """What one run of the pipeline graph needs."""
 
     output: Path
-    bag: Path | None = None            # None: the live OAK-D-SR camera instead of a bag
+    bag: Path | None = None            # None: a camera instead of a bag (`camera`)
+    camera: CameraSource = OAK_D_SR    # the camera of a live run
     rate: float = 1.0                  # playback speed factor of the bag
     backend: str = 'sgbm'              # the disparity node's backend
     # A replay shows every frame (reliable, 10 deep); on the robot, and in the benchmark, each
@@ -73,7 +88,7 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
                       WEEDBOT_OUTPUT=str(options.output.resolve()), WEEDBOT_RATE=str(options.rate))
     graph = load_graph(replay_graph_file())
     if options.live:
-        graph.nodes = [camera_node(graph.node(PLAYER)) if n.name == PLAYER else n for n in graph.nodes]
+        graph.nodes = [camera_node(n, options.camera) if n.name == PLAYER else n for n in graph.nodes]
         for node in graph.nodes:
             node.parameters['use_sim_time'] = False   # stamps come from the camera's clock
     if options.laser_port:
@@ -90,12 +105,13 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
     return graph
 
 
-def camera_node(player: NodeSpec) -> NodeSpec:
-    """The OAK-D-SR camera node in the player's place: it publishes the same topics, to the frame gate.
+def camera_node(player: NodeSpec, camera: CameraSource = OAK_D_SR) -> NodeSpec:
+    """A camera node in the player's place: it publishes the same topics, to the frame gate.
 
-    Without a device it exits with a message saying so, and the graph stops with it.
+    When it ends (the OAK-D-SR's without a device, with a message saying so; the simulator's at the end
+    of its run), the graph stops with it.
     """
-    return NodeSpec(name=CAMERA, package='stereo_depth', executable='camera_node',
-                    path=find_executable('stereo_depth', 'camera_node'), on_exit='shutdown',
-                    max_restarts=0, shutdown_order=player.shutdown_order,
-                    remappings=list(CAMERA_REMAPS))
+    return NodeSpec(name=CAMERA, package=camera.package, executable=camera.executable,
+                    path=find_executable(camera.package, camera.executable), on_exit='shutdown',
+                    max_restarts=0, shutdown_order=player.shutdown_order, parameters=dict(camera.parameters),
+                    arguments=list(camera.arguments), remappings=list(CAMERA_REMAPS))

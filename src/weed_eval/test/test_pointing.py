@@ -1,22 +1,56 @@
-"""Closed-loop pointing on the simulator (laser-verify), a few trials at a quarter of the resolution."""
+"""Table 12 from field-trial verdicts (laser-verify): which weeds count, success, errors, responses.
+
+The field trials themselves run in test_field_trial.py; here the table is checked on verdicts made by hand.
+"""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from weed_eval.pointing import HIT_RADIUS_M, run
+from weed_eval.field_judge import BedPlant, JudgeSettings, PlantVerdict, Verdict
+from weed_eval.pointing import Condition, format_table, PLAN, summary, weed_results
+
+START_NS = 1_000_000_000
 
 
-# The driver's controller chooses the most confident plant first: at this quarter resolution the localizer
-# measures the aim points of small, half-hidden plants worse, and this is a test of pointing and prediction,
-# not of which plant a policy reaches first. How far the belt moves before the shot depends on the CPU's
-# speed, and one plant's aim point may be off either way, so the medians are compared.
-def test_static_targets_are_hit_and_prediction_catches_the_belt():
-    trials = run(3, 0.25, ('static', 'conveyor'), policy='highest_score')
-    errors = {key: [t.error_m for t in trials if (t.condition, t.predict) == key]
-              for key in (('static', True), ('conveyor', False), ('conveyor', True))}
-    assert all(len(value) == 3 for value in errors.values())
-    assert np.median(errors[('static', True)]) < HIT_RADIUS_M
-    # Without prediction the belt carries the plant on by its speed times the response; with it the
-    # error is about that of a static target.
-    assert np.median(errors[('conveyor', True)]) < min(HIT_RADIUS_M, np.median(errors[('conveyor', False)]))
-    assert all(0.0 < t.device_s < 1.0 and t.processing_s > 0.0 for t in trials)
+def weed(instance: int, *, seen_s: float = 0.0, reachable: bool = True, miss_mm: float | None = None,
+         response_ms: float | None = None) -> PlantVerdict:
+    plant = BedPlant(instance, 'crabgrass', True, 0.01, np.zeros(3), START_NS, START_NS + int(seen_s * 1e9))
+    first = {} if miss_mm is None else {'first_shot': 0, 'first_shot_miss_mm': miss_mm,
+                                        'first_shot_hit': miss_mm <= 20.0, 'response_ms': response_ms}
+    return PlantVerdict(plant, 5.0 if reachable else 0.0, reachable, **first)
+
+
+def verdict(*weeds: PlantVerdict) -> Verdict:
+    return Verdict(list(weeds), [], (START_NS, START_NS + 20_000_000_000), JudgeSettings())
+
+
+def test_every_reachable_weed_counts_and_one_never_shot_is_a_failure():
+    static = PLAN[0]
+    results = weed_results(static, 7, verdict(weed(1, miss_mm=4.0, response_ms=900.0),
+                                              weed(2, miss_mm=30.0, response_ms=1500.0),
+                                              weed(3), weed(4, reachable=False, miss_mm=1.0)))
+    assert [r.error_mm for r in results] == [4.0, 30.0, None]
+    (row,) = summary(results)
+    assert row['condition'] == 'static' and row['weeds'] == 3 and row['shot'] == 2
+    assert row['success_%'] == pytest.approx(100 / 3)
+    assert row['mean_error_mm'] == pytest.approx(17.0) and row['max_error_mm'] == 30.0
+    assert row['mean_response_ms'] == pytest.approx(1200.0)
+
+
+def test_switching_counts_only_the_weed_placed_during_the_trial():
+    switching = next(c for c in PLAN if c.name == 'switching')
+    results = weed_results(switching, 7, verdict(weed(1, miss_mm=2.0, response_ms=800.0),
+                                                 weed(2, seen_s=8.1, miss_mm=6.0, response_ms=1100.0)))
+    assert [(r.error_mm, r.response_ms) for r in results] == [(6.0, 1100.0)]
+
+
+def test_rows_keep_prediction_apart_and_print_beside_the_paper():
+    with_prediction = Condition('conveyor', True, 0.05, 20.0)
+    without = Condition('conveyor', False, 0.05, 20.0)
+    results = (weed_results(without, 1, verdict(weed(1, miss_mm=45.0, response_ms=1000.0)))
+               + weed_results(with_prediction, 1, verdict(weed(1, miss_mm=5.0, response_ms=1000.0))))
+    rows = summary(results)
+    assert [(r['prediction'], r['success_%']) for r in rows] == [(False, 0.0), (True, 100.0)]
+    table = format_table(rows)
+    assert '93.3 %' in table and '| conveyor | no | 1 (1) | 0.0 | 45.0 |' in table

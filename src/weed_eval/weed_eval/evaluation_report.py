@@ -86,12 +86,14 @@ class Budget:
     detector_imgsz: int = 256
     detector_batch: int = 8
     attention_images: int = 30
-    trials: int = 30
+    trials: int = 3                            # field trials per Table 12 condition
     pointing_scale: float = 0.5
+    pointing_duration_s: float | None = None   # bed time of each field trial (None: laser-verify's own)
 
 
 QUICK = Budget(bag_scale=0.25, static_frames=2, detector_scenes=8, detector_scale=0.25, detector_epochs=1,
-               detector_imgsz=64, detector_batch=4, attention_images=2, trials=2, pointing_scale=0.25)
+               detector_imgsz=64, detector_batch=4, attention_images=2, trials=1, pointing_scale=0.25,
+               pointing_duration_s=8.0)
 
 
 def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[Step]:
@@ -132,8 +134,9 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
                           ['--bag', str(bags / 'sim_conveyor_50mm_s'), '--backend', backend,
                            '--output', str(output / f'pipeline_{backend}'), *extra],
                           output / f'pipeline_{backend}', ['table10.md']))
+    duration = ['--duration', f'{budget.pointing_duration_s:g}'] if budget.pointing_duration_s else []
     steps.append(Step('Table 12: dynamic pointing', 'weed_eval', 'laser-verify',
-                      ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}',
+                      ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}', *duration,
                        '--output', str(output / 'pointing')], output / 'pointing', ['table12.md']))
     return steps
 

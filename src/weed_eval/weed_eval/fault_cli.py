@@ -345,7 +345,7 @@ def inject(fault: Fault, log: GraphLog, observer: Observer) -> FaultRecord:
             else:
                 observer.arm()
             record.fired_at = float(log.wait_for_text(LASER_DEVICE, 'laser on', FIRE_TIMEOUT_S, start=asked)
-                                    .text.split('t=')[1])
+                                    .text.split('t=')[1].split()[0])
     except FaultRunError as exc:
         record.error = str(exc)
         say(f'{fault.label}: {exc}')

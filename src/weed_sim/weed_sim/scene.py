@@ -74,14 +74,20 @@ class Ground:
         return ((h[iy, ix] * (1 - tx) + h[iy, ix + 1] * tx) * (1 - ty)
                 + (h[iy + 1, ix] * (1 - tx) + h[iy + 1, ix + 1] * tx) * ty)
 
-    def add_to(self, builder: g.MeshBuilder) -> None:
+    def add_to(self, builder: g.MeshBuilder, columns: tuple[int, int] | None = None) -> None:
+        """Add the soil's mesh; `columns` (first, last grid column) adds only that strip of it.
+
+        A strip's normals are the whole field's, so strips side by side shade as one surface.
+        """
         ny, nx = self.heights.shape
         xs = np.linspace(self.x0, self.x1, nx)
         ys = np.linspace(self.y0, self.y1, ny)
         gx, gy = np.meshgrid(xs, ys)
         points = np.stack([gx, gy, self.heights], -1).transpose(1, 0, 2)  # (nx, ny, 3): u along x
-        builder.add(points.reshape(-1, 3), g.surface_normals(points), g.grid_triangles(nx - 1, ny - 1),
-                    albedo=(0, 0, 0), material=g.SOIL)
+        first, last = (0, nx - 1) if columns is None else columns
+        normals = g.surface_normals(points).reshape(nx, ny, 3)[first:last + 1]
+        builder.add(points[first:last + 1].reshape(-1, 3), normals.reshape(-1, 3),
+                    g.grid_triangles(last - first, ny - 1), albedo=(0, 0, 0), material=g.SOIL)
 
 
 def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -> np.ndarray:
@@ -91,12 +97,17 @@ def smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: int) -
 
 
 def make_ground(rng: np.random.Generator, bounds: tuple[float, float, float, float],
-                resolution: tuple[int, int] = (180, 120)) -> Ground:
-    """Soil relief: gentle undulation, fine roughness, and clods of a few centimetres."""
+                resolution: tuple[int, int] = (180, 120), feature_scale: float = 1.0) -> Ground:
+    """Soil relief: gentle undulation, fine roughness, and clods of a few centimetres.
+
+    The noise's cells span the longer side; a ground `feature_scale` times as long as a view's (with
+    that many times the resolution) gets as many times the cells, so its relief keeps the same detail.
+    """
     x0, x1, y0, y1 = bounds
     nx, ny = resolution
-    heights = (0.006 * smooth_noise(rng, (ny, nx), 4) + 0.0015 * smooth_noise(rng, (ny, nx), 40)
-               + 0.0006 * smooth_noise(rng, (ny, nx), 120))
+    undulation, roughness, grain = (int(round(cells * feature_scale)) for cells in (4, 40, 120))
+    heights = (0.006 * smooth_noise(rng, (ny, nx), undulation) + 0.0015 * smooth_noise(rng, (ny, nx), roughness)
+               + 0.0006 * smooth_noise(rng, (ny, nx), grain))
     gx, gy = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny))
     area = (x1 - x0) * (y1 - y0)
     for _ in range(int(rng.integers(10, 40) * max(area / 0.25, 0.3))):
@@ -169,6 +180,15 @@ def _add_distractors(builder: g.MeshBuilder, rng: np.random.Generator, ground: G
     return instances
 
 
+def add_plant(builder: g.MeshBuilder, rng: np.random.Generator, camera: StereoCamera, class_id: int,
+              base: np.ndarray, instance: int) -> PlacedPlant:
+    """A plant of `class_id` growing at `base` (world, on the ground), its size drawn for the camera's height."""
+    spec = PlantSpec(class_id, base, stage=float(rng.uniform(0.5, 1.5) * min(1.0, camera.height_m / 0.3) ** 0.3),
+                     yaw=float(rng.uniform(0, 2 * math.pi)))
+    GENERATORS[class_id](builder, spec, rng, instance)
+    return PlacedPlant(instance, class_id, class_label(class_id), base)
+
+
 def pixel_to_ground(camera: StereoCamera, u: float, v: float, ground_z: float = 0.0) -> np.ndarray:
     ray = camera.rotation_world_from_camera() @ camera.stereo.ray(u, v)
     origin = camera.position()
@@ -210,10 +230,7 @@ def generate_scene(seed: int | list[int], camera: StereoCamera, *, kind: str = '
         if coming:
             point[0] -= rng.uniform(0.0, extent_x)
         base = np.array([point[0], point[1], float(ground.height_at(point[0], point[1]))])
-        spec = PlantSpec(class_id, base, stage=float(rng.uniform(0.5, 1.5) * min(1.0, camera.height_m / 0.3) ** 0.3),
-                         yaw=float(rng.uniform(0, 2 * math.pi)))
-        GENERATORS[class_id](builder, spec, rng, index)
-        plants.append(PlacedPlant(index, class_id, class_label(class_id), base))
+        plants.append(add_plant(builder, rng, camera, class_id, base, index))
     distractors = _add_distractors(builder, rng, ground, (x0, x1, y0, y1), len(plants))
     vertices, indices = builder.arrays()
     soil_colour, soil = _soil_look(rng)

@@ -1,0 +1,448 @@
+"""The field trial's judge (ROS-free): where the real beam fell on the moving bed, and what it did there.
+
+Inputs, all from the recording: the sim camera's ground truth (every plant's true base centre in the
+left optical frame at a capture stamp, its true footprint radius, the first frame that had it), the
+laser device simulator's own beam transitions (not the driver's commands), the trial's geometry (the
+simulated camera, the true laser unit and its angle limits, the bed's speed), the trial's span and
+the localizer's target frames (capture and receipt times).
+
+Method:
+- The bed moves along world +x at `speed_m_s`, so a plant's base at time t is
+  p(t) = p_k + v_cam (t - t_k) in the camera frame, from its position p_k at a truth stamp t_k. A
+  plant exists from its first truth frame on (a switching weed is placed then); nothing counts
+  before that.
+- A shot lasts from the beam coming on to it going off; an on with no off ends at the trial's end.
+  The axes cannot move while the beam is on, so the beam is one fixed ray for the whole shot.
+- The beam point for a plant is where that ray meets the horizontal plane through the plant's base.
+  The bed only slides horizontally, so the plane, and with it the point, stays fixed during the shot
+  while the base slides past it. Leaves above the base are not modelled as blocking the beam.
+- Dose on a weed: the on-time during which the beam point lies within `kill_radius_m` of the base,
+  solved exactly (the distance to a base moving in a straight line is a quadratic in time). A weed is
+  killed when its summed dose over all shots reaches `kill_dose_s`, at the moment it does.
+- Reachable weed: during [max(first seen, trial start), trial end] its base lies inside the left image
+  and within the unit's pan and tilt limits for at least `min_reachable_s` in total (a static bed's
+  weed is reachable either throughout or never). The headline counts (weeds, killed) are of
+  reachable weeds: an unreachable weed is beyond what the robot could have done.
+- Crop hit: a shot during whose on-time the beam point on a crop's plane comes within the crop's
+  footprint radius plus `crop_margin_m` (the driver's own no-fire margin) of its base.
+- Per shot: the weed it served is the live weed (existing and not yet killed when the shot began)
+  nearest the beam point at mid-shot, if one is within `serve_radius_m` (farther, the shot was aimed
+  at something the bed does not hold); its miss is that distance. A shot is wasted when it gave no
+  dose to a weed still alive at its start: 'soil' when it dosed no weed at all, 'dead weed' when only
+  killed ones. Its latency runs from the capture stamp of the newest target frame received before
+  the beam came on to the beam coming on.
+- Table 12's view, per weed: the miss of the first shot that served it (a hit within `hit_radius_m`,
+  the paper's criterion) and the response from its first truth frame to that shot's beam coming on.
+"""
+from __future__ import annotations
+
+from bisect import bisect_right
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+import math
+import statistics
+
+import numpy as np
+
+from laser_driver.controller import DEFAULTS
+from laser_driver.simulator import DeviceLimits
+from weed_sim.camera import StereoCamera
+from weed_sim.laser import LaserUnit
+
+DEVICE_LIMITS = DeviceLimits()
+HIT_RADIUS_M = 0.02       # the paper's Table 12: a hit is within 20 mm of the target
+TRIAL_END = 'trial end'   # the reason of a shot still on when the trial ended
+SOIL, DEAD_WEED = 'soil', 'dead weed'
+# A moving base's reach (image, angle limits) is scanned at this period and each change located to
+# the settings' step by bisection: the bed carries a plant across an edge of the view or of the
+# limits a few times at most, never in and out again within this time.
+REACH_SCAN_S = 0.05
+
+
+@dataclass(frozen=True)
+class JudgeSettings:
+    """What counts as a kill, a crop hit, a reachable weed and a Table 12 hit."""
+
+    # The meristem: the growing point at the base, a few millimetres across, is what a laser must hit
+    # to kill a weed (a beam on the leaves spares it); hence the localizer's aim point at the base. The
+    # beam's centre within 5 mm puts a growing point of a few mm inside the heated spot's edge.
+    kill_radius_m: float = 0.005
+    kill_dose_s: float = DEFAULTS.dwell_s / 2   # half the driver's dwell: a shot at the base kills
+    crop_margin_m: float = DEFAULTS.crop_margin_m
+    min_reachable_s: float = 1.0
+    hit_radius_m: float = HIT_RADIUS_M
+    # A shot serves the nearest live weed only within this distance: farther, the driver aimed at
+    # something the bed does not hold (a false detection), and the shot served no weed.
+    serve_radius_m: float = 0.05
+    step_s: float = 0.001   # how finely the time a weed is reachable is resolved
+
+    def __post_init__(self) -> None:
+        for name in ('kill_radius_m', 'kill_dose_s', 'step_s'):
+            if not getattr(self, name) > 0:
+                raise ValueError(f'{name} must be positive, got {getattr(self, name)!r}')
+        for name in ('crop_margin_m', 'min_reachable_s', 'hit_radius_m', 'serve_radius_m'):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f'{name} must be 0 or more, got {getattr(self, name)!r}')
+
+
+@dataclass(frozen=True)
+class BedPlant:
+    """One plant of the bed as the ground truth has it: its base centre (left optical frame, m) at `stamp_ns`."""
+
+    instance: int
+    label: str
+    is_weed: bool
+    radius_m: float              # true footprint radius on the ground around the base
+    position_camera: np.ndarray
+    stamp_ns: int
+    first_seen_ns: int           # the first truth frame that had it: it exists from then on
+
+
+@dataclass(frozen=True)
+class Shot:
+    """The beam on from `on_ns` to `off_ns` (the device's stamps) at fixed angles (rad)."""
+
+    on_ns: int
+    off_ns: int
+    pan: float
+    tilt: float
+    reason: str = ''   # why it went off, as the device said; TRIAL_END when it never did
+
+
+@dataclass(frozen=True)
+class TrialGeometry:
+    """The simulated camera, the true laser unit and its angle limits (rad), and the bed's speed along world +x."""
+
+    camera: StereoCamera
+    unit: LaserUnit = field(default_factory=LaserUnit)
+    speed_m_s: float = 0.0
+    pan_limits: tuple[float, float] = DEVICE_LIMITS.pan_limits
+    tilt_limits: tuple[float, float] = DEVICE_LIMITS.tilt_limits
+
+    def velocity_camera(self) -> np.ndarray:
+        """The bed's velocity in the camera frame (m/s)."""
+        return self.camera.rotation_world_from_camera().T @ np.array([self.speed_m_s, 0.0, 0.0])
+
+    def up_camera(self) -> np.ndarray:
+        """The ground's up vector in the camera frame."""
+        return self.camera.rotation_world_from_camera().T @ np.array([0.0, 0.0, 1.0])
+
+    def base_at(self, plant: BedPlant, stamp_ns: int) -> np.ndarray:
+        """The plant's base centre (camera frame) at `stamp_ns`, carried by the bed."""
+        return np.asarray(plant.position_camera, float) + self.velocity_camera() * ((stamp_ns - plant.stamp_ns) / 1e9)
+
+    def beam_point(self, pan: float, tilt: float, plane_point: np.ndarray) -> np.ndarray | None:
+        """Where the beam at these angles meets the horizontal plane through `plane_point`; None if it never does."""
+        up = self.up_camera()
+        origin = self.unit.position_camera
+        direction = self.unit.beam_direction_camera(pan, tilt)
+        along = float(direction @ up)
+        distance = float((np.asarray(plane_point, float) - origin) @ up) / along if along else math.nan
+        return origin + distance * direction if distance > 0 else None
+
+    def bed_xy(self, point_camera: np.ndarray, stamp_ns: int, start_ns: int) -> np.ndarray:
+        """World x, y (m) at `start_ns` of the bed point under `point_camera` at `stamp_ns` (the motion undone)."""
+        camera = self.camera
+        world = camera.rotation_world_from_camera() @ np.asarray(point_camera, float) + camera.position()
+        return world[:2] - np.array([self.speed_m_s * (stamp_ns - start_ns) / 1e9, 0.0])
+
+    def in_reach(self, point_camera: np.ndarray) -> bool:
+        """Inside the left image and within the unit's angle limits."""
+        if not point_camera[2] > 0:
+            return False
+        stereo = self.camera.stereo
+        u, v = stereo.project(point_camera)
+        if not (-0.5 <= u < stereo.width - 0.5 and -0.5 <= v < stereo.height - 0.5):
+            return False
+        pan, tilt = self.unit.angles_towards(point_camera)
+        return (self.pan_limits[0] <= pan <= self.pan_limits[1]
+                and self.tilt_limits[0] <= tilt <= self.tilt_limits[1])
+
+
+@dataclass(frozen=True)
+class PlantVerdict:
+    """What the trial did to one plant."""
+
+    plant: BedPlant
+    reachable_s: float                # time it was within the camera's view and the unit's reach
+    reachable: bool
+    dose_s: float = 0.0               # weeds: summed time the beam point was on the meristem
+    killed_at_ns: int | None = None
+    first_shot: int | None = None     # weeds: index of the first shot that served it
+    first_shot_miss_mm: float | None = None
+    first_shot_hit: bool | None = None
+    response_ms: float | None = None  # first seen to its first shot's beam on
+    hit_by: tuple[int, ...] = ()      # crops: indices of the shots that hit it
+
+    @property
+    def killed(self) -> bool:
+        return self.killed_at_ns is not None
+
+
+@dataclass(frozen=True)
+class ShotVerdict:
+    """What one shot did."""
+
+    shot: Shot
+    served: int | None           # instance of the weed it served
+    miss_mm: float | None        # beam point to that weed's base at mid-shot
+    doses_s: dict[int, float]    # weed instance: dose it gave (only weeds it dosed)
+    wasted: str                  # '' (it dosed a weed alive at its start), SOIL or DEAD_WEED
+    crops_hit: tuple[int, ...]   # instances
+    crop_clearance_mm: float | None   # least beam-point distance to a crop's footprint during the shot
+    latency_ms: float | None
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The judge's records: per plant (by instance), per shot (by beam-on time), the trial's span and the settings."""
+
+    plants: list[PlantVerdict]
+    shots: list[ShotVerdict]
+    span: tuple[int, int]
+    settings: JudgeSettings
+
+    @property
+    def weeds(self) -> list[PlantVerdict]:
+        return [p for p in self.plants if p.plant.is_weed]
+
+    @property
+    def crops(self) -> list[PlantVerdict]:
+        return [p for p in self.plants if not p.plant.is_weed]
+
+    def as_dict(self) -> dict:
+        """The records as plain data, ready for JSON (arrays as lists)."""
+        return _plain(asdict(self))
+
+    def summary(self) -> dict:
+        """The trial's figures: the headline keys first, then the others; None where a figure has no data."""
+        reachable = [w for w in self.weeds if w.reachable]
+        killed = sum(w.killed for w in reachable)
+        served = [s.miss_mm for s in self.shots if s.miss_mm is not None]
+        latencies = [s.latency_ms for s in self.shots if s.latency_ms is not None]
+        first = [w for w in self.weeds if w.first_shot is not None]
+        first_miss = [w.first_shot_miss_mm for w in first]
+        duration_s = (self.span[1] - self.span[0]) / 1e9
+        return {
+            'weeds': len(reachable),
+            'killed': killed,
+            'crops': len(self.crops),
+            'crop_hits': sum(bool(s.crops_hit) for s in self.shots),
+            'shots': len(self.shots),
+            'wasted_shots': sum(bool(s.wasted) for s in self.shots),
+            'mean_miss_mm': _mean(served),
+            'weeds_per_min': killed / (duration_s / 60) if duration_s > 0 else None,
+            'latency_median_ms': _median(latencies),
+            'weeds_seen': len(self.weeds),
+            'killed_share': killed / len(reachable) if reachable else None,
+            'crops_hit': sum(bool(c.hit_by) for c in self.crops),
+            'first_shot_hits_share': _mean([float(w.first_shot_hit) for w in first]),
+            'first_shot_mean_mm': _mean(first_miss),
+            'first_shot_max_mm': max(first_miss) if first_miss else None,
+            'response_median_ms': _median([w.response_ms for w in first]),
+            'duration_s': duration_s,
+        }
+
+
+def plants_from_truth(frames: Iterable[tuple[int, Iterable[tuple]]]) -> list[BedPlant]:
+    """The bed's plants from the truth frames: (stamp_ns, [(instance, label, is_weed, radius_m, (x, y, z)), ...]).
+
+    A plant seen in several frames keeps its first frame's position and stamp (the bed's motion gives
+    the rest); frames may come in any order. Sorted by instance.
+    """
+    plants: dict[int, BedPlant] = {}
+    for stamp_ns, records in sorted(frames, key=lambda frame: frame[0]):
+        for instance, label, is_weed, radius_m, position in records:
+            if instance not in plants:
+                plants[instance] = BedPlant(int(instance), str(label), bool(is_weed), float(radius_m),
+                                            np.array(position, dtype=float), int(stamp_ns), int(stamp_ns))
+    return [plants[instance] for instance in sorted(plants)]
+
+
+def shots_from_beam(events: Iterable[tuple[int, bool, float, float, str]], end_ns: int) -> list[Shot]:
+    """Shots from the device's beam transitions (stamp_ns, on, pan, tilt, reason), in any order.
+
+    Each on pairs with the next off; an on while the beam is already on and an off while it is off
+    change nothing; an on never followed by an off ends at `end_ns` (the trial's end).
+    """
+    shots, opened = [], None
+    # At one stamp an off comes first: it ends the shot before, not the one beginning then.
+    for stamp_ns, on, pan, tilt, reason in sorted(events, key=lambda event: (event[0], bool(event[1]))):
+        if on and opened is None:
+            opened = (int(stamp_ns), float(pan), float(tilt))
+        elif not on and opened is not None:
+            shots.append(Shot(opened[0], int(stamp_ns), opened[1], opened[2], reason))
+            opened = None
+    if opened is not None:
+        shots.append(Shot(opened[0], max(int(end_ns), opened[0]), opened[1], opened[2], TRIAL_END))
+    return shots
+
+
+def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeometry, span: tuple[int, int],
+          target_frames: Sequence[tuple[int, int]] = (), settings: JudgeSettings = JudgeSettings()) -> Verdict:
+    """The verdict on a trial (the module's method).
+
+    span: (start_ns, end_ns) of the trial; target_frames: (capture_ns, received_ns) of each of the
+    localizer's target frames, for the shots' latency.
+    """
+    shots = sorted(shots, key=lambda shot: shot.on_ns)
+    weeds = [p for p in plants if p.is_weed]
+    crops = [p for p in plants if not p.is_weed]
+    dose = {w.instance: 0.0 for w in weeds}
+    killed_at: dict[int, int] = {}
+    first_shot: dict[int, tuple[int, float]] = {}
+    crop_hits: dict[int, list[int]] = {c.instance: [] for c in crops}
+    received = sorted(target_frames, key=lambda frame: frame[1])
+    received_ns = [frame[1] for frame in received]
+    shot_verdicts = []
+    for index, shot in enumerate(shots):
+        alive = {w.instance for w in weeds if killed_at.get(w.instance, shot.on_ns + 1) > shot.on_ns}
+        live = [w for w in weeds if w.instance in alive and w.first_seen_ns <= shot.on_ns]
+        doses = {}
+        for weed in weeds:
+            inside = _time_within(geometry, weed, shot, settings.kill_radius_m)
+            if inside is None:
+                continue
+            begin_s, end_s = inside
+            doses[weed.instance] = end_s - begin_s
+            needed_s = settings.kill_dose_s - dose[weed.instance]
+            if weed.instance not in killed_at and end_s - begin_s >= needed_s:
+                killed_at[weed.instance] = shot.on_ns + round((begin_s + needed_s) * 1e9)
+            dose[weed.instance] += end_s - begin_s
+        served, miss_mm = None, None
+        misses = [(_distance_at(geometry, w, shot, (shot.on_ns + shot.off_ns) // 2), w.instance) for w in live]
+        if misses and min(misses)[0] <= settings.serve_radius_m:
+            distance_m, served = min(misses)
+            miss_mm = distance_m * 1000
+            first_shot.setdefault(served, (index, miss_mm))
+        wasted = '' if alive & doses.keys() else DEAD_WEED if doses else SOIL
+        clearances = {c.instance: _closest_approach(geometry, c, shot) - c.radius_m for c in crops}
+        hit = tuple(instance for instance, clearance in clearances.items() if clearance <= settings.crop_margin_m)
+        for instance in hit:
+            crop_hits[instance].append(index)
+        finite = [c for c in clearances.values() if c < math.inf]
+        newest = bisect_right(received_ns, shot.on_ns) - 1
+        shot_verdicts.append(ShotVerdict(
+            shot, served, miss_mm, doses, wasted, hit, min(finite) * 1000 if finite else None,
+            (shot.on_ns - received[newest][0]) / 1e6 if newest >= 0 else None))
+
+    verdicts = []
+    for plant in sorted(plants, key=lambda p: p.instance):
+        reachable_s = _reachable_s(geometry, plant, span, settings)
+        reach = {'reachable_s': reachable_s, 'reachable': reachable_s >= settings.min_reachable_s}
+        if not plant.is_weed:
+            verdicts.append(PlantVerdict(plant, **reach, hit_by=tuple(crop_hits[plant.instance])))
+            continue
+        first = {}
+        if plant.instance in first_shot:
+            index, miss_mm = first_shot[plant.instance]
+            first = {'first_shot': index, 'first_shot_miss_mm': miss_mm,
+                     'first_shot_hit': miss_mm <= settings.hit_radius_m * 1000,
+                     'response_ms': (shots[index].on_ns - plant.first_seen_ns) / 1e6}
+        verdicts.append(PlantVerdict(plant, **reach, dose_s=dose[plant.instance],
+                                     killed_at_ns=killed_at.get(plant.instance), **first))
+    return Verdict(verdicts, shot_verdicts, (int(span[0]), int(span[1])), settings)
+
+
+def _beam_offset(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> np.ndarray | None:
+    """The beam point on the plant's plane less the plant's base at the shot's start; None if the beam misses it."""
+    base = geometry.base_at(plant, shot.on_ns)
+    point = geometry.beam_point(shot.pan, shot.tilt, base)
+    return None if point is None else point - base
+
+
+def _existing(plant: BedPlant, shot: Shot) -> tuple[float, float] | None:
+    """The part of the shot (s since the beam came on) during which the plant exists."""
+    begin_s = max(0.0, (plant.first_seen_ns - shot.on_ns) / 1e9)
+    end_s = (shot.off_ns - shot.on_ns) / 1e9
+    return (begin_s, end_s) if begin_s <= end_s else None
+
+
+def _time_within(geometry: TrialGeometry, plant: BedPlant, shot: Shot, radius_m: float) -> tuple[float, float] | None:
+    """The interval of the shot (s since the beam came on) with the beam point within `radius_m` of the base.
+
+    The base moves as b + v t from the beam point's view, so |offset - v t| <= r is a quadratic in t.
+    """
+    offset, existing = _beam_offset(geometry, plant, shot), _existing(plant, shot)
+    if offset is None or existing is None:
+        return None
+    velocity = geometry.velocity_camera()
+    a, b, c = float(velocity @ velocity), -2.0 * float(offset @ velocity), float(offset @ offset) - radius_m ** 2
+    if a == 0:
+        begin_s, end_s = (-math.inf, math.inf) if c <= 0 else (math.inf, -math.inf)
+    else:
+        discriminant = b * b - 4 * a * c
+        if discriminant < 0:
+            return None
+        root = math.sqrt(discriminant)
+        begin_s, end_s = (-b - root) / (2 * a), (-b + root) / (2 * a)
+    begin_s, end_s = max(begin_s, existing[0]), min(end_s, existing[1])
+    return (begin_s, end_s) if begin_s < end_s else None
+
+
+def _distance_at(geometry: TrialGeometry, plant: BedPlant, shot: Shot, stamp_ns: int) -> float:
+    """The beam point's distance (m) from the plant's base at `stamp_ns` during the shot; inf if it misses its plane."""
+    offset = _beam_offset(geometry, plant, shot)
+    if offset is None:
+        return math.inf
+    return float(np.linalg.norm(offset - geometry.velocity_camera() * ((stamp_ns - shot.on_ns) / 1e9)))
+
+
+def _closest_approach(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> float:
+    """The least distance (m) between the beam point and the plant's base while both the beam and the plant exist."""
+    offset, existing = _beam_offset(geometry, plant, shot), _existing(plant, shot)
+    if offset is None or existing is None:
+        return math.inf
+    velocity = geometry.velocity_camera()
+    speed_sq = float(velocity @ velocity)
+    nearest_s = float(offset @ velocity) / speed_sq if speed_sq else existing[0]
+    nearest_s = min(max(nearest_s, existing[0]), existing[1])
+    return float(np.linalg.norm(offset - velocity * nearest_s))
+
+
+def _reachable_s(geometry: TrialGeometry, plant: BedPlant, span: tuple[int, int], settings: JudgeSettings) -> float:
+    """Time (s) the plant's base is in reach (TrialGeometry.in_reach) between its appearance and the trial's end."""
+    start_s = (max(plant.first_seen_ns, span[0]) - plant.stamp_ns) / 1e9
+    end_s = (span[1] - plant.stamp_ns) / 1e9
+    if end_s <= start_s:
+        return 0.0
+    velocity = geometry.velocity_camera()
+    position = np.asarray(plant.position_camera, float)
+
+    def in_reach(t_s: float) -> bool:
+        return geometry.in_reach(position + velocity * t_s)
+
+    if not velocity.any():
+        return end_s - start_s if in_reach(start_s) else 0.0
+    times = np.linspace(start_s, end_s, max(2, math.ceil((end_s - start_s) / REACH_SCAN_S) + 1))
+    states = [in_reach(t) for t in times]
+    total = 0.0
+    for t0, t1, s0, s1 in zip(times[:-1], times[1:], states[:-1], states[1:]):
+        if s0 == s1:
+            total += (t1 - t0) * s0
+            continue
+        low, high = t0, t1   # in reach changes between them: bisect to the step
+        while high - low > settings.step_s:
+            middle = (low + high) / 2
+            low, high = (middle, high) if in_reach(middle) == s0 else (low, middle)
+        change = (low + high) / 2
+        total += change - t0 if s0 else t1 - change
+    return float(total)
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {key: _plain(item) for key, item in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(item) for item in value]
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    return value
+
+
+def _mean(values: Sequence[float]) -> float | None:
+    return float(statistics.fmean(values)) if values else None
+
+
+def _median(values: Sequence[float]) -> float | None:
+    return float(statistics.median(values)) if values else None

@@ -1,0 +1,301 @@
+"""`field-trial`: the whole robot on a simulated field bed, closed loop, judged on the bed.
+
+    ./ws run weed_eval field-trial --seed 8101 --speed 0.05 --duration 60 --output runs/trial
+
+Starts the real graph under the graph runner, every node its own process on the wall clock: the
+simulator's camera node (weed_sim: a field bed with crop rows and weeds moving under the camera, the
+laser spot drawn where the device's beam is), the frame gate, detector, disparity, WLS, localizer and
+laser driver in robot mode (keep-newest queues, one frame in flight), and the laser device simulator
+on a pseudo-terminal, which reports every beam transition itself on /laser_sim/beam. A bag of it all
+(but the camera's raw captures) goes to DIR/bag. Then the judge (weed_eval.field_judge) reads the
+bed's ground truth and the beam's transitions from the bag and decides, through the simulated
+unit's true geometry, where the beam fell on the moving bed: the dose on every weed's base, kills,
+crop hits, wasted shots, the latency from capture to beam on. Writes DIR/report.md, DIR/map.png
+(top view of the bed), DIR/trial.json; `--json` prints one JSON object as the last line.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict, dataclass, field
+import json
+import os
+from pathlib import Path
+import re
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from weed_bag.errors import BagError
+from weed_bag.reader import BagReader
+from weed_bringup.pipeline import BACKENDS, CameraSource, LASER_SIMULATOR, pipeline_graph, PipelineOptions
+from weed_eval import field_judge
+from weed_eval.field_map import plot_bed_map
+from weed_eval.machine import cpu_model, load_average
+from weed_graph.config import GraphConfig, GraphConfigError
+from weed_graph.supervisor import GraphRunner
+
+BEAM_TOPIC = '/laser_sim/beam'
+TRUTH_TOPIC = '/ground_truth/targets'
+TARGETS_TOPIC = '/weeds/targets'
+LIGHTS = ('sunny', 'overcast', 'rainy', 'night')
+PROGRESS = re.compile(r'sim camera: frame (\d+) at ([\d.]+) s of ([\d.]+) s')
+# The camera's topics are watched by the frame gate and the topic monitor before it starts.
+CAMERA_SUBSCRIBERS = 2
+DEVICE_LIMIT_RAD = 0.6        # the device simulator's pan and tilt limits (its default)
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """One trial: the bed, the camera, the graph's settings."""
+
+    seed: int
+    speed_m_s: float = 0.05
+    duration_s: float = 60.0
+    weeds_per_m2: float = 20.0
+    light: str = 'overcast'
+    backend: str = 'sgbm'
+    height_m: float = 0.30
+    scale: float = 0.5
+    # The renderer shares this CPU with the pipeline (on the robot the camera has its own), so the
+    # trial films at a rate it can render.
+    camera_rate_hz: float = 5.0
+    switch_after_s: float | None = None
+    predict: bool = True
+    weights: str = ''
+    hold_s: float = 3.0
+    laser_position: tuple[float, float, float] = (0.06, 0.0, 0.0)
+    overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+
+def true_unit(options: TrialOptions):
+    from weed_sim.laser import LaserUnit
+
+    return LaserUnit(position_camera=np.asarray(options.laser_position, dtype=float))
+
+
+def sim_camera(options: TrialOptions):
+    from weed_sim.camera import StereoCamera
+
+    return StereoCamera().scaled(options.scale).at(options.height_m)
+
+
+def write_hand_eye(options: TrialOptions, path: Path) -> Path:
+    """The localizer's hand-eye file: the simulated unit's true pose (calibration error is laser-calibrate's)."""
+    from localizer.hand_eye import HandEye
+    from weed_sim.export import LEFT_FRAME
+
+    unit = true_unit(options)
+    matrix = np.eye(4)
+    matrix[:3, :3] = unit.rotation_camera.T
+    matrix[:3, 3] = -unit.rotation_camera.T @ unit.position_camera
+    HandEye(matrix, child_frame=LEFT_FRAME).save(path)
+    return path
+
+
+def trial_graph(options: TrialOptions, output: Path) -> GraphConfig:
+    """The pipeline graph in robot mode with the simulator's camera in the player's place."""
+    camera = CameraSource('weed_sim', 'sim_camera_node', {
+        'seed': options.seed, 'speed_m_s': options.speed_m_s, 'duration_s': options.duration_s,
+        'hold_s': options.hold_s, 'weeds_per_m2': options.weeds_per_m2, 'lighting': options.light,
+        'height_m': options.height_m, 'scale': options.scale, 'rate_hz': options.camera_rate_hz,
+        'switch_after_s': -1.0 if options.switch_after_s is None else options.switch_after_s,
+        'laser_position': list(map(float, options.laser_position)), 'beam_topic': BEAM_TOPIC,
+        'wait_for_subscribers': CAMERA_SUBSCRIBERS})
+    overrides: dict[str, dict[str, Any]] = {
+        'localizer': {'hand_eye_file': str(write_hand_eye(options, output / 'hand_eye.yaml'))},
+        'laser_driver': {'predict': options.predict},
+    }
+    if options.weights:
+        overrides['detector'] = {'weights': options.weights}
+    for name, parameters in options.overrides.items():
+        overrides.setdefault(name, {}).update(parameters)
+    graph = pipeline_graph(PipelineOptions(output=output, camera=camera, backend=options.backend, lossless=False,
+                                           overrides=overrides))
+    graph.node(LASER_SIMULATOR).arguments += ['--beam-topic', BEAM_TOPIC]
+    return graph
+
+
+def run_graph(graph: GraphConfig, options: TrialOptions, log_path: Path, progress: bool = True) -> int:
+    """Run the graph to its end, its nodes' output to `log_path`, a progress bar over the bed's time."""
+    bar = tqdm(total=round(options.duration_s, 1), desc='bed time', unit='s', disable=not progress,
+               bar_format='{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]')
+    lock = threading.Lock()
+    with log_path.open('w') as log:
+        def out(line: str) -> None:
+            with lock:
+                log.write(line + '\n')
+                log.flush()
+                found = PROGRESS.search(line)
+                if found:
+                    bar.n = min(float(found.group(2)), bar.total)
+                    bar.refresh()
+        status = GraphRunner(graph, out=out).run()
+    bar.close()
+    return status
+
+
+def read_recording(bag_path: Path) -> dict[str, Any]:
+    """What the judge needs from the recorded bag: the truth frames, the beam events, the target frames."""
+    from rclpy.serialization import deserialize_message
+
+    from weed_msgs.msg import LaserBeam, WeedTargetArray
+
+    recorded = BagReader(bag_path)
+
+    def stamp_ns(header) -> int:
+        return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+    def messages(topic: str, kind):
+        if topic not in recorded.topics:
+            return []
+        return [(message.log_time_ns, deserialize_message(message.data, kind))
+                for message in recorded.messages([topic])]
+
+    truth = []
+    for _, array in messages(TRUTH_TOPIC, WeedTargetArray):
+        plants = [(t.track_id - 1, t.label, is_weed, float(t.radius),
+                   (t.position_camera.x, t.position_camera.y, t.position_camera.z))
+                  for is_weed, group in ((True, array.targets), (False, array.crops)) for t in group]
+        truth.append((stamp_ns(array.header), plants))
+    beam = [(stamp_ns(m.header), m.on, float(m.pan), float(m.tilt), m.reason)
+            for _, m in messages(BEAM_TOPIC, LaserBeam)]
+    targets = [(stamp_ns(array.header), received) for received, array in messages(TARGETS_TOPIC, WeedTargetArray)]
+    return {'truth': truth, 'beam': beam, 'target_frames': targets,
+            'topics': {name: info.message_count for name, info in sorted(recorded.topics.items())}}
+
+
+def judge_recording(recording: dict[str, Any], options: TrialOptions,
+                    settings: field_judge.JudgeSettings = field_judge.JudgeSettings()) -> field_judge.Verdict:
+    if not recording['truth']:
+        raise RuntimeError(f'the bag has no {TRUTH_TOPIC}: the simulator camera published no frame')
+    stamps = [stamp for stamp, _ in recording['truth']]
+    span = (min(stamps), max(stamps) + int(options.hold_s * 1e9))
+    geometry = trial_geometry(options)
+    plants = field_judge.plants_from_truth(recording['truth'])
+    shots = field_judge.shots_from_beam(recording['beam'], span[1])
+    return field_judge.judge(plants, shots, geometry, span, recording['target_frames'], settings)
+
+
+def trial_geometry(options: TrialOptions) -> field_judge.TrialGeometry:
+    limits = (-DEVICE_LIMIT_RAD, DEVICE_LIMIT_RAD)
+    return field_judge.TrialGeometry(sim_camera(options), true_unit(options), options.speed_m_s, limits, limits)
+
+
+def camera_rate(recording: dict[str, Any]) -> float | None:
+    stamps = sorted(stamp for stamp, _ in recording['truth'])
+    if len(stamps) < 2:
+        return None
+    return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
+
+
+def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: dict[str, Any],
+                    settings: field_judge.JudgeSettings, machine: dict[str, Any]) -> str:
+    rate = camera_rate(recording)
+    frames = len(recording['truth'])
+    processed = len(recording['target_frames'])
+    bed = 'static bed' if options.speed_m_s == 0 else f'bed at {options.speed_m_s * 1000:g} mm/s'
+    lines = [
+        f'# Field trial: seed {options.seed}, {bed}, {options.duration_s:g} s', '',
+        f'- Bed: {options.weeds_per_m2:g} weeds/m², 2 crop rows, {options.light} light'
+        + (f', a weed placed {options.switch_after_s:g} s in' if options.switch_after_s is not None else ''),
+        f'- Camera: {round(1280 * options.scale)}x{round(800 * options.scale)} at {options.height_m * 1000:g} mm, '
+        f'nominal {options.camera_rate_hz:g} Hz, achieved {rate:.2f} Hz on the wall clock '
+        f'({frames} captures; real time, not slowed: when rendering cannot keep up the camera skips capture '
+        'instants, it never slows the bed)' if rate else '- Camera: fewer than two captures',
+        f'- Pipeline: {options.backend}, robot mode; {processed} of {frames} captures reached the localizer '
+        '(the gate admits one frame at a time)',
+        f"- Laser: the driver's shot controller, prediction {'on' if options.predict else 'off'}; the judge "
+        "uses the unit's true geometry and the device's own beam reports",
+        f"- Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores", '',
+        '| weeds (reachable) | killed | crops | crop hits | shots | wasted | mean miss mm | weeds/min | '
+        'latency median ms |',
+        '| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |',
+        f"| {summary['weeds']} | {summary['killed']} | {summary['crops']} | {summary['crop_hits']} | "
+        f"{summary['shots']} | {summary['wasted_shots']} | {_fmt(summary['mean_miss_mm'])} | "
+        f"{_fmt(summary['weeds_per_min'])} | {_fmt(summary['latency_median_ms'], 0)} |", '',
+        f"A weed is killed when the beam's centre stays within {settings.kill_radius_m * 1000:g} mm of its base "
+        f'for {settings.kill_dose_s * 1000:g} ms in all; a crop is hit by any on-time within '
+        f'{settings.crop_margin_m * 1000:g} mm of its footprint; a shot is wasted when it doses no live weed. '
+        "Reachable: the base in the image and within the unit's angle limits for "
+        f'{settings.min_reachable_s:g} s or more.', '',
+        '![bed map](map.png)', '',
+    ]
+    return '\n'.join(lines)
+
+
+def _fmt(value: float | None, digits: int = 1) -> str:
+    return '-' if value is None else f'{value:.{digits}f}'
+
+
+def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
+              settings: field_judge.JudgeSettings = field_judge.JudgeSettings()) -> field_judge.Verdict:
+    """Run one trial into `output`; returns the judge's verdict (its summary is the JSON line's object)."""
+    output.mkdir(parents=True, exist_ok=True)
+    graph = trial_graph(options, output)
+    began = time.monotonic()
+    status = run_graph(graph, options, output / 'graph.log', progress)
+    wall_s = time.monotonic() - began
+    recording = read_recording(output / 'bag')
+    verdict = judge_recording(recording, options, settings)
+    summary = verdict.summary()
+    machine = {'cpu': cpu_model(), 'cores': os.cpu_count(), 'load_average_1min_at_end': load_average()}
+    (output / 'report.md').write_text(report_markdown(options, summary, recording, settings, machine))
+    plot_bed_map(verdict, trial_geometry(options), output / 'map.png')
+    (output / 'trial.json').write_text(json.dumps({
+        'summary': summary, 'options': asdict(options),
+        'settings': asdict(settings), 'graph_status': status, 'wall_s': wall_s,
+        'camera_rate_hz': camera_rate(recording), 'topics': recording['topics'], 'machine': machine,
+        'verdict': verdict.as_dict()}, indent=2, default=str))
+    return verdict
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog='field-trial', description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument('--seed', type=int, required=True, help='the bed (layout, plants, light, sensor noise)')
+    p.add_argument('--speed', type=float, default=0.05, help='bed speed (m/s); 0 = static')
+    p.add_argument('--duration', type=float, default=60.0, help='bed time the camera films (s)')
+    p.add_argument('--weeds-per-m2', type=float, default=20.0)
+    p.add_argument('--light', choices=LIGHTS, default='overcast')
+    p.add_argument('--backend', choices=BACKENDS, default='sgbm', help='disparity backend')
+    p.add_argument('--height', type=float, default=0.30, help='camera height above the ground (m)')
+    p.add_argument('--scale', type=float, default=0.5, help='camera resolution factor (1 = 1280x800)')
+    p.add_argument('--camera-rate', type=float, default=TrialOptions.camera_rate_hz, help='camera frame rate (Hz)')
+    p.add_argument('--switch-after', type=float, default=None, metavar='S',
+                   help="Table 12's switching: a new weed is placed on the bed after S seconds")
+    p.add_argument('--no-predict', action='store_true', help="the driver's prediction of moving targets off")
+    p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
+    p.add_argument('--kill-radius', type=float, default=field_judge.JudgeSettings.kill_radius_m, metavar='M',
+                   help='a weed is killed by a dose within this distance of its base (m)')
+    p.add_argument('--output', type=Path, required=True)
+    p.add_argument('--json', action='store_true', help='print the summary as one JSON object on the last line')
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    options = TrialOptions(seed=args.seed, speed_m_s=args.speed, duration_s=args.duration,
+                           weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
+                           height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,
+                           switch_after_s=args.switch_after, predict=not args.no_predict, weights=args.weights)
+    settings = field_judge.JudgeSettings(kill_radius_m=args.kill_radius)
+    print(f'field-trial: seed {args.seed}, {args.speed * 1000:g} mm/s, {args.duration:g} s; the nodes log to '
+          f'{args.output / "graph.log"}', flush=True)
+    try:
+        summary = run_trial(options, args.output, settings=settings).summary()
+    except (BagError, GraphConfigError, RuntimeError) as exc:
+        print(f'field-trial: error: {exc}', file=sys.stderr)
+        return 1
+    print((args.output / 'report.md').read_text())
+    print(f'field-trial: wrote {args.output}/report.md, map.png, trial.json and the bag')
+    if args.json:
+        print(json.dumps(summary))
+    return 0
+
+
+def entry_point() -> None:
+    sys.exit(main())
