@@ -18,10 +18,12 @@ setup(
     zip_safe=False,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='Stereo weed-scene simulator with exact ground truth; bags, datasets and a field-bed camera node.',
+    description='Stereo weed-scene simulator with exact ground truth; bags, datasets, a field-bed camera node and a '
+                'truth detector node.',
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'sim = weed_sim.cli:entry_point',
         'sim_camera_node = weed_sim.camera_node:main',
+        'truth_detector_node = weed_sim.truth_detector_node:main',
     ]},
 )

@@ -33,5 +33,8 @@ laser_driver:
     # Never fire while the beam's ground point is closer than this to a crop's footprint (its radius
     # around its position), the crops moving with the bed over the shot (m); 0 still spares the footprint.
     crop_margin_m: 0.02
+    # Consecutive target frames a track must be in before it is shot: a track seen once has no velocity
+    # yet, and on a moving bed it would be shot where it was, not where it is.
+    min_sightings: 2
     # Longest wait between reconnection attempts (s).
     reconnect_max_s: 4.0

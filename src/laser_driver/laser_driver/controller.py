@@ -2,9 +2,11 @@
 
 It owns every rule of the driver; whoever runs it (the lifecycle node, the pointing verification)
 only turns messages into its inputs and its decisions into device calls:
-- target choice: among the targets of the newest frame not yet shot since arming, the one the
-  `policy` picks (targeting.choose), aimed where it will be in the middle of the shot when
-  `predict` is on and it moves (targeting.shot_middle_ns, targeting.predict);
+- target choice: among the targets of the newest frame not yet shot since arming and seen in at
+  least `min_sightings` consecutive frames (a track seen once has no velocity yet: on a moving bed it
+  would be shot where it was, not where it is), the one the `policy` picks (targeting.choose),
+  aimed where it will be in the middle of the shot when `predict` is on and it moves
+  (targeting.shot_middle_ns, targeting.predict);
 - shot timing: aim, wait for the axes to settle (a target whose axes have not settled within
   `settle_timeout_s` is given up and chosen afresh), fire for `dwell_s`, nothing new until the
   shot is over; each track is shot once;
@@ -84,6 +86,7 @@ class ControllerSettings:
     reconnect_max_s: float = 4.0
     step_period_s: float = 0.1   # how often `step` runs: a settled axis is seen up to one period late
     crop_margin_m: float = CROP_MARGIN_M   # least distance from the beam's ground point to a crop's extent
+    min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -91,6 +94,8 @@ class ControllerSettings:
         for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
+        if not (isinstance(self.min_sightings, int) and self.min_sightings >= 1):
+            raise ValueError(f'min_sightings must be a whole number of frames, 1 or more, got {self.min_sightings!r}')
         if not self.crop_margin_m >= 0:   # NaN fails too
             raise ValueError(f'crop_margin_m must be a distance of 0 m or more, got {self.crop_margin_m!r}')
 
@@ -209,6 +214,7 @@ class ShotController:
         self._targets: TargetFrame | None = None
         self._targets_received_ns = 0
         self._shot: set[int] = set()
+        self._sightings: dict[int, int] = {}   # track id: consecutive target frames it is in, up to the newest
         # The target aimed at, its aim point (laser frame, m) and since when (clock ns).
         self._plan: tuple[Candidate, np.ndarray, int] | None = None
         self._skipped_near_crop: set[int] = set()   # track ids counted as skipped near a crop since arming
@@ -224,6 +230,7 @@ class ShotController:
     # --- inputs ----------------------------------------------------------------------------
     def receive(self, frame: TargetFrame) -> None:
         """The newest targets; they replace the previous frame's."""
+        self._sightings = {t.track_id: self._sightings.get(t.track_id, 0) + 1 for t in frame.targets}
         self._targets = frame
         self._targets_received_ns = self.clock()
 
@@ -313,6 +320,7 @@ class ShotController:
         """The device accepted ARM: the fault is cleared, no track counts as shot, only newer targets count."""
         self.fault = (FaultCode.NONE, '')
         self._shot.clear()
+        self._sightings.clear()
         self._skipped_near_crop.clear()
         self._targets = None
 
@@ -364,7 +372,7 @@ class ShotController:
         now_stamp_ns = self.stamp_clock()
         aimable: list[tuple[Candidate, np.ndarray]] = []
         for target in self._targets.targets:
-            if target.track_id in self._shot:
+            if target.track_id in self._shot or self._sightings.get(target.track_id, 0) < self.settings.min_sightings:
                 continue
             try:
                 candidate, aim_point, start_ns = self._candidate(target, self._targets.stamp_ns, now_stamp_ns,

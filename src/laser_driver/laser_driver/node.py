@@ -72,6 +72,9 @@ PARAMETERS = [
     Parameter('crop_margin_m', DEFAULTS.crop_margin_m, "Never fire while the beam's ground point is closer than this "
               "to a crop's footprint (its radius around its position), the crops moving with the bed over the shot "
               '(m); 0 still spares the footprint itself.', minimum=0.0, maximum=0.5),
+    Parameter('min_sightings', DEFAULTS.min_sightings, 'Consecutive target frames a track must be in before it is '
+              'shot: a track seen once has no velocity yet, and on a moving bed it would be shot where it was.',
+              minimum=1, maximum=100),
     Parameter('reconnect_max_s', DEFAULTS.reconnect_max_s, 'Longest wait between reconnection attempts (s).',
               minimum=0.1, maximum=60.0, read_only=True),
 ]

@@ -32,8 +32,12 @@ def frame(clock: FakeClock, ids=SEEN, *, velocity=(0.0, 0.0, 0.0), score: dict[i
 
 
 def armed_controller(clock: FakeClock, **settings) -> ShotController:
-    """A controller connected to a unit with GEOMETRY and SLEW_RATE, and armed."""
-    controller = ShotController(dataclasses.replace(DEFAULTS, **settings), clock=clock)
+    """A controller connected to a unit with GEOMETRY and SLEW_RATE, and armed.
+
+    Its targets are shot from their first frame (min_sightings 1) unless `settings` say otherwise: these
+    tests hand it one frame at a time; the sightings rule has its own test.
+    """
+    controller = ShotController(dataclasses.replace(DEFAULTS, **{'min_sightings': 1, **settings}), clock=clock)
     controller.connected(GEOMETRY, SLEW_RATE)
     assert controller.may_arm(status(armed=False))
     controller.armed()
@@ -50,6 +54,24 @@ def shoot_one(controller: ShotController, clock: FakeClock, pointing=(0.0, 0.0))
     fire = controller.step(status(angles=aim.angles))
     assert isinstance(fire, Fire) and fire.track_id == aim.track_id
     return aim, fire
+
+
+def test_a_track_is_shot_only_once_seen_in_min_sightings_consecutive_frames():
+    clock = FakeClock()
+    controller = armed_controller(clock, min_sightings=2)
+    first, second = sorted(SEEN)
+    controller.receive(frame(clock, (first,)))
+    assert controller.step(status()) is None                 # seen once: no velocity yet, not shot
+    clock.advance(0.5)
+    controller.receive(frame(clock, (second,)))
+    assert controller.step(status()) is None                 # the first one is gone: its count starts again
+    clock.advance(0.5)
+    controller.receive(frame(clock, (first, second)))
+    aim = controller.step(status())
+    assert isinstance(aim, Aim) and aim.track_id == second   # twice in a row now
+    assert DEFAULTS.min_sightings == 2
+    with pytest.raises(ValueError, match='min_sightings'):
+        dataclasses.replace(DEFAULTS, min_sightings=0)
 
 
 def test_each_target_is_aimed_at_its_angles_and_shot_once_for_the_dwell():
@@ -92,7 +114,7 @@ def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
     steady = FakeClock(5.0)
     stamps = FakeClock(1000.0)            # the targets' time base (a ROS clock) is not the steady clock
     velocity = np.array([0.05, 0.0, 0.0])
-    controller = ShotController(DEFAULTS, clock=steady, stamp_clock=stamps)
+    controller = ShotController(dataclasses.replace(DEFAULTS, min_sightings=1), clock=steady, stamp_clock=stamps)
     controller.connected(GEOMETRY, SLEW_RATE)
     controller.armed()
     seen = frame(stamps, [7], velocity=velocity)
@@ -105,7 +127,8 @@ def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
     assert aim.angles == pytest.approx(expected, abs=1e-6)
     assert abs(aim.angles[0] - GEOMETRY.angles_for(SEEN[7])[0]) > 0.01   # about 20 mm of belt travel
 
-    controller = ShotController(dataclasses.replace(DEFAULTS, predict=False), clock=steady, stamp_clock=stamps)
+    controller = ShotController(dataclasses.replace(DEFAULTS, predict=False, min_sightings=1), clock=steady,
+                                stamp_clock=stamps)
     controller.connected(GEOMETRY, SLEW_RATE)
     controller.armed()
     controller.receive(seen)
@@ -236,7 +259,7 @@ def test_the_estop_makes_safe_and_arming_waits_for_its_release():
 
 def test_arming_needs_the_link_and_starts_afresh():
     clock = FakeClock()
-    controller = ShotController(DEFAULTS, clock=clock)
+    controller = ShotController(dataclasses.replace(DEFAULTS, min_sightings=1), clock=clock)
     assert not controller.may_arm(None)
     assert controller.fault == (FaultCode.LINK_LOST, 'cannot arm: the laser unit is not connected')
     controller = armed_controller(clock)

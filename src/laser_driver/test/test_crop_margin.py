@@ -38,8 +38,12 @@ def frame(clock: FakeClock, ids=tuple(WEEDS), crops: tuple[Target, ...] = ()) ->
 
 
 def armed_controller(clock: FakeClock, **settings) -> ShotController:
-    """A controller connected to a unit with GEOMETRY and SLEW_RATE, and armed."""
-    controller = ShotController(dataclasses.replace(DEFAULTS, **settings), clock=clock)
+    """A controller connected to a unit with GEOMETRY and SLEW_RATE, and armed.
+
+    Its targets are shot from their first frame (min_sightings 1) unless `settings` say otherwise: these
+    tests hand it one frame at a time; the sightings rule has its own test.
+    """
+    controller = ShotController(dataclasses.replace(DEFAULTS, **{'min_sightings': 1, **settings}), clock=clock)
     controller.connected(GEOMETRY, SLEW_RATE)
     assert controller.may_arm(status())
     controller.armed()

@@ -47,8 +47,12 @@ localizer:
       alpha: 0.7
       # Velocity gain of the alpha-beta filter.
       beta: 0.3
-      # Associate only targets of the same class.
-      match_class: true
+      # Fastest a plant moves under the camera (m/s): a track seen once, with no velocity yet, gates its
+      # next measurement within what this speed covers (at one frame a second, 50 mm/s is 50 mm a frame).
+      max_speed_m_s: 0.15
+      # Associate only targets of the same class (off: a weed is shot whatever its class, and a class
+      # flipping between frames would start a new track, shot again and without velocity).
+      match_class: false
     # Diameter of the target spheres in weeds/markers (m).
     marker_scale_m: 0.01
     # Messages per input kept while waiting for the same stamp on the others.

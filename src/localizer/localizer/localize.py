@@ -4,7 +4,10 @@ Per frame: overlapping detections are merged into one per plant (merge.py: a gro
 crop detection is a crop, never a target); each plant's depth and aim point are measured
 (target_depth.py), moved into the laser frame (hand_eye.py) and tracked (tracking.py). Weeds and
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
-their ids count independently, so a weed and a crop may carry the same id.
+their ids count independently, so a weed and a crop may carry the same id. A plant seen for the
+first time has no velocity of its own yet; it gets the bed's, the median velocity of this frame's
+plants seen before (they all ride on one bed): a crop seen once must still be predicted to where the
+bed has carried it when the laser fires beside it.
 """
 from __future__ import annotations
 
@@ -15,7 +18,7 @@ import numpy as np
 from localizer.hand_eye import HandEye
 from localizer.merge import group_detections, MergeOptions
 from localizer.target_depth import DepthOptions, measure_target, TargetDepth
-from localizer.tracking import Measurement, Tracker, TrackerOptions
+from localizer.tracking import Measurement, Track, Tracker, TrackerOptions
 from weed_common.stereo import RectifiedStereo
 
 
@@ -80,12 +83,26 @@ class Localizer:
                 result.unmeasured.append(detection)
             else:
                 (crops if group.is_crop else weeds).append((detection, depth))
-        result.targets = self._track(self.tracker, stamp_ns, weeds)
-        result.crops = self._track(self.crop_tracker, stamp_ns, crops)
+        weed_tracks = self._track(self.tracker, stamp_ns, weeds)
+        crop_tracks = self._track(self.crop_tracker, stamp_ns, crops)
+        bed = bed_velocity([track for _, _, track in weed_tracks + crop_tracks])
+        result.targets = [self._target(*tracked, bed) for tracked in weed_tracks]
+        result.crops = [self._target(*tracked, bed) for tracked in crop_tracks]
         return result
 
-    def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]) -> list[Target]:
+    def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]):
         in_laser = [self.hand_eye.to_laser(depth.base_camera) for _, depth in measured]
         tracks = tracker.update(stamp_ns, [Measurement(d.class_id, p) for (d, _), p in zip(measured, in_laser)])
-        return [Target(detection, depth, depth.base_camera, laser, track.track_id, track.velocity.copy())
-                for (detection, depth), laser, track in zip(measured, in_laser, tracks)]
+        return list(zip(measured, in_laser, tracks))
+
+    @staticmethod
+    def _target(measured: tuple[Detection, TargetDepth], laser: np.ndarray, track: Track, bed: np.ndarray) -> Target:
+        detection, depth = measured
+        velocity = track.velocity.copy() if track.hits > 1 else bed.copy()
+        return Target(detection, depth, depth.base_camera, laser, track.track_id, velocity)
+
+
+def bed_velocity(tracks: list[Track]) -> np.ndarray:
+    """The median velocity (laser frame, m/s) of the tracks seen more than once; zero without any."""
+    velocities = [track.velocity for track in tracks if track.hits > 1]
+    return np.median(velocities, axis=0) if velocities else np.zeros(3)

@@ -94,6 +94,9 @@ PARAMETERS = [
               maximum=1.0, read_only=True),
     Parameter('tracking.beta', TRACKING.beta, 'Velocity gain of the alpha-beta filter.', minimum=0.0,
               maximum=1.0, read_only=True),
+    Parameter('tracking.max_speed_m_s', TRACKING.max_speed_m_s, 'Fastest a plant moves under the camera (m/s): '
+              'a track seen once, with no velocity yet, gates its next measurement within what it covers.',
+              minimum=0.0, maximum=5.0, read_only=True),
     Parameter('tracking.match_class', TRACKING.match_class, 'Associate only targets of the same class.',
               read_only=True),
     Parameter('marker_scale_m', 0.01, 'Diameter of the target spheres in weeds/markers (m).', minimum=1e-4,
@@ -127,7 +130,7 @@ class LocalizerNode(Node):
                              use_keypoint=p['aim.use_keypoint'])
         tracking = TrackerOptions(gate_m=p['tracking.gate_m'], max_unseen_s=p['tracking.max_unseen_s'],
                                   alpha=p['tracking.alpha'], beta=p['tracking.beta'],
-                                  match_class=p['tracking.match_class'])
+                                  max_speed_m_s=p['tracking.max_speed_m_s'], match_class=p['tracking.match_class'])
         merge = MergeOptions(iou=p['merge.iou'], cover=p['merge.cover'], base_distance=p['merge.base_distance'],
                              min_base_confidence=p['aim.min_keypoint_confidence'])
         self.localizer = Localizer(hand_eye, depth, tracking, merge)

@@ -2,8 +2,9 @@
 
 Each track runs an alpha-beta filter (a steady-state constant-velocity Kalman filter) on its
 aim point in the laser frame. A frame's targets are associated to the tracks' predictions at
-the frame's stamp greedily by 3D distance, closest pair first, within `gate_m` and (by default)
-only within one class. Unmatched targets start tracks; a track unseen for longer than
+the frame's stamp greedily by 3D distance, closest pair first, within `gate_m` (plus, for a track
+seen once, which has no velocity yet, the distance `max_speed_m_s` covers since) and, if
+`match_class`, only within one class. Unmatched targets start tracks; a track unseen for longer than
 `max_unseen_s` ends. Ids count up from 1 and are never reused while the tracker lives.
 """
 from __future__ import annotations
@@ -22,10 +23,16 @@ class TrackerOptions:
     max_unseen_s: float = 2.0
     alpha: float = 0.7            # position gain of the filter (1 = take the measurement)
     beta: float = 0.3             # velocity gain
-    match_class: bool = True      # associate only targets of the track's class
+    # The fastest a plant moves under the camera (the bed's speed): a track seen once has no velocity
+    # to predict with, so its gate grows by what this speed covers until the next frame.
+    max_speed_m_s: float = 0.15
+    # Associate only targets of the track's class. Off by default: the laser shoots a weed whatever its
+    # class, and a class that flips between frames would make a new track (shot again, no velocity).
+    match_class: bool = False
 
     def __post_init__(self) -> None:
-        if not (self.gate_m > 0 and self.max_unseen_s > 0 and 0 < self.alpha <= 1 and 0 <= self.beta <= 1):
+        if not (self.gate_m > 0 and self.max_unseen_s > 0 and self.max_speed_m_s >= 0 and 0 < self.alpha <= 1
+                and 0 <= self.beta <= 1):
             raise ValueError(f'invalid tracker options: {self}')
 
 
@@ -64,7 +71,7 @@ class Tracker:
                 if self.options.match_class and track.class_id != measurement.class_id:
                     continue
                 distance = float(np.linalg.norm(measurement.position - track.predict(stamp_ns)))
-                if distance <= self.options.gate_m:
+                if distance <= self._gate(track, stamp_ns):
                     pairs.append((distance, m_index, t_index))
         assigned: dict[int, Track] = {}
         used_tracks: set[int] = set()
@@ -81,6 +88,11 @@ class Tracker:
                 self.tracks.append(track)
                 assigned[m_index] = track
         return [assigned[i] for i in range(len(measurements))]
+
+    def _gate(self, track: Track, stamp_ns: int) -> float:
+        if track.hits > 1:
+            return self.options.gate_m
+        return self.options.gate_m + self.options.max_speed_m_s * max(0.0, (stamp_ns - track.stamp_ns) / 1e9)
 
     def _correct(self, track: Track, stamp_ns: int, measurement: Measurement) -> Track:
         dt = (stamp_ns - track.stamp_ns) / 1e9

@@ -27,13 +27,32 @@ def test_targets_on_a_belt_keep_their_ids_and_get_the_belt_velocity():
         assert np.linalg.norm(track.predict(11 * PERIOD_NS + 200_000_000) - true_later) < 0.003
 
 
-def test_another_class_or_a_far_jump_starts_a_new_track():
-    tracker = Tracker(TrackerOptions(gate_m=0.02))
+def test_another_class_when_matching_classes_or_a_far_jump_starts_a_new_track():
+    tracker = Tracker(TrackerOptions(gate_m=0.02, match_class=True))
     first = tracker.update(0, [Measurement(1, np.zeros(3))])[0]
     other_class = tracker.update(PERIOD_NS, [Measurement(2, np.zeros(3))])[0]
     assert other_class.track_id != first.track_id
-    far = tracker.update(2 * PERIOD_NS, [Measurement(1, np.array([0.05, 0, 0]))])[0]
+    # Seen once, a track gates within gate_m plus what max_speed_m_s covers: 20 + 30 mm after 200 ms.
+    far = tracker.update(2 * PERIOD_NS, [Measurement(1, np.array([0.06, 0, 0]))])[0]
     assert far.track_id not in (first.track_id, other_class.track_id)
+
+
+def test_a_class_that_flips_keeps_its_track_by_default():
+    tracker = Tracker()
+    first = tracker.update(0, [Measurement(1, np.zeros(3))])[0].track_id
+    assert tracker.update(PERIOD_NS, [Measurement(4, np.array([0.001, 0, 0]))])[0].track_id == first
+
+
+def test_a_moving_bed_seen_once_a_second_keeps_its_ids():
+    # The pipeline gets one frame a second through on a slow CPU: the bed moves 50 mm between frames,
+    # more than gate_m, before the track has a velocity to predict with.
+    tracker = Tracker()
+    velocity = np.array([0.05, 0.0, 0.0])
+    starts = [np.array([0.0, 0.0, 0.3]), np.array([0.0, 0.06, 0.3])]
+    for second in range(6):
+        tracks = tracker.update(second * 1_000_000_000, [Measurement(0, p + velocity * second) for p in starts])
+        assert [t.track_id for t in tracks] == [1, 2]
+    np.testing.assert_allclose(tracks[0].velocity, velocity, atol=0.005)
 
 
 def test_unseen_tracks_expire_and_ids_are_not_reused():

@@ -146,10 +146,19 @@ def test_plants_from_truth_keeps_each_plants_first_frame():
 def test_summary_has_the_headline_keys_first():
     summary = judge([plant(0, 0.0, 0.0)], [], STATIC, SPAN).summary()
     assert list(summary) == ['weeds', 'killed', 'crops', 'crop_hits', 'shots', 'wasted_shots', 'mean_miss_mm',
-                             'weeds_per_min', 'latency_median_ms', 'weeds_seen', 'killed_share', 'crops_hit',
+                             'weeds_per_min', 'latency_median_ms', 'weeds_seen', 'weeds_near_crops',
+                             'killed_share', 'crops_hit',
                              'first_shot_hits_share', 'first_shot_mean_mm', 'first_shot_max_mm',
                              'response_median_ms', 'duration_s']
     assert summary['mean_miss_mm'] is None and summary['duration_s'] == 10.0
+
+
+def test_a_weed_inside_a_crops_no_fire_zone_is_not_reachable_but_counted_apart():
+    crop = plant(0, 0.0, 0.0, is_weed=False, radius_m=0.03)
+    inside, outside = plant(1, 0.045, 0.0), plant(2, 0.055, 0.0)   # the zone: 30 mm radius + 20 mm margin
+    verdict = judge([crop, inside, outside], [], MOVING, SPAN)
+    assert [(w.near_crop, w.reachable) for w in verdict.weeds] == [(True, False), (False, True)]
+    assert verdict.summary()['weeds_near_crops'] == 1 and verdict.summary()['weeds'] == 1
 
 
 def test_the_bed_map_writes_a_png(tmp_path):

@@ -21,7 +21,9 @@ Method:
   killed when its summed dose over all shots reaches `kill_dose_s`, at the moment it does.
 - Reachable weed: during [max(first seen, trial start), trial end] its base lies inside the left image
   and within the unit's pan and tilt limits for at least `min_reachable_s` in total (a static bed's
-  weed is reachable either throughout or never). The headline counts (weeds, killed) are of
+  weed is reachable either throughout or never), and its base lies outside every crop's no-fire
+  zone (the crop's footprint radius plus `crop_margin_m`: a weed under a crop's leaves may not be
+  shot; those are counted apart, `weeds_near_crops`). The headline counts (weeds, killed) are of
   reachable weeds: an unreachable weed is beyond what the robot could have done.
 - Crop hit: a shot during whose on-time the beam point on a crop's plane comes within the crop's
   footprint radius plus `crop_margin_m` (the driver's own no-fire margin) of its base.
@@ -165,7 +167,8 @@ class PlantVerdict:
 
     plant: BedPlant
     reachable_s: float                # time it was within the camera's view and the unit's reach
-    reachable: bool
+    reachable: bool                   # long enough in reach, and not near a crop
+    near_crop: bool = False           # weeds: its base is inside a crop's no-fire zone
     dose_s: float = 0.0               # weeds: summed time the beam point was on the meristem
     killed_at_ns: int | None = None
     first_shot: int | None = None     # weeds: index of the first shot that served it
@@ -234,6 +237,7 @@ class Verdict:
             'weeds_per_min': killed / (duration_s / 60) if duration_s > 0 else None,
             'latency_median_ms': _median(latencies),
             'weeds_seen': len(self.weeds),
+            'weeds_near_crops': sum(w.near_crop for w in self.weeds),
             'killed_share': killed / len(reachable) if reachable else None,
             'crops_hit': sum(bool(c.hit_by) for c in self.crops),
             'first_shot_hits_share': _mean([float(w.first_shot_hit) for w in first]),
@@ -329,7 +333,10 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
     verdicts = []
     for plant in sorted(plants, key=lambda p: p.instance):
         reachable_s = _reachable_s(geometry, plant, span, settings)
-        reach = {'reachable_s': reachable_s, 'reachable': reachable_s >= settings.min_reachable_s}
+        near_crop = plant.is_weed and any(
+            _base_distance(geometry, plant, crop) <= crop.radius_m + settings.crop_margin_m for crop in crops)
+        reach = {'reachable_s': reachable_s, 'near_crop': near_crop,
+                 'reachable': reachable_s >= settings.min_reachable_s and not near_crop}
         if not plant.is_weed:
             verdicts.append(PlantVerdict(plant, **reach, hit_by=tuple(crop_hits[plant.instance])))
             continue
@@ -342,6 +349,13 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
         verdicts.append(PlantVerdict(plant, **reach, dose_s=dose[plant.instance],
                                      killed_at_ns=killed_at.get(plant.instance), **first))
     return Verdict(verdicts, shot_verdicts, (int(span[0]), int(span[1])), settings)
+
+
+def _base_distance(geometry: TrialGeometry, plant: BedPlant, other: BedPlant) -> float:
+    """Horizontal distance (m) between two plants' bases: the bed carries both alike, so it never changes."""
+    offset = geometry.base_at(plant, other.stamp_ns) - other.position_camera
+    up = geometry.up_camera()
+    return float(np.linalg.norm(offset - (offset @ up) * up))
 
 
 def _beam_offset(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> np.ndarray | None:

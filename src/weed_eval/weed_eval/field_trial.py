@@ -16,7 +16,8 @@ crop hits, wasted shots, the latency from capture to beam on. Writes DIR/report.
 from __future__ import annotations
 
 import argparse
-from dataclasses import asdict, dataclass, field
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field, replace
 import json
 import os
 from pathlib import Path
@@ -32,6 +33,8 @@ from tqdm import tqdm
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
 from weed_bringup.pipeline import BACKENDS, CameraSource, LASER_SIMULATOR, pipeline_graph, PipelineOptions
+from weed_common.ament import find_executable
+from weed_common.testing import reserved_domain_id
 from weed_eval import field_judge
 from weed_eval.field_map import plot_bed_map
 from weed_eval.machine import cpu_model, load_average
@@ -46,6 +49,9 @@ PROGRESS = re.compile(r'sim camera: frame (\d+) at ([\d.]+) s of ([\d.]+) s')
 # The camera's topics are watched by the frame gate and the topic monitor before it starts.
 CAMERA_SUBSCRIBERS = 2
 DEVICE_LIMIT_RAD = 0.6        # the device simulator's pan and tilt limits (its default)
+DETECTOR = 'detector'
+KILL_RADII_MM = (3.0, 10.0)   # the report's other kill radii
+DETECTORS = ('model', 'truth')
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,9 @@ class TrialOptions:
     camera_rate_hz: float = 5.0
     switch_after_s: float | None = None
     predict: bool = True
+    # 'model': the detector node with its weights; 'truth': the simulator's truth in its place (true boxes
+    # and bases), to tell what the detector costs from what the rest of the loop does.
+    detector: str = 'model'
     weights: str = ''
     hold_s: float = 3.0
     laser_position: tuple[float, float, float] = (0.06, 0.0, 0.0)
@@ -109,13 +118,20 @@ def trial_graph(options: TrialOptions, output: Path) -> GraphConfig:
         'localizer': {'hand_eye_file': str(write_hand_eye(options, output / 'hand_eye.yaml'))},
         'laser_driver': {'predict': options.predict},
     }
-    if options.weights:
-        overrides['detector'] = {'weights': options.weights}
+    if options.weights and options.detector == 'model':
+        overrides[DETECTOR] = {'weights': options.weights}
     for name, parameters in options.overrides.items():
         overrides.setdefault(name, {}).update(parameters)
     graph = pipeline_graph(PipelineOptions(output=output, camera=camera, backend=options.backend, lossless=False,
                                            overrides=overrides))
     graph.node(LASER_SIMULATOR).arguments += ['--beam-topic', BEAM_TOPIC]
+    if options.detector == 'truth':
+        detector = graph.node(DETECTOR)
+        detector.package, detector.executable = 'weed_sim', 'truth_detector_node'
+        detector.path = find_executable('weed_sim', 'truth_detector_node')
+        detector.parameters = {'use_sim_time': False}
+        detector.parameter_files = []
+        detector.remappings = [('image', '/stereo/left/image_rect'), ('camera_info', '/stereo/left/camera_info')]
     return graph
 
 
@@ -192,8 +208,16 @@ def camera_rate(recording: dict[str, Any]) -> float | None:
     return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1e9)
 
 
+def kills_by_radius(recording: dict[str, Any], options: TrialOptions,
+                    settings: field_judge.JudgeSettings) -> dict[float, int]:
+    """Reachable weeds killed under other kill radii (mm): how much the verdict hangs on that one parameter."""
+    return {radius_mm: judge_recording(recording, options, replace(settings, kill_radius_m=radius_mm / 1000))
+            .summary()['killed'] for radius_mm in KILL_RADII_MM}
+
+
 def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: dict[str, Any],
-                    settings: field_judge.JudgeSettings, machine: dict[str, Any]) -> str:
+                    settings: field_judge.JudgeSettings, machine: dict[str, Any],
+                    kills: dict[float, int]) -> str:
     rate = camera_rate(recording)
     frames = len(recording['truth'])
     processed = len(recording['target_frames'])
@@ -206,7 +230,8 @@ def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: d
         f'nominal {options.camera_rate_hz:g} Hz, achieved {rate:.2f} Hz on the wall clock '
         f'({frames} captures; real time, not slowed: when rendering cannot keep up the camera skips capture '
         'instants, it never slows the bed)' if rate else '- Camera: fewer than two captures',
-        f'- Pipeline: {options.backend}, robot mode; {processed} of {frames} captures reached the localizer '
+        f"- Pipeline: {'the true boxes and bases in place of the detector, ' if options.detector == 'truth' else ''}"
+        f'{options.backend}, robot mode; {processed} of {frames} captures reached the localizer '
         '(the gate admits one frame at a time)',
         f"- Laser: the driver's shot controller, prediction {'on' if options.predict else 'off'}; the judge "
         "uses the unit's true geometry and the device's own beam reports",
@@ -221,7 +246,10 @@ def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: d
         f'for {settings.kill_dose_s * 1000:g} ms in all; a crop is hit by any on-time within '
         f'{settings.crop_margin_m * 1000:g} mm of its footprint; a shot is wasted when it doses no live weed. '
         "Reachable: the base in the image and within the unit's angle limits for "
-        f'{settings.min_reachable_s:g} s or more.', '',
+        f"{settings.min_reachable_s:g} s or more, and not inside a crop's no-fire zone (footprint + margin: "
+        f"{summary['weeds_near_crops']} weeds were, which the laser may not shoot).", '',
+        'Killed with other kill radii: ' + ', '.join(f'{count} at {radius:g} mm' for radius, count in kills.items())
+        + f" (of {summary['weeds']}).", '',
         '![bed map](map.png)', '',
     ]
     return '\n'.join(lines)
@@ -237,18 +265,24 @@ def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
     output.mkdir(parents=True, exist_ok=True)
     graph = trial_graph(options, output)
     began = time.monotonic()
-    status = run_graph(graph, options, output / 'graph.log', progress)
+    # A trial's graph is a simulation: on a ROS domain of its own it can neither reach a robot's graph on
+    # this machine nor another trial's (two trials on one domain would shoot at each other's targets).
+    with contextmanager(reserved_domain_id)() as domain_id:
+        os.environ['ROS_DOMAIN_ID'] = str(domain_id)
+        status = run_graph(graph, options, output / 'graph.log', progress)
     wall_s = time.monotonic() - began
     recording = read_recording(output / 'bag')
     verdict = judge_recording(recording, options, settings)
     summary = verdict.summary()
     machine = {'cpu': cpu_model(), 'cores': os.cpu_count(), 'load_average_1min_at_end': load_average()}
-    (output / 'report.md').write_text(report_markdown(options, summary, recording, settings, machine))
+    kills = kills_by_radius(recording, options, settings)
+    (output / 'report.md').write_text(report_markdown(options, summary, recording, settings, machine, kills))
     plot_bed_map(verdict, trial_geometry(options), output / 'map.png')
     (output / 'trial.json').write_text(json.dumps({
         'summary': summary, 'options': asdict(options),
         'settings': asdict(settings), 'graph_status': status, 'wall_s': wall_s,
-        'camera_rate_hz': camera_rate(recording), 'topics': recording['topics'], 'machine': machine,
+        'killed_by_kill_radius_mm': kills, 'camera_rate_hz': camera_rate(recording), 'topics': recording['topics'],
+        'machine': machine,
         'verdict': verdict.as_dict()}, indent=2, default=str))
     return verdict
 
@@ -268,6 +302,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument('--switch-after', type=float, default=None, metavar='S',
                    help="Table 12's switching: a new weed is placed on the bed after S seconds")
     p.add_argument('--no-predict', action='store_true', help="the driver's prediction of moving targets off")
+    p.add_argument('--detector', choices=DETECTORS, default='model',
+                   help="'truth': the simulator's true boxes and bases instead of the detector node")
     p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
     p.add_argument('--kill-radius', type=float, default=field_judge.JudgeSettings.kill_radius_m, metavar='M',
                    help='a weed is killed by a dose within this distance of its base (m)')
@@ -281,7 +317,8 @@ def main(argv: list[str] | None = None) -> int:
     options = TrialOptions(seed=args.seed, speed_m_s=args.speed, duration_s=args.duration,
                            weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
                            height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,
-                           switch_after_s=args.switch_after, predict=not args.no_predict, weights=args.weights)
+                           switch_after_s=args.switch_after, predict=not args.no_predict, detector=args.detector,
+                           weights=args.weights)
     settings = field_judge.JudgeSettings(kill_radius_m=args.kill_radius)
     print(f'field-trial: seed {args.seed}, {args.speed * 1000:g} mm/s, {args.duration:g} s; the nodes log to '
           f'{args.output / "graph.log"}', flush=True)
