@@ -33,6 +33,9 @@ laser_driver:
     # Never fire while the beam's ground point is closer than this to a crop's footprint (its radius
     # around its position), the crops moving with the bed over the shot (m); 0 still spares the footprint.
     crop_margin_m: 0.02
+    # Crops seen within this time (s) still keep the beam away, each predicted from the frame it was
+    # last seen in: a crop the detector misses in one frame is still there.
+    crop_memory_s: 2.0
     # Consecutive target frames a track must be in before it is shot: a track seen once has no velocity
     # yet, and on a moving bed it would be shot where it was, not where it is.
     min_sightings: 2

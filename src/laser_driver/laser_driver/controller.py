@@ -13,7 +13,9 @@ only turns messages into its inputs and its decisions into device calls:
 - crops (no-fire zone): a target is skipped, not shot and not marked shot, while its aim point
   lies within `crop_margin_m` of any crop's extent (its radius around its position) at any time
   of the shot, the crop predicted from its velocity to the shot's start and end (crop_clearance_m);
-  checked when aiming and again, with the newest frame's crops, just before firing;
+  checked when aiming and again, with the newest crops, just before firing. The crops are those of
+  the frames of the last `crop_memory_s`, each predicted from its own frame: a crop the detector
+  misses in one frame is still there;
 - stale targets: target data older than `stale_after_s` (since it was received) makes safe;
 - faults: a FAULT frame, a fault the status reports, a protocol error, a pressed e-stop and a lost
   link make safe (where the link allows) and latch the fault; nothing is shot while a fault is
@@ -48,7 +50,7 @@ if TYPE_CHECKING:
 RECONNECT_FIRST_S = 0.5   # wait before the first reconnection attempt after a lost link
 # Clearance kept between the beam's ground point and a crop's measured footprint: the beam spot's
 # radius and the pointing error take a few millimetres of it; the rest is for the crop's leaves,
-# which reach past the footprint the localizer measures (half its box diagonal on the ground).
+# which reach past the footprint the localizer measures (its box's farthest corner from the base, on the ground).
 CROP_MARGIN_M = 0.02
 
 
@@ -87,6 +89,7 @@ class ControllerSettings:
     step_period_s: float = 0.1   # how often `step` runs: a settled axis is seen up to one period late
     crop_margin_m: float = CROP_MARGIN_M   # least distance from the beam's ground point to a crop's extent
     min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
+    crop_memory_s: float = 2.0   # a crop seen this long ago (stamp clock) still keeps the beam away
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -94,6 +97,8 @@ class ControllerSettings:
         for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
+        if not self.crop_memory_s >= 0:
+            raise ValueError(f'crop_memory_s must be 0 s or more, got {self.crop_memory_s!r}')
         if not (isinstance(self.min_sightings, int) and self.min_sightings >= 1):
             raise ValueError(f'min_sightings must be a whole number of frames, 1 or more, got {self.min_sightings!r}')
         if not self.crop_margin_m >= 0:   # NaN fails too
@@ -215,6 +220,7 @@ class ShotController:
         self._targets_received_ns = 0
         self._shot: set[int] = set()
         self._sightings: dict[int, int] = {}   # track id: consecutive target frames it is in, up to the newest
+        self._crops: dict[int, tuple[int, Target]] = {}   # crop track id: its newest frame's stamp, the crop then
         # The target aimed at, its aim point (laser frame, m) and since when (clock ns).
         self._plan: tuple[Candidate, np.ndarray, int] | None = None
         self._skipped_near_crop: set[int] = set()   # track ids counted as skipped near a crop since arming
@@ -231,6 +237,9 @@ class ShotController:
     def receive(self, frame: TargetFrame) -> None:
         """The newest targets; they replace the previous frame's."""
         self._sightings = {t.track_id: self._sightings.get(t.track_id, 0) + 1 for t in frame.targets}
+        self._crops.update((crop.track_id, (frame.stamp_ns, crop)) for crop in frame.crops)
+        oldest_ns = frame.stamp_ns - self.settings.crop_memory_s * 1e9
+        self._crops = {track_id: seen for track_id, seen in self._crops.items() if seen[0] >= oldest_ns}
         self._targets = frame
         self._targets_received_ns = self.clock()
 
@@ -411,12 +420,16 @@ class ShotController:
     def _near_crop(self, track_id: int, aim_point: np.ndarray, start_ns: int) -> bool:
         """Whether a shot at `aim_point` starting at `start_ns` (stamp clock) comes within `crop_margin_m` of a crop.
 
-        The crops are the newest frame's. A target skipped for it is counted once per track id.
+        The crops are those seen in the last `crop_memory_s`, each from its newest frame. A target skipped
+        for it is counted once per track id.
         """
         s = self.settings
-        frame = self._targets
-        clearance, crop = crop_clearance_m(aim_point, frame.crops, frame.stamp_ns, start_ns,
-                                           start_ns + int(s.dwell_s * 1e9))
+        clearance, crop = math.inf, None
+        for stamp_ns in sorted({seen for seen, _ in self._crops.values()}):
+            crops = [c for seen, c in self._crops.values() if seen == stamp_ns]
+            found = crop_clearance_m(aim_point, crops, stamp_ns, start_ns, start_ns + int(s.dwell_s * 1e9))
+            if found[0] < clearance or crop is None:
+                clearance, crop = found
         if clearance >= s.crop_margin_m:
             return False
         if track_id not in self._skipped_near_crop:

@@ -91,9 +91,20 @@ def test_a_weed_within_the_margin_of_a_crop_is_never_fired_at_and_counted_once()
     assert controller.report.counts[SKIPPED] == 1              # skipped on every frame, counted once
     assert controller.report.values['last skipped near a crop'] == (
         'target 7: the beam would come 15 mm from the edge of crop 101, under the margin of 20 mm')
-    # Not marked shot: once the crop is clear of it (here: out of the frame), 7 is shot.
-    assert fired_at(run(controller, clock, lambda: frame(clock))) == [7]
+    # Not marked shot: once the crop is clear of it (here: out of the frames for crop_memory_s), 7 is shot.
+    assert fired_at(run(controller, clock, lambda: frame(clock), steps=30)) == [7]
     assert controller.report.counts[SKIPPED] == 1
+
+
+def test_a_crop_missing_from_the_newest_frames_still_blocks_for_crop_memory_s():
+    clock = FakeClock()
+    controller = armed_controller(clock, crop_margin_m=0.02, crop_memory_s=1.0)
+    lettuce = crop(101, (0.03, 0.0, 0.0), radius=0.015)        # 15 mm from weed 7's edge
+    controller.receive(frame(clock, [], (lettuce,)))           # seen once, then missed by the detector
+    clock.advance(0.5)
+    assert 7 not in fired_at(run(controller, clock, lambda: frame(clock, [7]), steps=4))   # 0.5-0.8 s after
+    clock.advance(0.3)
+    assert fired_at(run(controller, clock, lambda: frame(clock, [7]), steps=10)) == [7]    # forgotten after 1 s
 
 
 @pytest.mark.parametrize('towards, shot', [(+1, False), (-1, True)])
@@ -138,7 +149,8 @@ def test_crops_that_arrive_after_the_aim_are_checked_again_before_firing():
     assert controller.aiming_at is None
     assert controller.report.counts[SKIPPED] == 1
     clock.advance(0.1)
-    assert fired_at(run(controller, clock, lambda: frame(clock, [7]))) == [7]    # not marked shot
+    # Not marked shot: fired at once the crop has been gone for crop_memory_s.
+    assert fired_at(run(controller, clock, lambda: frame(clock, [7]), steps=30)) == [7]
 
 
 def test_a_slow_settle_is_checked_again_against_a_moving_crop_before_firing():

@@ -50,8 +50,10 @@ median mixes all three (the soil pulls it far, more so the sparser the plant). I
    canopy, flat or box case that applies (the plant pixels' median, the flat point's depth, the box
    median); a keypoint moves the aim point only.
 
-The plant's footprint radius (TargetDepth.radius_m) is half the box diagonal at the representative
-depth: a crop's extent for the laser's no-fire zone.
+The plant's footprint radius (TargetDepth.radius_m) is the distance from the aim point to the box's
+farthest corner, at the aim point's depth: a crop's extent for the laser's no-fire zone, which must
+cover the leaves on every side of the base, also when the base is not the box's centre (half the
+diagonal would fall short on the far side).
 """
 from __future__ import annotations
 
@@ -125,7 +127,7 @@ class TargetDepth:
     base_camera: np.ndarray   # aim point (the plant's base), left optical frame, m
     plant_pixels: int         # pixels the depth was taken from (0 for a flat target)
     method: str               # how the aim point was found: one of AIM_METHODS (see the module docstring)
-    radius_m: float           # footprint radius on the ground: half the box diagonal at depth_m
+    radius_m: float           # footprint radius on the ground: the aim point to the farthest box corner
 
 
 def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions()) -> GroundPlane | None:
@@ -193,7 +195,7 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
         aim = keypoint_aim(disparity, base, camera, plane, options)
         if aim is not None:
             target = replace(target, base_camera=aim, method='keypoint')
-    return target
+    return replace(target, radius_m=footprint_radius(box, target.base_camera, camera))   # around the final aim
 
 
 def keypoint_aim(disparity: np.ndarray, base: tuple[float, float], camera: RectifiedStereo,
@@ -253,18 +255,19 @@ def _on_ground(points: np.ndarray, box_valid: np.ndarray, plane: GroundPlane, bo
         median = float(np.median(z))
         centroid = plant_points.mean(axis=0)
         base = centroid - plane.height(centroid) * plane.normal
-        return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'canopy',
-                           footprint_radius(box, median, camera))
+        return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'canopy', 0.0)
     hit = plane.intersect(camera.ray(*_box_centre(box)))
     if hit is None:
         return _box_median(points, box_valid, box, camera)
-    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', footprint_radius(box, float(hit[2]), camera))
+    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', 0.0)
 
 
-def footprint_radius(box, depth_m: float, camera: RectifiedStereo) -> float:
-    """Half the box's diagonal at `depth_m` (m): the radius of the plant's footprint around its aim point."""
-    x_min, y_min, x_max, y_max = (float(value) for value in box)
-    return math.hypot((x_max - x_min) / camera.fx, (y_max - y_min) / camera.fy) / 2 * depth_m
+def footprint_radius(box, aim_camera: np.ndarray, camera: RectifiedStereo) -> float:
+    """The plant's footprint radius around its aim point (m): to the box's farthest corner, at the aim's depth."""
+    x_min, y_min, x_max, y_max = (float(value) - 0.5 for value in box)   # edge to pixel-centre coordinates
+    u, v = camera.project(np.asarray(aim_camera, float))
+    du, dv = max(abs(x_min - u), abs(x_max - u)), max(abs(y_min - v), abs(y_max - v))
+    return math.hypot(du / camera.fx, dv / camera.fy) * float(aim_camera[2])
 
 
 def _box_centre(box) -> tuple[float, float]:
@@ -280,7 +283,7 @@ def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: Rectifie
     median = float(np.median(z))
     base = camera.ray(*_box_centre(box)) * median
     return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, int(box_valid.sum()), 'box',
-                       footprint_radius(box, median, camera))
+                       0.0)
 
 
 def vegetation_mask(rgb: np.ndarray, options: DepthOptions = DepthOptions()) -> np.ndarray | None:

@@ -7,6 +7,7 @@ import pytest
 from localizer.hand_eye import HandEye
 from localizer.localize import Detection, Localizer
 from localizer.merge import MergeOptions
+from localizer.target_depth import footprint_radius
 from weed_common.classes import CROP_LABEL
 from weed_common.stereo import RectifiedStereo
 
@@ -63,7 +64,8 @@ def test_one_target_per_plant_and_the_crop_apart():
         np.testing.assert_allclose(plant.position_camera, ground_under(plant.detection.base), atol=1e-6)
         np.testing.assert_allclose(plant.position_laser, plant.position_camera + [0.04, 0.0, -0.01], atol=1e-12)
         assert plant.depth.depth_m == pytest.approx(GROUND_M - 0.03, abs=1e-4)
-        assert plant.depth.radius_m == pytest.approx(np.hypot(32, 32) / 2 * plant.depth.depth_m / CAMERA.fx)
+        footprint = footprint_radius(plant.detection.box, plant.position_camera, CAMERA)
+        assert plant.depth.radius_m == pytest.approx(footprint)
 
 
 def test_crops_and_weeds_are_tracked_apart_with_ids_and_velocities():

@@ -165,7 +165,9 @@ def test_static_bag_gives_one_output_per_frame_with_targets_and_crops_near_the_t
                                            atol=1e-6)
                 nearest = min(true, key=lambda t: abs(t.x_min - target.x_min) + abs(t.y_min - target.y_min))
                 found_errors.append(np.linalg.norm(xyz(target.position_camera) - xyz(nearest.position_camera)))
-                assert 0.75 * nearest.radius < target.radius < 1.05 * nearest.radius
+                # The bag's truth radius is half the true box's diagonal; the localizer's reaches from the aim
+                # point to the farthest corner, the same for a centred base and up to twice it at a corner.
+                assert 0.75 * nearest.radius < target.radius < 1.5 * nearest.radius
                 assert target.age.sec > 0 or target.age.nanosec > 0
         assert markers.markers[0].action == Marker.DELETEALL
         namespaces = [m.ns for m in markers.markers[1:]]

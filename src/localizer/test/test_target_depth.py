@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localizer.target_depth import (box_median_depth, DepthOptions, fit_ground_plane, GroundPlane, keypoint_aim,
-                                    measure_target)
+from localizer.target_depth import (box_median_depth, DepthOptions, fit_ground_plane, footprint_radius, GroundPlane,
+                                    keypoint_aim, measure_target)
 from weed_common.stereo import RectifiedStereo
 
 CAMERA = RectifiedStereo(width=320, height=200, fx=190.0, fy=190.0, cx=159.5, cy=99.5, baseline_m=0.02)
@@ -122,7 +122,8 @@ def test_a_confident_keypoint_aims_at_the_ground_under_its_pixel(tilt):
     # The representative depth is the plant's, as without the keypoint.
     assert (result.depth_m, result.spread_m, result.plant_pixels) == (canopy.depth_m, canopy.spread_m,
                                                                       canopy.plant_pixels)
-    assert result.radius_m == canopy.radius_m
+    # The footprint is measured around the aim: from the keypoint to the box's farthest corner.
+    assert result.radius_m == pytest.approx(footprint_radius(BOX, result.base_camera, CAMERA))
 
 
 def test_a_keypoint_on_noisy_disparity_is_within_a_fraction_of_a_millimetre():
@@ -185,10 +186,16 @@ def test_a_keypoint_ray_that_misses_the_plane_takes_the_windows_depth():
     assert keypoint_aim(disparity, (-50.0, -50.0), CAMERA, None) is None   # off the image
 
 
-def test_the_footprint_radius_is_half_the_box_diagonal_at_the_depth():
-    disparity, *_ = scene()
-    result = measure_target(disparity, BOX, CAMERA)
-    assert result.radius_m == pytest.approx(np.hypot(41.0, 41.0) / 2 * result.depth_m / CAMERA.fx)
+def test_the_footprint_radius_reaches_the_box_corner_farthest_from_the_aim():
+    x_min, y_min, x_max, y_max = BOX
+    centre = np.array([(x_min + x_max) / 2 - 0.5, (y_min + y_max) / 2 - 0.5])
+    for aim_pixel, corner in ((centre, (x_max, y_max)), (centre + [10.0, 5.0], (x_min, y_min))):
+        aim = CAMERA.ray(*aim_pixel) * 0.3
+        far_corner = CAMERA.ray(corner[0] - 0.5, corner[1] - 0.5) * 0.3   # on the aim's plane of depth
+        assert footprint_radius(BOX, aim, CAMERA) == pytest.approx(np.linalg.norm(far_corner - aim))
+    # Centred, it is half the box's diagonal; a base off the centre has leaves farther on one side.
+    assert footprint_radius(BOX, CAMERA.ray(*centre) * 0.3, CAMERA) == pytest.approx(
+        np.hypot(x_max - x_min, y_max - y_min) / 2 * 0.3 / CAMERA.fx)
 
 
 @pytest.mark.parametrize('field, value', [('min_keypoint_confidence', 1.5), ('min_keypoint_confidence', -0.1),

@@ -16,7 +16,6 @@ crop hits, wasted shots, the latency from capture to beam on. Writes DIR/report.
 from __future__ import annotations
 
 import argparse
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field, replace
 import json
 import os
@@ -267,7 +266,7 @@ def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
     began = time.monotonic()
     # A trial's graph is a simulation: on a ROS domain of its own it can neither reach a robot's graph on
     # this machine nor another trial's (two trials on one domain would shoot at each other's targets).
-    with contextmanager(reserved_domain_id)() as domain_id:
+    with reserved_domain_id() as domain_id:
         os.environ['ROS_DOMAIN_ID'] = str(domain_id)
         status = run_graph(graph, options, output / 'graph.log', progress)
     wall_s = time.monotonic() - began

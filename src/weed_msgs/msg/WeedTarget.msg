@@ -28,8 +28,8 @@ geometry_msgs/Point position_laser
 # "flat" (the box centre's ray met with the ground) or "box" (the box centre at the box's median depth).
 string aim_method
 
-# Radius of the plant's footprint on the ground around the aim point (half the box diagonal
-# at its depth), metres: a crop's extent for the laser's no-fire zone.
+# Radius of the plant's footprint on the ground around the aim point (to its box's farthest
+# corner, at the aim point's depth), metres: a crop's extent for the laser's no-fire zone.
 float32 radius
 
 # Velocity of the aim point in the laser frame, metres per second.
