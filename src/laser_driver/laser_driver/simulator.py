@@ -606,12 +606,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             slew_rate_rad_s=args.slew_rate, pan_limits=tuple(args.pan_limits), tilt_limits=tuple(args.tilt_limits),
             latency_s=args.latency, drop_probability=args.drop, corrupt_probability=args.corrupt, seed=args.seed,
             link=args.link)
+        # The port first: a driver started beside it opens it as soon as its own imports are done, and
+        # rclpy's start-up here would make the link come too late for it.
+        simulator.start()
+    except (ValueError, OSError) as exc:
+        print(f'laser-device-sim: {exc}', file=sys.stderr)
+        return 2
+    try:
         if args.beam_topic is not None:
             beam = BeamPublisher(args.beam_topic, args.frame_id, ros_args)
-        simulator.start()
-    except (ValueError, OSError, RuntimeError) as exc:     # RuntimeError: rcl refused the ROS arguments
-        if beam is not None:
-            beam.close()
+    except (ValueError, RuntimeError) as exc:     # RuntimeError: rcl refused the ROS arguments
+        simulator.stop()
         print(f'laser-device-sim: {exc}', file=sys.stderr)
         return 2
 

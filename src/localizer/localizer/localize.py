@@ -48,6 +48,10 @@ class FrameResult:
     unmeasured: list[Detection]   # plants (weeds and crops) with no valid depth in or around their box
     crops: list[Target] = field(default_factory=list)       # the crop plants, located as targets: never shot
     merged: list[Detection] = field(default_factory=list)   # detections merged into another one's plant
+    # Weeds cut by the image's border with no confident base keypoint: their base may lie outside the
+    # image, and an aim at the visible part's centre would waste the one shot their track gets. They
+    # become targets once the keypoint is confident or the plant is in view (crops are never held back).
+    partial: list[Detection] = field(default_factory=list)
 
 
 class Localizer:
@@ -81,8 +85,12 @@ class Localizer:
                                    detection.base, detection.base_confidence)
             if depth is None:
                 result.unmeasured.append(detection)
+            elif group.is_crop:
+                crops.append((detection, depth))
+            elif depth.method != 'keypoint' and touches_border(detection.box, camera):
+                result.partial.append(detection)
             else:
-                (crops if group.is_crop else weeds).append((detection, depth))
+                weeds.append((detection, depth))
         weed_tracks = self._track(self.tracker, stamp_ns, weeds)
         crop_tracks = self._track(self.crop_tracker, stamp_ns, crops)
         bed = bed_velocity([track for _, _, track in weed_tracks + crop_tracks])
@@ -100,6 +108,13 @@ class Localizer:
         detection, depth = measured
         velocity = track.velocity.copy() if track.hits > 1 else bed.copy()
         return Target(detection, depth, depth.base_camera, laser, track.track_id, velocity)
+
+
+def touches_border(box: tuple[float, float, float, float], camera: RectifiedStereo, margin_px: float = 1.0) -> bool:
+    """Whether a box (edge coordinates) reaches within `margin_px` of the image's border."""
+    x_min, y_min, x_max, y_max = box
+    return (x_min < margin_px or y_min < margin_px or x_max > camera.width - margin_px
+            or y_max > camera.height - margin_px)
 
 
 def bed_velocity(tracks: list[Track]) -> np.ndarray:

@@ -191,6 +191,7 @@ class LocalizerNode(Node):
         self.diagnostics.count('targets out', len(result.targets))
         self.diagnostics.count('crops out', len(result.crops))
         self.diagnostics.count('detections merged', len(result.merged))
+        self.diagnostics.count('weeds cut by the border held back', len(result.partial))
         self.diagnostics.latency(stamp)
 
     def publish(self, disparity_msg: DisparityImage, result: FrameResult) -> None:

@@ -98,11 +98,15 @@ class Tracker:
         dt = (stamp_ns - track.stamp_ns) / 1e9
         predicted = track.predict(stamp_ns)
         residual = np.asarray(measurement.position, float) - predicted
-        track.position = predicted + self.options.alpha * residual
-        if dt > 0:
-            if track.hits == 1:   # the second sighting: the first velocity is the displacement
-                track.velocity = residual / dt
-            else:
+        if track.hits == 1 and dt > 0:
+            # Two-point start: the state is the second measurement and the displacement. Filtering this
+            # one (the position lagging by 1 - alpha of a step) would overshoot the velocity of a
+            # steadily moving plant for the next few frames, when the laser is about to shoot it.
+            track.position = np.asarray(measurement.position, float).copy()
+            track.velocity = residual / dt
+        else:
+            track.position = predicted + self.options.alpha * residual
+            if dt > 0:
                 track.velocity = track.velocity + self.options.beta * residual / dt
         track.stamp_ns = stamp_ns
         track.hits += 1

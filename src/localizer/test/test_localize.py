@@ -101,3 +101,16 @@ def test_a_plant_without_depth_is_unmeasured_whatever_it_is():
     crop = Detection(6, CROP_LABEL, 0.9, (10.0, 10.0, 30.0, 30.0))
     result = localizer.process(0, np.full((CAMERA.height, CAMERA.width), np.nan, np.float32), CAMERA, [crop])
     assert result.unmeasured == [crop] and result.crops == [] and result.targets == []
+
+
+def test_a_weed_cut_by_the_border_without_a_confident_base_is_held_back():
+    # The weed disc at u = 90 px boxed so that its box reaches the left edge: its base may be outside the image.
+    cut = (0.0, 84.5, 107.0, 117.0)
+    localizer = Localizer(hand_eye())
+    held = localizer.process(0, frame(), CAMERA, [Detection(0, 'crabgrass', 0.8, cut)])
+    assert held.targets == [] and held.partial == [Detection(0, 'crabgrass', 0.8, cut)]
+    # With a confident keypoint its base is known: a target. A crop cut by the border still counts as a crop.
+    keypoint = localizer.process(PERIOD_NS, frame(), CAMERA, [Detection(0, 'crabgrass', 0.8, cut, (93.5, 102.5), 0.9)])
+    assert len(keypoint.targets) == 1 and keypoint.partial == []
+    crop = localizer.process(2 * PERIOD_NS, frame(), CAMERA, [Detection(6, CROP_LABEL, 0.8, cut)])
+    assert len(crop.crops) == 1 and crop.partial == []

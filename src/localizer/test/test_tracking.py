@@ -52,7 +52,18 @@ def test_a_moving_bed_seen_once_a_second_keeps_its_ids():
     for second in range(6):
         tracks = tracker.update(second * 1_000_000_000, [Measurement(0, p + velocity * second) for p in starts])
         assert [t.track_id for t in tracks] == [1, 2]
-    np.testing.assert_allclose(tracks[0].velocity, velocity, atol=0.005)
+    np.testing.assert_allclose(tracks[0].velocity, velocity, atol=1e-9)
+
+
+def test_a_steady_plant_gets_its_velocity_from_the_second_sighting_on_without_overshoot():
+    # The frames the laser shoots from are a track's second to fourth: its velocity must be right then.
+    tracker = Tracker()
+    velocity = np.array([0.05, 0.01, 0.0])
+    for frame in range(5):
+        position = np.array([0.0, 0.0, 0.3]) + velocity * frame * 0.7
+        (track,) = tracker.update(frame * 700_000_000, [Measurement(0, position)])
+        if frame:
+            np.testing.assert_allclose(track.velocity, velocity, atol=1e-9)
 
 
 def test_unseen_tracks_expire_and_ids_are_not_reused():

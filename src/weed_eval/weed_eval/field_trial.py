@@ -43,6 +43,7 @@ from weed_graph.supervisor import GraphRunner
 BEAM_TOPIC = '/laser_sim/beam'
 TRUTH_TOPIC = '/ground_truth/targets'
 TARGETS_TOPIC = '/weeds/targets'
+STATE_TOPIC = '/laser/state'
 LIGHTS = ('sunny', 'overcast', 'rainy', 'night')
 PROGRESS = re.compile(r'sim camera: frame (\d+) at ([\d.]+) s of ([\d.]+) s')
 # The camera's topics are watched by the frame gate and the topic monitor before it starts.
@@ -157,7 +158,7 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
     """What the judge needs from the recorded bag: the truth frames, the beam events, the target frames."""
     from rclpy.serialization import deserialize_message
 
-    from weed_msgs.msg import LaserBeam, WeedTargetArray
+    from weed_msgs.msg import LaserBeam, LaserState, WeedTargetArray
 
     recorded = BagReader(bag_path)
 
@@ -179,7 +180,8 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
     beam = [(stamp_ns(m.header), m.on, float(m.pan), float(m.tilt), m.reason)
             for _, m in messages(BEAM_TOPIC, LaserBeam)]
     targets = [(stamp_ns(array.header), received) for received, array in messages(TARGETS_TOPIC, WeedTargetArray)]
-    return {'truth': truth, 'beam': beam, 'target_frames': targets,
+    armed = any(state.armed for _, state in messages(STATE_TOPIC, LaserState))
+    return {'truth': truth, 'beam': beam, 'target_frames': targets, 'armed': armed,
             'topics': {name: info.message_count for name, info in sorted(recorded.topics.items())}}
 
 
@@ -271,6 +273,8 @@ def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
         status = run_graph(graph, options, output / 'graph.log', progress)
     wall_s = time.monotonic() - began
     recording = read_recording(output / 'bag')
+    if not recording['armed']:   # a trial without a laser measures nothing of it: say so, do not judge
+        raise RuntimeError(f"the laser driver never reported itself armed on {STATE_TOPIC}: see {output / 'graph.log'}")
     verdict = judge_recording(recording, options, settings)
     summary = verdict.summary()
     machine = {'cpu': cpu_model(), 'cores': os.cpu_count(), 'load_average_1min_at_end': load_average()}
