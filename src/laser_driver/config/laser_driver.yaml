@@ -33,6 +33,9 @@ laser_driver:
     # Never fire while the beam's ground point is closer than this to a crop's footprint (its radius
     # around its position), the crops moving with the bed over the shot (m); 0 still spares the footprint.
     crop_margin_m: 0.02
+    # A target this close (m) to where an earlier shot was aimed (moved on with its velocity) counts as
+    # shot: a plant whose track breaks up (a crop taken for a weed now and then) is not shot again and again.
+    min_shot_spacing_m: 0.015
     # Crops seen within this time (s) still keep the beam away, each predicted from the frame it was
     # last seen in: a crop the detector misses in one frame is still there.
     crop_memory_s: 2.0

@@ -8,8 +8,12 @@ only turns messages into its inputs and its decisions into device calls:
   aimed where it will be in the middle of the shot when `predict` is on and it moves
   (targeting.shot_middle_ns, targeting.predict);
 - shot timing: aim, wait for the axes to settle (a target whose axes have not settled within
-  `settle_timeout_s` is given up and chosen afresh), fire for `dwell_s`, nothing new until the
-  shot is over; each track is shot once;
+  `settle_timeout_s` is given up and chosen afresh) and, for a moving target aimed ahead, for the
+  start its aim was predicted for, fire for `dwell_s`, nothing new until the
+  shot is over; each track is shot once, and so is each place: a target whose position comes within
+  `min_shot_spacing_m` of where an earlier shot was aimed (moved on with that target's velocity) counts
+  as shot, so a plant whose track breaks up (a crop the detector takes for a weed now and then) is not
+  shot again and again;
 - crops (no-fire zone): a target is skipped, not shot and not marked shot, while its aim point
   lies within `crop_margin_m` of any crop's extent (its radius around its position) at any time
   of the shot, the crop predicted from its velocity to the shot's start and end (crop_clearance_m);
@@ -90,6 +94,7 @@ class ControllerSettings:
     crop_margin_m: float = CROP_MARGIN_M   # least distance from the beam's ground point to a crop's extent
     min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
     crop_memory_s: float = 2.0   # a crop seen this long ago (stamp clock) still keeps the beam away
+    min_shot_spacing_m: float = 0.015   # a target this close to an earlier shot's aim point counts as shot
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
@@ -97,6 +102,8 @@ class ControllerSettings:
         for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
+        if not self.min_shot_spacing_m >= 0:
+            raise ValueError(f'min_shot_spacing_m must be 0 m or more, got {self.min_shot_spacing_m!r}')
         if not self.crop_memory_s >= 0:
             raise ValueError(f'crop_memory_s must be 0 s or more, got {self.crop_memory_s!r}')
         if not (isinstance(self.min_sightings, int) and self.min_sightings >= 1):
@@ -221,8 +228,11 @@ class ShotController:
         self._shot: set[int] = set()
         self._sightings: dict[int, int] = {}   # track id: consecutive target frames it is in, up to the newest
         self._crops: dict[int, tuple[int, Target]] = {}   # crop track id: its newest frame's stamp, the crop then
+        # Where the shots since arming were aimed, by track id: (stamp clock ns, aim point, the target's velocity).
+        self._shot_points: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         # The target aimed at, its aim point (laser frame, m) and since when (clock ns).
-        self._plan: tuple[Candidate, np.ndarray, int] | None = None
+        # ... and, for a moving target aimed ahead, when its shot is due to start (stamp clock ns).
+        self._plan: tuple[Candidate, np.ndarray, int, int | None] | None = None
         self._skipped_near_crop: set[int] = set()   # track ids counted as skipped near a crop since arming
         self._firing_until_ns = 0
         self._reconnect_delay_s = RECONNECT_FIRST_S
@@ -297,6 +307,7 @@ class ShotController:
         self._plan = None
         if isinstance(decision, Fire):
             self._shot.discard(decision.track_id)
+            self._shot_points.pop(decision.track_id, None)
             self._firing_until_ns = 0
 
     def protocol_error(self, text: str) -> MakeSafe:
@@ -329,6 +340,7 @@ class ShotController:
         """The device accepted ARM: the fault is cleared, no track counts as shot, only newer targets count."""
         self.fault = (FaultCode.NONE, '')
         self._shot.clear()
+        self._shot_points.clear()
         self._sightings.clear()
         self._skipped_near_crop.clear()
         self._targets = None
@@ -360,7 +372,7 @@ class ShotController:
             return self.make_safe('target data stale')
         if self._plan is None:
             return self._aim(status, now)
-        candidate, aim_point, aimed_ns = self._plan
+        candidate, aim_point, aimed_ns, due_ns = self._plan
         if status.moving:
             if now - aimed_ns > s.settle_timeout_s * 1e9:
                 self.report.error('settle timeout', f'target {candidate.track_id}: axes did not settle')
@@ -371,17 +383,27 @@ class ShotController:
         if self._near_crop(candidate.track_id, aim_point, self.stamp_clock()):
             self._plan = None
             return None
+        # A moving target was aimed where it will be in the middle of a shot starting then: the axes may
+        # settle sooner than the plan allowed for, and a shot fired early lands ahead of the plant.
+        if due_ns is not None and self.stamp_clock() < due_ns - s.step_period_s * 1e9 / 2:
+            return None
         self._firing_until_ns = now + int(s.dwell_s * 1e9)
         self._shot.add(candidate.track_id)
+        self._shot_points[candidate.track_id] = (self.stamp_clock(), np.asarray(aim_point, float),
+                                                 np.asarray(candidate.velocity))
         self._plan = None
         return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns)
 
     def _aim(self, status: DeviceStatus, now: int) -> Aim | None:
         pointing = (status.pan, status.tilt)
         now_stamp_ns = self.stamp_clock()
-        aimable: list[tuple[Candidate, np.ndarray]] = []
+        aimable: list[tuple[Candidate, np.ndarray, int | None]] = []
         for target in self._targets.targets:
             if target.track_id in self._shot or self._sightings.get(target.track_id, 0) < self.settings.min_sightings:
+                continue
+            if self._shot_near(target, self._targets.stamp_ns, now_stamp_ns):
+                self._shot.add(target.track_id)
+                self.report.count('targets where a shot was aimed already')
                 continue
             try:
                 candidate, aim_point, start_ns = self._candidate(target, self._targets.stamp_ns, now_stamp_ns,
@@ -391,12 +413,13 @@ class ShotController:
                 self.report.set_value('last out of reach', str(exc))
                 continue
             if not self._near_crop(target.track_id, aim_point, start_ns):
-                aimable.append((candidate, aim_point))
-        chosen = choose([candidate for candidate, _ in aimable], self.settings.policy, pointing)
+                moving = self.settings.predict and np.any(target.velocity)
+                aimable.append((candidate, aim_point, start_ns if moving else None))
+        chosen = choose([candidate for candidate, *_ in aimable], self.settings.policy, pointing)
         if chosen is None:
             return None
-        aim_point = next(point for candidate, point in aimable if candidate is chosen)
-        self._plan = (chosen, aim_point, now)
+        aim_point, due_ns = next((point, due) for candidate, point, due in aimable if candidate is chosen)
+        self._plan = (chosen, aim_point, now, due_ns)
         return Aim(chosen.angles, chosen.track_id)
 
     def _candidate(self, target: Target, stamp_ns: int, now_stamp_ns: int,
@@ -416,6 +439,13 @@ class ShotController:
             angles = self.geometry.angles_for(aim_point)
         candidate = Candidate(target.track_id, target.score, target.position, target.velocity, stamp_ns, angles)
         return candidate, aim_point, start_ns
+
+    def _shot_near(self, target: Target, stamp_ns: int, now_ns: int) -> bool:
+        """Whether an earlier shot since arming was aimed within `min_shot_spacing_m` of the target (both now)."""
+        here = predict(target.position, target.velocity, stamp_ns, now_ns)
+        spacing = self.settings.min_shot_spacing_m
+        return any(np.linalg.norm(predict(point, velocity, shot_ns, now_ns) - here) < spacing
+                   for shot_ns, point, velocity in self._shot_points.values())
 
     def _near_crop(self, track_id: int, aim_point: np.ndarray, start_ns: int) -> bool:
         """Whether a shot at `aim_point` starting at `start_ns` (stamp clock) comes within `crop_margin_m` of a crop.

@@ -72,6 +72,9 @@ PARAMETERS = [
     Parameter('crop_margin_m', DEFAULTS.crop_margin_m, "Never fire while the beam's ground point is closer than this "
               "to a crop's footprint (its radius around its position), the crops moving with the bed over the shot "
               '(m); 0 still spares the footprint itself.', minimum=0.0, maximum=0.5),
+    Parameter('min_shot_spacing_m', DEFAULTS.min_shot_spacing_m, 'A target this close (m) to where an earlier shot '
+              'was aimed (moved on with its velocity) counts as shot: a plant whose track breaks up is not shot '
+              'again and again.', minimum=0.0, maximum=0.5),
     Parameter('crop_memory_s', DEFAULTS.crop_memory_s, 'Crops seen within this time (s) still keep the beam away, '
               'each predicted from the frame it was last seen in: a crop the detector misses in one frame is still '
               'there.', minimum=0.0, maximum=60.0),

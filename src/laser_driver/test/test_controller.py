@@ -135,6 +135,20 @@ def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
     assert controller.step(status()).angles == pytest.approx(GEOMETRY.angles_for(SEEN[7]))
 
 
+def test_a_moving_target_is_fired_at_when_its_shot_is_due_not_as_soon_as_the_axes_settle():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock, [7], velocity=(0.05, 0.0, 0.0)))
+    aim = controller.step(status())
+    slew_s = angular_distance((0.0, 0.0), GEOMETRY.angles_for(SEEN[7])) / SLEW_RATE
+    due_s = slew_s + DEFAULTS.step_period_s     # the start the aim was predicted for
+    clock.advance(0.02)
+    assert controller.step(status(angles=aim.angles)) is None   # settled already, but the plant is not there yet
+    clock.advance(due_s - 0.02)
+    fire = controller.step(status(angles=aim.angles))
+    assert isinstance(fire, Fire) and fire.track_id == 7
+
+
 def test_axes_that_do_not_settle_give_the_target_up_and_it_is_chosen_afresh():
     clock = FakeClock()
     controller = armed_controller(clock, settle_timeout_s=0.5)
@@ -282,6 +296,20 @@ def test_a_refused_shot_does_not_count_and_the_target_is_tried_again():
     controller.refused(fire, 'FIRE refused (MOVING)')
     assert controller.report.errors[-1][0] == 'refused'
     assert controller.step(status()).track_id == 7
+
+
+def test_a_new_track_where_a_shot_was_aimed_already_is_not_shot_again():
+    clock = FakeClock()
+    controller = armed_controller(clock, dwell_s=0.1)
+    controller.receive(frame(clock, [7]))
+    aim, _ = shoot_one(controller, clock)
+    clock.advance(0.5)
+    # The same plant under a new track id, 5 mm from where it was measured, and a weed 30 mm beside it.
+    again, beside = np.add(SEEN[7], (0.005, 0.0, 0.0)), np.add(SEEN[7], (0.0, 0.03, 0.0))
+    controller.receive(frame(clock, [21, 22], positions={21: tuple(again), 22: tuple(beside)}))
+    second = controller.step(status(angles=aim.angles))
+    assert isinstance(second, Aim) and second.track_id == 22
+    assert controller.report.counts['targets where a shot was aimed already'] == 1
 
 
 def test_targets_out_of_reach_are_counted_and_skipped():

@@ -89,11 +89,12 @@ class Budget:
     trials: int = 3                            # field trials per Table 12 condition
     pointing_scale: float = 0.5
     pointing_duration_s: float | None = None   # bed time of each field trial (None: laser-verify's own)
+    pointing_conditions: tuple[str, ...] = ()  # Table 12's conditions to run (none named: all)
 
 
 QUICK = Budget(bag_scale=0.25, static_frames=2, detector_scenes=8, detector_scale=0.25, detector_epochs=1,
                detector_imgsz=64, detector_batch=4, attention_images=2, trials=1, pointing_scale=0.25,
-               pointing_duration_s=8.0)
+               pointing_duration_s=8.0, pointing_conditions=('switching',))
 
 
 def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[Step]:
@@ -134,9 +135,10 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
                           ['--bag', str(bags / 'sim_conveyor_50mm_s'), '--backend', backend,
                            '--output', str(output / f'pipeline_{backend}'), *extra],
                           output / f'pipeline_{backend}', ['table10.md']))
-    duration = ['--duration', f'{budget.pointing_duration_s:g}'] if budget.pointing_duration_s else []
+    trials = ['--duration', f'{budget.pointing_duration_s:g}'] if budget.pointing_duration_s else []
+    trials += ['--conditions', *budget.pointing_conditions] if budget.pointing_conditions else []
     steps.append(Step('Table 12: dynamic pointing', 'weed_eval', 'laser-verify',
-                      ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}', *duration,
+                      ['--trials', str(budget.trials), '--scale', f'{budget.pointing_scale:g}', *trials,
                        '--output', str(output / 'pointing')], output / 'pointing', ['table12.md']))
     return steps
 

@@ -99,10 +99,10 @@ def format_table(rows: list[dict]) -> str:
              '| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |']
     for r in rows:
         paper = PAPER[r['condition']]
-        paper_text = f'{paper[0]} %, {paper[1]} / {paper[2]} mm, {paper[3]} ms' if paper else ''
+        paper_figures = f'{paper[0]} %, {paper[1]} / {paper[2]} mm, {paper[3]} ms' if paper else ''
         lines.append(f"| {r['condition']} | {'yes' if r['prediction'] else 'no'} | {r['weeds']} ({r['shot']}) | "
                      f"{r['success_%']:.1f} | {_fmt(r['mean_error_mm'])} | {_fmt(r['max_error_mm'])} | "
-                     f"{_fmt(r['mean_response_ms'], 0)} | {paper_text} |")
+                     f"{_fmt(r['mean_response_ms'], 0)} | {paper_figures} |")
     return '\n'.join(lines)
 
 
@@ -115,9 +115,14 @@ def table_markdown(rows: list[dict], scale: float, seeds: list[int]) -> str:
         'node and the device simulator on a pseudo-terminal. Per reachable weed: the miss of its first shot at '
         "the middle of the shot (a hit within 20 mm, the paper's criterion; a weed never shot is a failure) and "
         "the response from its first capture to the beam coming on. The paper's figures (real unit, real "
-        'plants, 30 trials each) are in the last column.', '',
+        'plants, 30 trials each) are in the last column: ' + paper_text() + '.', '',
         format_table(rows), '', '![pointing errors](pointing_errors.png)', '',
     ])
+
+
+def paper_text() -> str:
+    return '; '.join(f'{condition} {figures[0]} %, {figures[1]} / {figures[2]} mm, {figures[3]} ms'
+                     for condition, figures in PAPER.items() if figures)
 
 
 def plot_errors(results: list[WeedResult], path: Path) -> None:
