@@ -6,8 +6,10 @@ crop detection is a crop, never a target); each plant's depth and aim point are 
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
 their ids count independently, so a weed and a crop may carry the same id. A plant seen for the
 first time has no velocity of its own yet; it gets the bed's, the median velocity of this frame's
-plants seen before (they all ride on one bed): a crop seen once must still be predicted to where the
-bed has carried it when the laser fires beside it.
+weeds seen before (they all ride on one bed): a crop seen once must still be predicted to where the
+bed has carried it when the laser fires beside it. Crops always move with the bed's velocity when
+there is one: crops stand in rows at a spacing the bed covers between two frames at speed, so a crop's
+track may continue on its neighbour and its own velocity be wrong, where the scattered weeds' is not.
 """
 from __future__ import annotations
 
@@ -93,9 +95,10 @@ class Localizer:
                 weeds.append((detection, depth))
         weed_tracks = self._track(self.tracker, stamp_ns, weeds)
         crop_tracks = self._track(self.crop_tracker, stamp_ns, crops)
-        bed = bed_velocity([track for _, _, track in weed_tracks + crop_tracks])
+        weeds_seen_before = [track for _, _, track in weed_tracks if track.hits > 1]
+        bed = bed_velocity(weeds_seen_before or [track for _, _, track in crop_tracks])
         result.targets = [self._target(*tracked, bed) for tracked in weed_tracks]
-        result.crops = [self._target(*tracked, bed) for tracked in crop_tracks]
+        result.crops = [self._target(*tracked, bed, with_bed=bool(weeds_seen_before)) for tracked in crop_tracks]
         return result
 
     def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]):
@@ -104,9 +107,11 @@ class Localizer:
         return list(zip(measured, in_laser, tracks))
 
     @staticmethod
-    def _target(measured: tuple[Detection, TargetDepth], laser: np.ndarray, track: Track, bed: np.ndarray) -> Target:
+    def _target(measured: tuple[Detection, TargetDepth], laser: np.ndarray, track: Track, bed: np.ndarray,
+                with_bed: bool = False) -> Target:
+        """with_bed: the bed's velocity even for a plant seen before (a crop, when the weeds give the bed's)."""
         detection, depth = measured
-        velocity = track.velocity.copy() if track.hits > 1 else bed.copy()
+        velocity = track.velocity.copy() if track.hits > 1 and not with_bed else bed.copy()
         return Target(detection, depth, depth.base_camera, laser, track.track_id, velocity)
 
 

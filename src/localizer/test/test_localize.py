@@ -114,3 +114,15 @@ def test_a_weed_cut_by_the_border_without_a_confident_base_is_held_back():
     assert len(keypoint.targets) == 1 and keypoint.partial == []
     crop = localizer.process(2 * PERIOD_NS, frame(), CAMERA, [Detection(6, CROP_LABEL, 0.8, cut)])
     assert len(crop.crops) == 1 and crop.partial == []
+
+
+def test_crops_move_with_the_weeds_velocity_when_their_own_track_is_wrong():
+    # In a crop row a crop's track may continue on its neighbour; the weeds, scattered, give the bed's motion.
+    localizer = Localizer(hand_eye())
+    localizer.process(0, frame(), CAMERA, plant_detections())
+    weed_moved, crop_aliased = plant_detections(2.0)[:2], plant_detections(-2.0)[2:]
+    second = localizer.process(PERIOD_NS, frame(2.0), CAMERA, weed_moved + crop_aliased)
+    speed = 2.0 * GROUND_M / CAMERA.fx / (PERIOD_NS / 1e9)
+    assert localizer.crop_tracker.tracks[0].velocity[0] == pytest.approx(-speed, rel=0.05)   # its own: wrong
+    np.testing.assert_allclose(second.crops[0].velocity_laser, second.targets[0].velocity_laser)
+    np.testing.assert_allclose(second.crops[0].velocity_laser, [speed, 0.0, 0.0], atol=1e-6)

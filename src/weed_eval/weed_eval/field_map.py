@@ -1,11 +1,15 @@
 """The field trial's bed map: a top view of the bed with its plants, what became of them, and every shot's track."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
 from weed_eval.field_judge import TrialGeometry, Verdict
+
+
+SEGMENT_MM = 1000.0   # bed length per strip of the map
 
 
 def plot_bed_map(verdict: Verdict, geometry: TrialGeometry, path: Path | str) -> None:
@@ -24,44 +28,55 @@ def plot_bed_map(verdict: Verdict, geometry: TrialGeometry, path: Path | str) ->
 
     start_ns = verdict.span[0]
     margin_m = verdict.settings.crop_margin_m
-    figure, axes = plt.subplots(figsize=(9, 6))
-    for fate in verdict.plants:
-        plant = fate.plant
-        x, y = geometry.bed_xy(plant.position_camera, plant.stamp_ns, start_ns) * 1000
-        if not plant.is_weed:
-            axes.add_patch(Circle((x, y), plant.radius_m * 1000, fill=False, color='tab:blue', linewidth=1))
-            axes.add_patch(Circle((x, y), (plant.radius_m + margin_m) * 1000, fill=False, color='tab:blue',
-                                  linestyle='--', linewidth=1))
-            axes.plot(x, y, '+', color='tab:blue', label='crop (footprint, + margin dashed)')
-        elif fate.killed:
-            axes.plot(x, y, 'o', color='tab:green', label='weed killed')
-        elif fate.reachable:
-            axes.plot(x, y, 'x', color='red', markersize=8, label='weed missed (reachable)')
-        else:
-            axes.plot(x, y, 'o', color='grey', fillstyle='none', label='weed out of reach')
-    ground = geometry.camera.to_left_optical(np.zeros((1, 3)))[0]
     by_instance = {fate.plant.instance: fate.plant for fate in verdict.plants}
+    places = {fate.plant.instance: geometry.bed_xy(fate.plant.position_camera, fate.plant.stamp_ns, start_ns) * 1000
+              for fate in verdict.plants}
+    ground = geometry.camera.to_left_optical(np.zeros((1, 3)))[0]
+    tracks = []
     for record in verdict.shots:
         shot = record.shot
         plane = ground if record.served is None else geometry.base_at(by_instance[record.served], shot.on_ns)
         point = geometry.beam_point(shot.pan, shot.tilt, plane)
-        if point is None:
-            continue
-        track = np.array([geometry.bed_xy(point, stamp, start_ns) for stamp in (shot.on_ns, shot.off_ns)]) * 1000
-        colour, label = ('red', 'shot hitting a crop') if record.crops_hit else ('black', 'shot track')
-        axes.plot(track[:, 0], track[:, 1], '-', color=colour, linewidth=2, label=label)
-        axes.plot(*track[0], '.', color=colour, markersize=3)
-    handles, labels = axes.get_legend_handles_labels()
+        if point is not None:
+            tracks.append((np.array([geometry.bed_xy(point, stamp, start_ns) for stamp in (shot.on_ns, shot.off_ns)])
+                           * 1000, bool(record.crops_hit)))
+    xs = [x for x, _ in places.values()] or [0.0]
+    ys = [y for _, y in places.values()] or [0.0]
+    # A long bed is cut into strips of SEGMENT_MM stacked top to bottom, so that plants stay visible.
+    low = min(xs) - 50
+    strips = max(1, math.ceil((max(xs) + 50 - low) / SEGMENT_MM))
+    figure, rows = plt.subplots(strips, 1, figsize=(12, 1.2 + 2.2 * strips), squeeze=False)
+    for index, axes in enumerate(rows[:, 0]):
+        for fate in verdict.plants:
+            x, y = places[fate.plant.instance]
+            if not fate.plant.is_weed:
+                axes.add_patch(Circle((x, y), fate.plant.radius_m * 1000, fill=False, color='tab:blue', linewidth=1))
+                axes.add_patch(Circle((x, y), (fate.plant.radius_m + margin_m) * 1000, fill=False, color='tab:blue',
+                                      linestyle='--', linewidth=1))
+                axes.plot(x, y, '+', color='tab:blue', label='crop (footprint, + margin dashed)')
+            elif fate.killed:
+                axes.plot(x, y, 'o', color='tab:green', label='weed killed')
+            elif fate.reachable:
+                axes.plot(x, y, 'x', color='red', markersize=8, label='weed missed (reachable)')
+            else:
+                axes.plot(x, y, 'o', color='grey', fillstyle='none', label='weed out of reach or near a crop')
+        for track, on_crop in tracks:
+            colour, label = ('red', 'shot hitting a crop') if on_crop else ('black', 'shot track')
+            axes.plot(track[:, 0], track[:, 1], '-', color=colour, linewidth=2, label=label)
+            axes.plot(*track[0], '.', color=colour, markersize=3)
+        axes.set_xlim(low + index * SEGMENT_MM, low + (index + 1) * SEGMENT_MM)
+        axes.set_ylim(min(ys) - 60, max(ys) + 60)
+        axes.set_aspect('equal')
+        axes.set_ylabel('bed y (mm)')
+        axes.grid(alpha=0.3)
+    rows[-1, 0].set_xlabel('bed x (mm, along the motion)')
+    handles, labels = rows[0, 0].get_legend_handles_labels()
     unique = dict(zip(labels, handles))
     if unique:
-        axes.legend(unique.values(), unique.keys(), fontsize=8, loc='best')
-    axes.set_aspect('equal')
-    axes.set_xlabel('bed x (mm, along the motion)')
-    axes.set_ylabel('bed y (mm)')
-    axes.set_title(_title(verdict.summary()), fontsize=10)
-    axes.grid(alpha=0.3)
-    figure.tight_layout()
-    figure.savefig(path, dpi=120)
+        figure.legend(unique.values(), unique.keys(), fontsize=8, loc='lower center', ncol=3)
+    rows[0, 0].set_title(_title(verdict.summary()), fontsize=10)
+    figure.tight_layout(rect=(0, 0.06 if strips > 1 else 0.1, 1, 1))
+    figure.savefig(path, dpi=110)
     plt.close(figure)
 
 
