@@ -226,7 +226,10 @@ class ShotController:
         self._targets: TargetFrame | None = None
         self._targets_received_ns = 0
         self._shot: set[int] = set()
-        self._sightings: dict[int, int] = {}   # track id: consecutive target frames it is in, up to the newest
+        # Track id: consecutive target frames it is in, up to the newest. Kept across arming: it is what
+        # the perception saw, and a slow pipeline (seconds a frame) would otherwise need two more frames
+        # after every re-arm.
+        self._sightings: dict[int, int] = {}
         self._crops: dict[int, tuple[int, Target]] = {}   # crop track id: its newest frame's stamp, the crop then
         # Where the shots since arming were aimed, by track id: (stamp clock ns, aim point, the target's velocity).
         self._shot_points: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
@@ -341,7 +344,6 @@ class ShotController:
         self.fault = (FaultCode.NONE, '')
         self._shot.clear()
         self._shot_points.clear()
-        self._sightings.clear()
         self._skipped_near_crop.clear()
         self._targets = None
 

@@ -41,8 +41,9 @@ localizer:
       # Largest distance (m) from a track's prediction to its next measurement.
       gate_m: 0.02
       # A track not seen for this long ends (s); longer than the time between two frames through the
-      # pipeline (one at a time through the gate), or each frame's weeds become new tracks.
-      max_unseen_s: 2.0
+      # pipeline (one at a time through the gate; RAFT-Stereo on a CPU takes seconds a frame), or each
+      # frame's weeds become new tracks, which the laser shoots only once seen twice.
+      max_unseen_s: 10.0
       # Position gain of the alpha-beta filter.
       alpha: 0.7
       # Velocity gain of the alpha-beta filter.

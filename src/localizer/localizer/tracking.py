@@ -18,9 +18,9 @@ import numpy as np
 class TrackerOptions:
     gate_m: float = 0.02          # largest distance from a track's prediction to its new measurement
     # A track not matched for this long ends. Longer than the time between the frames that get through
-    # the pipeline on the robot's CPU (the gate admits one at a time), or every track ends between two
-    # frames and the laser takes each weed for a new one.
-    max_unseen_s: float = 2.0
+    # the pipeline on the robot's CPU (the gate admits one at a time; RAFT-Stereo on a CPU takes seconds
+    # a frame), or every track ends between two frames and the laser takes each weed for a new one.
+    max_unseen_s: float = 10.0
     alpha: float = 0.7            # position gain of the filter (1 = take the measurement)
     beta: float = 0.3             # velocity gain
     # The fastest a plant moves under the camera (the bed's speed): a track seen once has no velocity
