@@ -10,6 +10,7 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>stereo_msgs</exec_depend>
   <exec_depend>laser_driver</exec_depend>
   <exec_depend>localizer</exec_depend>
   <exec_depend>stereo_depth</exec_depend>
@@ -24,7 +25,6 @@
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
-  <test_depend>stereo_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-yaml</test_depend>
 

@@ -27,6 +27,7 @@ setup(
         'laser-verify = weed_eval.pointing:entry_point',
         'laser-calibrate = weed_eval.laser_calibration:entry_point',
         'wls-bench = weed_eval.wls_bench:entry_point',
+        'hop-bench = weed_eval.hop_bench:entry_point',
         'aim-eval = weed_eval.aim_eval:entry_point',
         'field-trial = weed_eval.field_trial:entry_point',
     ]},

@@ -35,10 +35,11 @@ from localizer.localize import Detection, FrameResult, Localizer, Target
 from localizer.merge import MergeOptions
 from localizer.target_depth import DepthOptions
 from localizer.tracking import TrackerOptions
+from weed_common.cdr import decode_disparity, decode_image, DisparityView, ImageView
 from weed_common.classes import is_crop
 from weed_common.colours import class_colour
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import image_to_numpy, ImageError, to_rgb
+from weed_common.images import image_to_numpy, ImageError, ros_header, to_rgb
 from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
@@ -143,17 +144,18 @@ class LocalizerNode(Node):
         self.markers_pub = self.create_publisher(MarkerArray, 'weeds/markers', publisher_qos(),
                                                  qos_overriding_options=overridable())
         self.inputs = SyncedInputs(self, self.diagnostics, [
-            SyncedInput(DisparityImage, 'stereo/disparity_refined', sensor_qos(depth=2), 'disparities in'),
+            SyncedInput(DisparityImage, 'stereo/disparity_refined', sensor_qos(depth=2), 'disparities in',
+                        decode_disparity),
             SyncedInput(WeedDetectionArray, 'detections', publisher_qos(), 'detections in'),
             SyncedInput(CameraInfo, 'stereo/left/camera_info', sensor_qos(depth=2), 'camera_infos in'),
-            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in'),
+            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in', decode_image),
         ], self.on_frame, queue_size=p['sync_queue_size'])
         self.inputs.subscribe()
         self.get_logger().info(f'hand-eye from {path} ({hand_eye.child_frame} -> {hand_eye.parent_frame}), '
                                'waiting for refined disparity and detections')
 
-    def on_frame(self, disparity_msg: DisparityImage, detections_msg: WeedDetectionArray, info: CameraInfo,
-                 image: Image) -> None:
+    def on_frame(self, disparity_msg: DisparityView, detections_msg: WeedDetectionArray, info: CameraInfo,
+                 image: ImageView) -> None:
         camera_frame = self.localizer.hand_eye.child_frame
         if disparity_msg.header.frame_id != camera_frame:
             # The hand-eye transform is for another camera frame: its aim points would be wrong.
@@ -194,8 +196,8 @@ class LocalizerNode(Node):
         self.diagnostics.count('weeds cut by the border held back', len(result.partial))
         self.diagnostics.latency(stamp)
 
-    def publish(self, disparity_msg: DisparityImage, result: FrameResult) -> None:
-        header = disparity_msg.header
+    def publish(self, disparity_msg: DisparityView, result: FrameResult) -> None:
+        header = ros_header(disparity_msg.header)
         laser_frame = self.localizer.hand_eye.parent_frame
         age_ns = max(0, self.get_clock().now().nanoseconds - stamp_ns(header))
         age = Duration(sec=age_ns // 1_000_000_000, nanosec=age_ns % 1_000_000_000)

@@ -117,6 +117,22 @@ class GroundPlane:
         return t * direction if t > 0 else None
 
 
+@dataclass(frozen=True)
+class DepthWindow:
+    """The depth map of a box's outer region, back-projecting only the pixels asked for."""
+
+    depth: np.ndarray   # (h, w) m, NaN where invalid
+    top: int            # the window's first row and column in the image
+    left: int
+    camera: RectifiedStereo
+
+    def points(self, mask: np.ndarray, step: int = 1) -> np.ndarray:
+        """(N, 3) optical-frame points of every `step`-th pixel of `mask`, in row-major order."""
+        index = np.flatnonzero(mask)[::step]
+        rows, cols = np.divmod(index, self.depth.shape[1])
+        return self.camera.back_project(cols + self.left, rows + self.top, self.depth.ravel()[index])
+
+
 AIM_METHODS = ('keypoint', 'canopy', 'flat', 'box')   # TargetDepth.method, as the module docstring orders them
 
 
@@ -130,12 +146,16 @@ class TargetDepth:
     radius_m: float           # footprint radius on the ground: the aim point to the farthest box corner
 
 
+def plane_sample_step(count: int, options: DepthOptions = DepthOptions()) -> int:
+    """Every how many of `count` ring points the ground fit takes: at most max_plane_points, evenly spaced."""
+    return max(1, math.ceil(count / options.max_plane_points))
+
+
 def fit_ground_plane(points: np.ndarray, options: DepthOptions = DepthOptions()) -> GroundPlane | None:
     """Robust total-least-squares plane through (N, 3) points; None if fewer than min_ring_points."""
     # A plane has three parameters: a few thousand evenly spread points fix it as well as the
     # hundreds of thousands a large box's ring holds at 1280x800, at a fraction of the cost.
-    step = max(1, math.ceil(len(points) / options.max_plane_points))
-    points = points[::step]
+    points = points[::plane_sample_step(len(points), options)]
     inliers = points
     plane = None
     for _ in range(options.plane_iterations):
@@ -174,20 +194,21 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
                                                                           cols.stop - cols.start))))
     outer_rows = slice(max(rows.start - ring, 0), min(rows.stop + ring, height))
     outer_cols = slice(max(cols.start - ring, 0), min(cols.stop + ring, width))
-    v, u = np.mgrid[outer_rows, outer_cols]
-    depth = camera.depth_from_disparity(disparity[outer_rows, outer_cols])
-    points = camera.back_project(u, v, depth)
-    valid = np.isfinite(depth)
-    inside = np.zeros(depth.shape, bool)
+    window = DepthWindow(camera.depth_from_disparity(disparity[outer_rows, outer_cols]), outer_rows.start,
+                         outer_cols.start, camera)
+    valid = np.isfinite(window.depth)
+    inside = np.zeros(valid.shape, bool)
     inside[rows.start - outer_rows.start:rows.stop - outer_rows.start,
            cols.start - outer_cols.start:cols.stop - outer_cols.start] = True
     green = None if guide is None or guide.ndim != 3 else vegetation_mask(guide[outer_rows, outer_cols], options)
-    plane = fit_ground_plane(points[_ground_ring(valid & ~inside, green, options)], options)
+    ring = _ground_ring(valid & ~inside, green, options)
+    # Only the ring points the fit keeps are back-projected (fit_ground_plane's own sampling then keeps them all).
+    plane = fit_ground_plane(window.points(ring, plane_sample_step(np.count_nonzero(ring), options)), options)
     box_valid = valid & inside
     if plane is None:
-        target = _box_median(points, box_valid, box, camera)
+        target = _box_median(window.depth, box_valid, box, camera)
     else:
-        target = _on_ground(points, box_valid, plane, box, camera, options, green, (outer_rows, outer_cols),
+        target = _on_ground(window, box_valid, plane, box, camera, options, green, (outer_rows, outer_cols),
                             (rows, cols))
     if target is None:
         return None
@@ -232,7 +253,7 @@ def _ground_ring(ring: np.ndarray, green: np.ndarray | None, options: DepthOptio
     return soil if soil.sum() >= options.min_ring_points else ring
 
 
-def _on_ground(points: np.ndarray, box_valid: np.ndarray, plane: GroundPlane, box, camera: RectifiedStereo,
+def _on_ground(window: DepthWindow, box_valid: np.ndarray, plane: GroundPlane, box, camera: RectifiedStereo,
                options: DepthOptions, green: np.ndarray | None, outer: tuple[slice, slice],
                inner: tuple[slice, slice]) -> TargetDepth | None:
     """The canopy, flat or (the box centre's ray missing the plane) box target, given the ground plane.
@@ -245,12 +266,12 @@ def _on_ground(points: np.ndarray, box_valid: np.ndarray, plane: GroundPlane, bo
     else:
         threshold = max(options.min_height_m, options.height_sigmas * plane.noise_m)
         candidates = np.zeros(box_valid.shape, bool)
-        candidates[box_valid] = plane.height(points[box_valid]) > threshold
+        candidates[box_valid] = plane.height(window.points(box_valid)) > threshold
     plant = _boxed_component(candidates, slice(rows.start - outer_rows.start, rows.stop - outer_rows.start),
                              slice(cols.start - outer_cols.start, cols.stop - outer_cols.start))
-    count = int(plant.sum())
+    count = int(np.count_nonzero(plant))
     if count >= options.min_plant_pixels:
-        plant_points = points[plant]
+        plant_points = window.points(plant)
         z = plant_points[:, 2]
         median = float(np.median(z))
         centroid = plant_points.mean(axis=0)
@@ -258,7 +279,7 @@ def _on_ground(points: np.ndarray, box_valid: np.ndarray, plane: GroundPlane, bo
         return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'canopy', 0.0)
     hit = plane.intersect(camera.ray(*_box_centre(box)))
     if hit is None:
-        return _box_median(points, box_valid, box, camera)
+        return _box_median(window.depth, box_valid, box, camera)
     return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', 0.0)
 
 
@@ -276,14 +297,14 @@ def _box_centre(box) -> tuple[float, float]:
     return (x_min + x_max) / 2 - 0.5, (y_min + y_max) / 2 - 0.5
 
 
-def _box_median(points: np.ndarray, box_valid: np.ndarray, box, camera: RectifiedStereo) -> TargetDepth | None:
-    if not box_valid.any():
+def _box_median(depth: np.ndarray, box_valid: np.ndarray, box, camera: RectifiedStereo) -> TargetDepth | None:
+    """depth: the window's depth map, box_valid: its valid pixels in the box."""
+    z = depth[box_valid]
+    if not z.size:
         return None
-    z = points[box_valid][:, 2]
     median = float(np.median(z))
     base = camera.ray(*_box_centre(box)) * median
-    return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, int(box_valid.sum()), 'box',
-                       0.0)
+    return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, int(z.size), 'box', 0.0)
 
 
 def vegetation_mask(rgb: np.ndarray, options: DepthOptions = DepthOptions()) -> np.ndarray | None:
@@ -291,17 +312,16 @@ def vegetation_mask(rgb: np.ndarray, options: DepthOptions = DepthOptions()) -> 
 
     None if the region does not split into two classes of distinct greenness.
     """
-    values = rgb.astype(np.float32)
-    total = values.sum(axis=2) + 1e-6
-    excess_green = (2 * values[..., 1] - values[..., 0] - values[..., 2]) / total   # in [-1, 2]
+    red, green, blue = (rgb[..., k].astype(np.float32) for k in range(3))
+    excess_green = (2 * green - red - blue) / (red + green + blue + 1e-6)   # in [-1, 2]
     scaled = np.clip((excess_green + 1) * (255 / 3), 0, 255).astype(np.uint8)
     threshold, _ = cv2.threshold(scaled, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    green = scaled > threshold
-    if green.all() or not green.any():
+    vegetation = scaled > threshold
+    if vegetation.all() or not vegetation.any():
         return None
-    if excess_green[green].mean() - excess_green[~green].mean() < options.min_green_contrast:
+    if excess_green[vegetation].mean() - excess_green[~vegetation].mean() < options.min_green_contrast:
         return None
-    return green
+    return vegetation
 
 
 def _boxed_component(mask: np.ndarray, box_rows: slice, box_cols: slice) -> np.ndarray:

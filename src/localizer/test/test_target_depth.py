@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localizer.target_depth import (box_median_depth, DepthOptions, fit_ground_plane, footprint_radius, GroundPlane,
-                                    keypoint_aim, measure_target)
+from localizer.target_depth import (box_median_depth, DepthOptions, DepthWindow, fit_ground_plane, footprint_radius,
+                                    GroundPlane, keypoint_aim, measure_target, plane_sample_step)
 from weed_common.stereo import RectifiedStereo
 
 CAMERA = RectifiedStereo(width=320, height=200, fx=190.0, fy=190.0, cx=159.5, cy=99.5, baseline_m=0.02)
@@ -227,3 +227,26 @@ def test_leaf_disparity_spread_onto_the_soil_does_not_lift_the_ground():
     truth = ground_under(base[0] - 0.5, base[1] - 0.5, normal)
     assert abs(kept.base_camera[2] - truth[2]) < 1e-4
     assert truth[2] - naive.base_camera[2] > 2.5e-4   # the fattened band lifts the naive plane
+
+
+def test_ground_fit_of_the_sampled_ring_is_the_fit_of_the_whole_ring():
+    # measure_target back-projects only the ring points the fit keeps: the fit must not change.
+    disparity, *_ = scene(tilt=0.1, noise_px=0.2)
+    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    points = CAMERA.back_project(u, v, CAMERA.depth_from_disparity(disparity)).reshape(-1, 3)
+    assert len(points) > DepthOptions().max_plane_points
+    sampled = points[::plane_sample_step(len(points))]
+    assert len(sampled) <= DepthOptions().max_plane_points
+    whole, presampled = fit_ground_plane(points), fit_ground_plane(sampled)
+    assert np.array_equal(whole.normal, presampled.normal) and np.array_equal(whole.point, presampled.point)
+    assert whole.noise_m == presampled.noise_m
+
+
+def test_window_points_are_the_back_projected_pixels_of_the_mask():
+    depth = CAMERA.depth_from_disparity(scene(noise_px=0.3)[0])[50:90, 100:170]
+    mask = np.random.default_rng(4).random(depth.shape) < 0.3
+    v, u = np.mgrid[50:90, 100:170]
+    expected = CAMERA.back_project(u, v, depth)[mask]
+    window = DepthWindow(depth, 50, 100, CAMERA)
+    assert np.array_equal(window.points(mask), expected)
+    assert np.array_equal(window.points(mask, 3), expected[::3])

@@ -1,6 +1,7 @@
 """`stereo-bench`: per-frame time and peak memory of each disparity backend on this machine.
 
     stereo-bench [--sizes 640x400 1280x800] [--iters 7 32] [--presets realtime middlebury] [--repeats 2]
+    stereo-bench --speed-presets full fast realtime-7 [--sizes 1280x800] [--repeats 5]
 
 Each configuration runs in a fresh process, so its peak resident memory (ru_maxrss) is
 its own: Python, the libraries, the model and one frame's working memory. The pair is
@@ -8,6 +9,10 @@ Middlebury's Motorcycle (scikit-image) resized to each size; RAFT-Stereo runs wi
 untrained weights of each preset's shape (time does not depend on the weights). Beside
 our times it prints the official implementation's, measured on this machine kind (CPU,
 2 threads, float32; noisy, about +-2x) and given in the project's issue 5.
+
+With --speed-presets it times the named speed presets (stereo_depth.presets: the whole
+disparity stage, resizing included; RAFT-Stereo with the shipped weights) in one process,
+interleaved call by call, so that other load on the machine slows them alike; medians.
 """
 from __future__ import annotations
 
@@ -15,12 +20,15 @@ import argparse
 import json
 import multiprocessing
 import resource
+import statistics
 import sys
+import time
 
 import cv2
 import numpy as np
 
 from stereo_depth.estimator import median_seconds
+from stereo_depth.presets import preset_names, PRESETS
 
 # (preset, width, iterations) -> seconds of the official RAFT-Stereo on this machine kind.
 OFFICIAL_SECONDS = {('realtime', 640, 7): 1.4, ('realtime', 640, 32): 3.7, ('realtime', 1280, 7): 5.5,
@@ -54,6 +62,27 @@ def _measure(job: dict, threads: int, repeats: int) -> dict:
             'peak_rss_mb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
 
 
+def preset_seconds(names: list[str], width: int, height: int, threads: int, repeats: int) -> dict[str, float]:
+    """Median seconds a pair of each speed preset, timed in turn (A, B, A, B, ...) after one warm-up each."""
+    from stereo_depth.presets import PRESETS, preset_stage
+    from weed_common.stereo import OAK_D_SR
+
+    cv2.setNumThreads(threads)
+    left, right = _pair(width, height)
+    stages = {}
+    for name in names:
+        stages[name] = preset_stage(PRESETS[name], threads=threads)
+        stages[name].set_stereo(OAK_D_SR.resized(width, height))
+        stages[name](left, right)
+    times = {name: [] for name in names}
+    for _ in range(repeats):
+        for name, stage in stages.items():
+            started = time.perf_counter()
+            stage(left, right)
+            times[name].append(time.perf_counter() - started)
+    return {name: statistics.median(values) for name, values in times.items()}
+
+
 def _run_isolated(job: dict, threads: int, repeats: int) -> dict:
     with multiprocessing.get_context('spawn').Pool(1) as pool:
         return pool.apply(_measure, (job, threads, repeats))
@@ -84,7 +113,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--repeats', type=int, default=2, help='timed calls per configuration (median)')
     parser.add_argument('--threads', type=int, default=2)
     parser.add_argument('--json', action='store_true', help='also print one JSON line per configuration')
+    parser.add_argument('--speed-presets', nargs='+', choices=preset_names(), metavar='PRESET',
+                        help='time these speed presets instead, interleaved in one process')
     args = parser.parse_args(argv)
+    if args.speed_presets:
+        print(f"{'preset':<12} {'backend':<7} {'size':>9} {'s/frame':>8}")
+        for width, height in args.sizes:
+            seconds = preset_seconds(args.speed_presets, width, height, args.threads, args.repeats)
+            for name, value in seconds.items():
+                print(f'{name:<12} {PRESETS[name].backend:<7} {width:>4}x{height:<4} {value:>8.3f}', flush=True)
+                if args.json:
+                    print(json.dumps({'preset': name, 'width': width, 'height': height, 'seconds': value}))
+        return 0
     print(f"{'backend':<16} {'size':>9} {'iters':>5} {'s/frame':>8} {'official s':>10} {'speed-up':>8} "
           f"{'peak RSS MB':>11}")
     for job in jobs(args.sizes, args.presets, args.iters):

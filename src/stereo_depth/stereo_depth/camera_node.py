@@ -26,8 +26,9 @@ from stereo_msgs.msg import DisparityImage
 
 from stereo_depth import oakd
 from stereo_depth.rectification import StereoRectifier
+from weed_common.cdr import RegionOfInterest
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import numpy_to_image
+from weed_common.images import disparity_bytes, image_bytes
 from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos
@@ -63,14 +64,12 @@ def camera_info_msg(geometry: RectifiedStereo, side: str, header: Header) -> Cam
     return CameraInfo(header=header, **geometry.camera_info_fields(side))
 
 
-def disparity_msg(disparity: np.ndarray, geometry: RectifiedStereo, max_disparity_px: float,
-                  delta_d: float, header: Header) -> DisparityImage:
-    """The DisparityImage (32FC1, d = x_l - x_r, Z = f*T/d) of the left view."""
-    msg = DisparityImage(header=header, image=numpy_to_image(disparity.astype(np.float32), '32FC1', header),
-                         f=geometry.fx, t=geometry.baseline_m, min_disparity=0.0,
-                         max_disparity=float(max_disparity_px), delta_d=float(delta_d))
-    msg.valid_window.width, msg.valid_window.height = geometry.width, geometry.height
-    return msg
+def device_disparity_bytes(disparity: np.ndarray, geometry: RectifiedStereo, max_disparity_px: float,
+                           delta_d: float, header: Header) -> bytes:
+    """The serialized DisparityImage (32FC1, d = x_l - x_r, Z = f*T/d) of the left view."""
+    return disparity_bytes(disparity.astype(np.float32, copy=False), header, f=geometry.fx, t=geometry.baseline_m,
+                           valid_window=RegionOfInterest(width=geometry.width, height=geometry.height),
+                           min_disparity=0.0, max_disparity=float(max_disparity_px), delta_d=float(delta_d))
 
 
 class CameraNode(Node):
@@ -173,11 +172,11 @@ class CameraNode(Node):
                                                  ('right', right, right_encoding, self.params['right_frame_id'])):
             header = Header(frame_id=frame_id)
             header.stamp.sec, header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
-            self.image_publishers[side].publish(numpy_to_image(pixels, encoding, header))
+            self.image_publishers[side].publish(image_bytes(pixels, encoding, header))
             self.info_publishers[side].publish(camera_info_msg(self.geometry, side, header))
             if side == 'left' and self.disparity_publisher is not None:
                 disparity = oakd.disparity_to_numpy(group['disparity'], self.streams.fractional_bits)
-                self.disparity_publisher.publish(disparity_msg(
+                self.disparity_publisher.publish(device_disparity_bytes(
                     disparity, self.geometry, self.streams.max_disparity_px,
                     2.0 ** -self.streams.fractional_bits, header))
         self.diagnostics.count('stereo pairs out')

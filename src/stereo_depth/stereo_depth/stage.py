@@ -62,7 +62,12 @@ class DisparityStage:
         except ValueError:
             self.stereo = self.estimator = self._source = None
             raise
-        self.stereo, self._source = stereo, source
+        self.set_stereo(stereo)
+        self._source = source
+
+    def set_stereo(self, stereo: RectifiedStereo) -> None:
+        """Adopt the input images' geometry directly (tools that read it from a bag or a file) and make its backend."""
+        self.stereo, self._source = stereo, None
         self.estimator = self._backend(self.matching_geometry())
 
     def matching_size(self, width: int, height: int) -> tuple[int, int]:

@@ -9,8 +9,9 @@ import pytest
 from std_msgs.msg import Header
 import yaml
 
-from stereo_depth.camera_node import camera_info_msg, disparity_msg, PARAMETERS
+from stereo_depth.camera_node import camera_info_msg, device_disparity_bytes, PARAMETERS
 from weed_common.ament import find_executable
+from weed_common.cdr import decode_disparity
 from weed_common.images import image_to_numpy
 from weed_common.stereo import RectifiedStereo
 from weed_common.testing import Process
@@ -51,8 +52,8 @@ def test_camera_info_is_the_standard_rectified_layout_with_a_negative_right_tx()
 def test_device_disparity_message_has_focal_length_baseline_and_range():
     disparity = np.full((800, 1280), 50.5, np.float32)
     disparity[0, 0] = np.nan
-    msg = disparity_msg(disparity, GEOMETRY, max_disparity_px=95.0, delta_d=0.125,
-                        header=header('oak_left_camera_optical_frame'))
+    msg = decode_disparity(device_disparity_bytes(disparity, GEOMETRY, max_disparity_px=95.0, delta_d=0.125,
+                                                  header=header('oak_left_camera_optical_frame')))
     assert msg.image.encoding == '32FC1' and (msg.image.width, msg.image.height) == (1280, 800)
     assert (msg.f, msg.t) == pytest.approx((762.0, 0.020))
     assert (msg.min_disparity, msg.max_disparity, msg.delta_d) == (0.0, 95.0, 0.125)

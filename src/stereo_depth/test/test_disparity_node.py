@@ -65,10 +65,12 @@ def replay(env, tmp_path, *arguments: str) -> tuple[list, list, list]:
 
 # Measured on this bag (320x200, true disparities 12.4-15.7 px): at scale 1 density 0.889 and median error
 # 0.23 px; at scale 0.5 (160x100 matched, disparities doubled back) 0.883 and 0.36 px.
-@pytest.mark.parametrize('scale, median_error_bound', [(1.0, 0.4), (0.5, 0.6)])
-def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, scale,
+# The `half` preset matches at half the resolution.
+@pytest.mark.parametrize('argument, scale, median_error_bound', [
+    ('processing_scale:=1.0', 1.0, 0.4), ('processing_scale:=0.5', 0.5, 0.6), ('preset:=half', 0.5, 0.6)])
+def test_sgbm_on_a_replayed_bag_gives_one_disparity_per_pair_near_the_truth(env, tmp_path, argument, scale,
                                                                             median_error_bound):
-    lefts, truths, outputs = replay(env, tmp_path, f'processing_scale:={scale}')
+    lefts, truths, outputs = replay(env, tmp_path, argument)
     right_info = deserialize_message(next(BagReader(BAG).messages(['/stereo/right/camera_info'])).data, CameraInfo)
     assert len(outputs) == len(lefts) == 3
     for left, truth, out in zip(lefts, truths, outputs):
@@ -139,3 +141,9 @@ def test_raft_with_missing_weights_is_a_clear_start_error(env, tmp_path):
     node = start_node(env, 'backend:=raft', f'weights:={tmp_path / "absent.pth"}')
     assert node.wait(30) == 2
     assert 'cannot load RAFT-Stereo weights' in node.output and 'absent.pth' in node.output
+
+
+def test_a_preset_of_the_other_backend_is_a_clear_start_error(env):
+    node = start_node(env, 'backend:=sgbm', 'preset:=realtime-7')
+    assert node.wait(30) == 2
+    assert "'realtime-7' is not a sgbm preset" in node.output and 'full' in node.output

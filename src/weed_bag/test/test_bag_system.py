@@ -210,3 +210,19 @@ def test_loop_with_restamp_plays_each_pass_as_later_frames(env, tmp_path, bundle
                for i, data in enumerate(infos))
     clock_ns = [c.sec * 10**9 + c.nanosec for c in (deserialize_message(d, Clock).clock for d in recorded['/clock'])]
     assert clock_ns == sorted(clock_ns) and clock_ns[-1] > start + 500_000_000
+
+
+def test_loop_with_passes_plays_that_many_passes_and_ends(env, tmp_path, bundled_bag):
+    from weed_common.cdr import header_stamp_ns
+
+    recorder = Process([bag_tool(), 'record', '/stereo/left/camera_info', '-o', tmp_path / 'out', '--no-progress'],
+                       env)
+    recorder.wait_for_line('recording to')
+    player = Process([bag_tool(), 'play', bundled_bag, '--topics', '/stereo/left/camera_info', '--duration', '0.25',
+                      '--loop', '--restamp', '--passes', '2', '--wait-for-subscribers', '10', '--no-progress'], env)
+    assert player.wait(30) == 0, player.output          # it ends by itself after the second pass
+    time.sleep(0.5)
+    assert recorder.stop() == 0
+    stamps = [header_stamp_ns(data) for data in messages_by_topic(tmp_path / 'out')['/stereo/left/camera_info']]
+    start = BagReader(bundled_bag).metadata.starting_time_ns
+    assert stamps == [start + i * 100_000_000 for i in range(6)]   # two passes of three frames, stamps running on

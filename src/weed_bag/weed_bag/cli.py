@@ -65,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     play.add_argument('bag', help='bag directory (or a single .mcap file)')
     play.add_argument('-r', '--rate', type=float, default=1.0, help='playback speed factor (default 1)')
     play.add_argument('-l', '--loop', action='store_true', help='play again from the start when done')
+    play.add_argument('--passes', type=int, default=0, metavar='N',
+                      help='with --loop: stop after N passes of the bag (default 0: when stopped)')
     play.add_argument('--restamp', action='store_true',
                       help='with --loop: play each pass one pass later in time (header stamps and /clock shifted by '
                            "the bag's length and one frame interval), so that nodes which pair or order frames by "
@@ -146,8 +148,9 @@ def main(argv: list[str] | None = None) -> int:
             # The player stops itself on Ctrl-C/SIGTERM: its main thread is busy playing, not spinning.
             rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = BagPlayer(PlayOptions(
-                bag=args.bag, rate=args.rate, loop=args.loop, restamp=args.restamp, start_offset_s=args.start_offset,
-                duration_s=args.duration, topics=args.topics, remap=_pairs(args.remap),
+                bag=args.bag, rate=args.rate, loop=args.loop, passes=args.passes, restamp=args.restamp,
+                start_offset_s=args.start_offset, duration_s=args.duration, topics=args.topics,
+                remap=_pairs(args.remap),
                 start_paused=args.start_paused, clock_hz=args.clock,
                 wait_for_subscribers_s=args.wait_for_subscribers, delay_s=args.delay,
                 expect_subscribers=_expected(args.expect_subscribers), hold_s=args.hold,

@@ -26,6 +26,7 @@ class PlayOptions:
     bag: str
     rate: float = 1.0
     loop: bool = False
+    passes: int = 0              # with loop: stop after this many passes (0: when stopped)
     # With loop: each pass after the first plays one pass later in time (header stamps, /clock), so that
     # nodes which pair or order frames by stamp take a looped bag for one long recording.
     restamp: bool = False
@@ -60,6 +61,8 @@ class BagPlayer(Node):
         super().__init__('bag_player')
         if options.rate <= 0:
             raise ValueError(f'--rate must be positive, got {options.rate}')
+        if options.passes < 0:
+            raise ValueError(f'--passes must be 0 or more, got {options.passes}')
         self._options = options
         self._reader = BagReader(options.bag, salvage=options.skip_unreadable)
         self.skipped = list(self._reader.skipped)   # one line per part of the bag not played
@@ -207,6 +210,7 @@ class BagPlayer(Node):
         published = 0
         progress = _Progress(self, total, enabled=opts.progress)
         restamp = opts.loop and opts.restamp
+        passes_played = 0
         if opts.loop and not restamp:
             metadata = self._reader.metadata
             self._clock_limit_ns = end_ns if end_ns is not None else metadata.starting_time_ns + metadata.duration_ns
@@ -253,7 +257,8 @@ class BagPlayer(Node):
                 progress.update(message.topic)
                 if opts.hold_until and message.topic == opts.hold_until[1]:
                     self._last_played_stamp_ns = header_stamp_ns(data)
-            if not opts.loop:
+            passes_played += 1
+            if not opts.loop or passes_played == opts.passes:
                 break
             if restamp and self._running():
                 shift_ns += pass_length_ns(sorted(first_pass_log_times))

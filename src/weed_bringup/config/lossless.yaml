@@ -1,6 +1,6 @@
 # Replay QoS: every frame reaches every stage, whatever the CPU load (on the robot and in
 # pipeline-bench, without this file, image subscribers keep only the newest frame and the gate
-# admits one frame at a time). Three rules make it so:
+# admits a frame once the detector and the disparity node are free). Three rules make it so:
 # - Subscribers are reliable and 10 deep, and the frame gate admits at most 10 frames into the
 #   pipeline (max_in_flight): no stage's input queue can then overflow, however slow the stage.
 #   Captures that come while 10 are inside wait in the gate (max_waiting) instead of being dropped.
@@ -50,6 +50,8 @@
 frame_gate:
   ros__parameters:
     max_in_flight: 10
+    # The reliable queues keep every frame: the detector and the disparity node need not be free.
+    wait_for_first_stages: false
     # Held in memory: a long bag at full resolution that plays much faster than the pipeline runs
     # wants a lower --rate. Beyond this many, captures are dropped and counted (frames dropped (busy)).
     max_waiting: 1000

@@ -5,8 +5,8 @@
 #     "from ament_index_python import get_package_share_directory as s; print(s('weed_bringup'))")/config/replay.graph.yaml
 # A replay shows every frame, whatever the CPU load (lossless.yaml: reliable queues the gate cannot
 # overfill, captures waiting in the gate, stage outputs kept for late subscribers), where on the robot
-# the image subscribers keep only the newest frame and the gate admits one frame at a time
-# (pipeline.py leaves lossless.yaml out there).
+# the image subscribers keep only the newest frame and the gate admits a frame once the detector and
+# the disparity node are free (pipeline.py leaves lossless.yaml out there).
 # The source (player or camera) publishes /camera/...; the frame gate forwards admitted captures to
 # /stereo/..., what the pipeline reads.
 shutdown_timeout: 10.0

@@ -9,12 +9,15 @@ from collections.abc import Callable, Iterator
 import contextlib
 import time
 
+import numpy as np
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, Image
 
+from weed_common.cdr import decode_image, Header, ImageView
 from weed_common.diagnostics import NodeDiagnostics
+from weed_common.images import image_bytes, image_to_numpy
 from weed_common.synced_inputs import SyncedInput, SyncedInputs
 
 SECOND = 1_000_000_000
@@ -95,3 +98,27 @@ def test_a_publisher_that_keeps_nothing_is_matched_too_and_unpaired_messages_are
         right.publish(stamped(2 * SECOND))
         spin_until(lambda: receiver.sets == [2], executor, player_executor)
         assert receiver.inputs.sync.counters.unpaired == 1
+
+
+def test_a_decoded_input_gets_views_and_drops_bytes_it_cannot_read_as_bad_input(ros_domain_id):
+    errors: list[tuple[str, str]] = []
+    sets: list[tuple[ImageView, CameraInfo]] = []
+    with participant('receiver') as (node, executor), participant('camera') as (camera, camera_executor):
+        diagnostics = NodeDiagnostics(node)
+        diagnostics.error = lambda name, text: errors.append((name, text))
+        SyncedInputs(node, diagnostics, [
+            SyncedInput(Image, '/image', qos(DurabilityPolicy.VOLATILE), decode=decode_image),
+            SyncedInput(CameraInfo, '/camera_info', qos(DurabilityPolicy.VOLATILE)),
+        ], lambda image, info: sets.append((image, info))).subscribe()
+        images = camera.create_publisher(Image, '/image', qos(DurabilityPolicy.VOLATILE))
+        infos = camera.create_publisher(CameraInfo, '/camera_info', qos(DurabilityPolicy.VOLATILE))
+        spin_until(lambda: images.get_subscription_count() and infos.get_subscription_count(), executor,
+                   camera_executor)
+        images.publish(b'\x00\x01\x00\x00' + bytes(6))   # a stamp and no more
+        images.publish(image_bytes(np.full((2, 3), 7, np.uint8), 'mono8', Header.at(SECOND, 'left')))
+        infos.publish(stamped(SECOND))
+        spin_until(lambda: sets, executor, camera_executor)
+        image, info = sets[0]
+        assert isinstance(image, ImageView) and image.header.frame_id == 'left'
+        assert image_to_numpy(image).tolist() == [[7, 7, 7], [7, 7, 7]]
+        assert errors and errors[0][0] == 'bad input' and 'ends inside header.stamp' in errors[0][1], errors

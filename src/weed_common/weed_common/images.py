@@ -1,11 +1,16 @@
 """sensor_msgs/Image <-> numpy without cv_bridge (not on PyPI), with the checks a node needs.
 
-Arrays share the message's buffer where the layout allows (no copy on the hot path).
+Arrays share the message's buffer where the layout allows (no copy on the hot path). The functions
+take a sensor_msgs/Image or the `ImageView` that `weed_common.cdr.decode_image` reads from a raw
+subscription's bytes; `image_bytes` and `disparity_bytes` write what a publisher sends as bytes.
 """
 from __future__ import annotations
 
 import numpy as np
 from sensor_msgs.msg import Image
+from std_msgs.msg import Header as RosHeader
+
+from weed_common.cdr import encode_disparity, encode_image, Header, ImageView
 
 # encoding -> (numpy dtype, channels)
 ENCODINGS = {
@@ -18,7 +23,7 @@ class ImageError(ValueError):
     """An Image message whose fields do not describe its data."""
 
 
-def image_to_numpy(msg: Image) -> np.ndarray:
+def image_to_numpy(msg: Image | ImageView) -> np.ndarray:
     """(H, W) or (H, W, C) view of the message's pixels, in its encoding's channel order."""
     if msg.encoding not in ENCODINGS:
         raise ImageError(f"unsupported encoding '{msg.encoding}' (supported: {', '.join(ENCODINGS)})")
@@ -38,7 +43,7 @@ def image_to_numpy(msg: Image) -> np.ndarray:
     return pixels.reshape(shape)
 
 
-def to_rgb(msg: Image) -> np.ndarray:
+def to_rgb(msg: Image | ImageView) -> np.ndarray:
     """Any 8-bit colour or mono image as (H, W, 3) RGB uint8."""
     pixels = image_to_numpy(msg)
     if msg.encoding == 'rgb8':
@@ -52,13 +57,46 @@ def to_rgb(msg: Image) -> np.ndarray:
     raise ImageError(f"'{msg.encoding}' is not a colour or grey 8-bit image")
 
 
-def numpy_to_image(pixels: np.ndarray, encoding: str, header=None) -> Image:
+def _rows(pixels: np.ndarray, encoding: str) -> tuple[np.ndarray, int]:
+    """`pixels` C-contiguous and its row length in bytes, once they are checked to be an `encoding` image."""
     if encoding not in ENCODINGS:
         raise ImageError(f"unsupported encoding '{encoding}'")
+    dtype, channels = ENCODINGS[encoding]
+    if pixels.dtype != dtype or pixels.ndim != (2 if channels == 1 else 3) or (
+            channels > 1 and pixels.shape[2] != channels):
+        raise ImageError(f'a {pixels.dtype} array of shape {pixels.shape} is not a {encoding} image')
     pixels = np.ascontiguousarray(pixels)
-    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding,
-                step=pixels.shape[1] * pixels.itemsize * (pixels.shape[2] if pixels.ndim == 3 else 1))
+    return pixels, pixels.shape[1] * pixels.itemsize * channels
+
+
+def numpy_to_image(pixels: np.ndarray, encoding: str, header=None) -> Image:
+    pixels, step = _rows(pixels, encoding)
+    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding, step=step)
     if header is not None:
         msg.header = header
     msg.data = pixels.tobytes()
     return msg
+
+
+def image_bytes(pixels: np.ndarray, encoding: str, header: RosHeader | Header) -> bytes:
+    """The serialized sensor_msgs/Image of `pixels`, for `publisher.publish`: one copy of the pixels."""
+    pixels, step = _rows(pixels, encoding)
+    return encode_image(header, pixels.shape[0], pixels.shape[1], encoding, step, pixels.data)
+
+
+def disparity_bytes(disparity: np.ndarray, header: RosHeader | Header, *, f: float, t: float, valid_window,
+                    min_disparity: float, max_disparity: float, delta_d: float) -> bytes:
+    """The serialized stereo_msgs/DisparityImage of a float32 disparity map (see `cdr.encode_disparity`)."""
+    pixels, step = _rows(disparity, '32FC1')
+    return encode_disparity(header, pixels.shape[0], pixels.shape[1], step, pixels.data, f=f, t=t,
+                            valid_window=valid_window, min_disparity=min_disparity, max_disparity=max_disparity,
+                            delta_d=delta_d)
+
+
+def ros_header(header: RosHeader | Header) -> RosHeader:
+    """A std_msgs/Header with `header`'s stamp and frame, for a message built with rclpy's classes."""
+    if isinstance(header, RosHeader):
+        return header
+    ros = RosHeader(frame_id=header.frame_id)
+    ros.stamp.sec, ros.stamp.nanosec = header.stamp.sec, header.stamp.nanosec
+    return ros

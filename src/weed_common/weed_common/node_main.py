@@ -14,6 +14,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor, SingleThreadedExecutor
 from rclpy.node import Node
 
+from weed_common.memory import keep_freed_memory
+
 EXIT_START_FAILED = 2
 
 
@@ -41,6 +43,7 @@ def run_node(
     threads: int = 1,
 ) -> int:
     """Create the node, spin it until shutdown, destroy it; return the exit status."""
+    keep_freed_memory()   # images: see weed_common.memory
     rclpy.init(args=args)
     node: Node | None = None
     status = 0

@@ -78,6 +78,9 @@ class SyncedInput:
     topic: str
     qos: QoSProfile
     counted_as: str = ''  # the /diagnostics count of its messages in ('' = not counted)
+    # Subscribed raw and read by this from the bytes (cdr.decode_image: pixels stay in the received buffer)
+    # rather than converted by rclpy; its CdrError drops the message as 'bad input'. None: rclpy's message.
+    decode: Callable[[bytes], Any] | None = None
 
 
 class SyncedInputs:
@@ -86,8 +89,8 @@ class SyncedInputs:
     Each complete set goes to `on_set(*messages)`, in the order of `inputs`; messages that left the
     synchroniser without a set are counted on /diagnostics as `dropped_as`. With `raw`, messages stay
     serialized (a node that forwards them unchanged): their stamps are read from the CDR bytes, and one
-    whose header cannot be read is dropped and reported as 'bad input'. Nothing is subscribed before
-    `subscribe()`.
+    whose header cannot be read is dropped and reported as 'bad input', as is one that an input's
+    `decode` cannot read. Nothing is subscribed before `subscribe()`.
     """
 
     def __init__(self, node: Node, diagnostics: NodeDiagnostics, inputs: Sequence[SyncedInput],
@@ -105,7 +108,7 @@ class SyncedInputs:
     def subscribe(self) -> None:
         """Subscribe every input (subscribe_overridable)."""
         for index, spec in enumerate(self._inputs):
-            options: dict[str, Any] = {'raw': self._raw}
+            options: dict[str, Any] = {'raw': self._raw or spec.decode is not None}
             if self._log_matches:
                 options['event_callbacks'] = subscription_events(self._node, self._node.resolve_topic_name(spec.topic))
             subscribe_overridable(self._node, spec.kind, spec.topic,
@@ -115,14 +118,13 @@ class SyncedInputs:
         spec = self._inputs[index]
         if spec.counted_as:
             self._diagnostics.count(spec.counted_as)
-        if self._raw:
-            try:
-                stamp = header_stamp_ns(message)
-            except CdrError as exc:
-                self._diagnostics.error('bad input', f'dropped a message on {spec.topic}: {exc}')
-                return
-        else:
-            stamp = stamp_ns(message.header)
+        try:
+            if spec.decode is not None:
+                message = spec.decode(message)
+            stamp = header_stamp_ns(message) if self._raw and spec.decode is None else stamp_ns(message.header)
+        except CdrError as exc:
+            self._diagnostics.error('bad input', f'dropped a message on {spec.topic}: {exc}')
+            return
         complete = self.sync.add(index, stamp, message)
         drops = self.sync.take_drops()
         if drops:

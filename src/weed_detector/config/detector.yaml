@@ -2,14 +2,19 @@ detector:
   ros__parameters:
     # Checkpoint file (weed-detector train output); '' = the shipped MCS-YOLOv8 trained on simulated scenes.
     weights: ''
-    # Inference engine, torch or onnxruntime (runs the .onnx beside the weights, exported at start when missing).
-    backend: torch
+    # Inference engine: onnxruntime (the .onnx beside the weights, exported at start when missing or older than
+    # them), torch, or auto (onnxruntime where it is installed, else torch).
+    backend: auto
+    # onnxruntime: the int8 graph beside the weights (.int8.onnx, from weed-detector export --int8).
+    int8: false
     # Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.
     device: cpu
-    # Torch CPU threads.
+    # CPU threads of torch or ONNX Runtime.
     threads: 2
-    # Square network input in pixels (multiple of 32); 0 = the checkpoint's.
+    # Network input's long side in pixels (multiple of 32); 0 = the checkpoint's.
     image_size: 0
+    # Letterbox to the image's aspect (the short side padded to a multiple of 32), not to a square.
+    rect: true
     # Minimum class score of a published detection.
     confidence_threshold: 0.25
     # IoU above which NMS suppresses a same-class box.

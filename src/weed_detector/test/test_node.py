@@ -37,9 +37,11 @@ def keypoint_weights(tmp_path_factory):
     return path
 
 
-def start_detector(env, weights, backend: str = 'torch', *qos: str) -> Process:
+def start_detector(env, weights, backend: str | None = 'torch', *qos: str) -> Process:
+    """The node on `weights`; backend None: the default (auto)."""
+    backend_parameter = ['-p', f'backend:={backend}'] if backend else []
     return Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
-                    '-p', f'backend:={backend}', *qos,
+                    *backend_parameter, *qos,
                     '-p', 'confidence_threshold:=0.001', '-r', 'image:=/stereo/left/image_rect',
                     '-r', 'detections:=/weedbot/detections'], env)
 
@@ -52,7 +54,7 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, keypo
     lossless = ['-p', 'qos_overrides./stereo/left/image_rect.subscription.reliability:=reliable',
                 '-p', 'qos_overrides./stereo/left/image_rect.subscription.depth:=10']
     detector = start_detector(env, keypoint_weights if keypoints else weights, backend, *lossless)
-    detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu')
+    detector.wait_for_line(f'mcs-yolov8 on {backend}/cpu', timeout=60)   # onnxruntime: an export first
     bag = find_executable('weed_bag', 'bag')
     recorder = Process([bag, 'record', '/weedbot/detections', '-o', tmp_path / 'out', '--no-progress'], env)
     recorder.wait_for_line('/weedbot/detections: publisher connected')
@@ -86,8 +88,9 @@ def test_one_detection_array_per_frame_with_the_images_stamp(env, weights, keypo
 
 
 def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):
-    detector = start_detector(env, weights)
-    detector.wait_for_line('mcs-yolov8 on torch/cpu')
+    detector = start_detector(env, weights, None)
+    detector.wait_for_line('mcs-yolov8 on onnxruntime/cpu (backend auto)', timeout=60)   # the default where installed
+    assert weights.with_suffix('.onnx').is_file()   # exported beside the weights at start
     bad = Image(height=10, width=10, encoding='rgb8', step=30, data=bytes(100))  # needs 300 bytes
     with DiagnosticsPeer('bad_camera') as peer:
         publisher = peer.publisher(Image, '/stereo/left/image_rect')
@@ -95,6 +98,13 @@ def test_a_malformed_image_is_counted_and_skipped(env, weights, ros_domain_id):
     assert detector.popen.poll() is None  # still running
     assert 'data holds 100 bytes' in detector.output
     assert detector.stop() == 0
+
+
+def test_int8_without_its_graph_is_a_clear_start_error(env, weights):
+    node = Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
+                    '-p', 'int8:=true'], env)
+    assert node.wait(60) == 2
+    assert 'untrained.int8.onnx is missing' in node.output and 'export' in node.output and '--int8' in node.output
 
 
 def test_missing_weights_is_a_clear_start_error(env, tmp_path):

@@ -7,9 +7,10 @@ Its commands:
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
     torchrun --nproc_per_node 4 -m weed_detector.cli train --data data.yaml --device cuda   (DDP)
     weed-detector val --weights best.pt --data data.yaml [--json]   COCO metrics, latency, memory, plots
-    weed-detector predict --weights best.pt --source images/ [--output runs/predict]
-    weed-detector export --weights best.pt [--output best.onnx]
-    weed-detector bench [--imgsz 640] [--runs 30]   forward latency: YOLOv8n and MCS-YOLOv8, torch and ONNX Runtime
+    weed-detector predict --weights best.pt --source images/ [--output runs/predict] [--backend onnxruntime [--int8]]
+    weed-detector export --weights best.pt [--output best.onnx] [--int8 --data data.yaml]   (int8: best.int8.onnx)
+    weed-detector bench --source images/ [--data data.yaml] [--ultralytics-weights yolov8n.pt]   predict time per
+                                   image, stage by stage: ours in torch, ONNX Runtime and int8, ultralytics' YOLOv8n
     weed-detector ablation --data data.yaml --output DIR [--epochs 300] [--variants ...]   the paper's Tables 3, 4, 7
     weed-detector baselines --data data.yaml --output DIR [--epochs 300] [--models ...]   Table 5: ours beside
                                    torchvision's SSDlite, Faster R-CNN and RetinaNet, trained with one budget
@@ -25,6 +26,7 @@ import sys
 import tempfile
 
 import cv2
+import numpy as np
 import torch
 
 from weed_detector import checkpoint
@@ -33,13 +35,14 @@ from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
 from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
 from weed_detector.evaluate import coco_metrics, confusion_matrix, keypoint_metrics, predict_dataset
-from weed_detector.export import export_onnx, OnnxDetector
+from weed_detector.export import export_onnx, onnx_beside, OnnxDetector, quantize_int8
 from weed_detector.inference import detect, draw, keypoint_count
 from weed_detector.kpca_cam import DEFAULT_LANDMARKS, DEFAULT_LAYERS, DEFAULT_THRESHOLD, NECK_OUTPUTS, run_cam
 from weed_detector.models import ablation_config, BASELINES, Detector, WEED_CLASSES
 from weed_detector.plots import save_confusion_matrix, save_pr_curves
-from weed_detector.profiling import detection_latency, median_ms, peak_memory_mb
+from weed_detector.profiling import detection_latency, peak_memory_mb
 from weed_detector.side_by_side import run_compare
+from weed_detector.speed_bench import bench_table, our_engines, run_bench, ultralytics_engine
 from weed_detector.train import Distributed, train, TrainOptions
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
@@ -63,28 +66,24 @@ def command_info(args: argparse.Namespace) -> None:
 
 
 def command_predict(args: argparse.Namespace) -> None:
+    torch.set_num_threads(args.threads)
     model, _ = checkpoint.load(args.weights)
     size = args.imgsz or model.config.image_size
-    files = [p for source in map(Path, args.source)
-             for p in (sorted(source.rglob('*')) if source.is_dir() else [source])
-             if p.suffix.lower() in IMAGE_SUFFIXES]
     output = Path(args.output)
     output.mkdir(parents=True, exist_ok=True)
-    with (output / 'detections.jsonl').open('w') as lines:
-        for path in files:
-            image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-            if image is None:
-                print(f'skipped {path}: not an image', file=sys.stderr)
-                continue
-            rgb = image[..., ::-1]
-            found = detect(model, rgb, size, confidence=args.conf, iou_threshold=args.iou)
+    count = 0
+    with tempfile.TemporaryDirectory() as folder, (output / 'detections.jsonl').open('w') as lines:
+        forward = inference_engine(args, model.eval(), size, Path(folder))
+        for rgb, path in read_images(args.source):
+            count += 1
+            found = detect(forward, rgb, size, confidence=args.conf, iou_threshold=args.iou, rect=not args.square)
             cv2.imwrite(str(output / f'{path.stem}.png'), draw(rgb, found, model.config.class_names)[..., ::-1])
             lines.write(json.dumps({'image': str(path), 'detections': [
                 {'label': model.config.class_names[int(c)], 'class_id': int(c), 'score': round(sc, 4),
                  'box': [round(v, 1) for v in (x0, y0, x1, y1)], 'base': [round(bx, 1), round(by, 1)],
                  'base_confidence': round(bc, 4)}
                 for x0, y0, x1, y1, sc, c, bx, by, bc in found.tolist()]}) + '\n')
-    print(f'{len(files)} images -> {output}')
+    print(f'{count} images -> {output}')
 
 
 def command_val(args: argparse.Namespace) -> None:
@@ -99,12 +98,15 @@ def command_val(args: argparse.Namespace) -> None:
               'file_size_mb': round(Path(args.weights).stat().st_size / 2 ** 20, 3),
               'device': args.device, 'threads': args.threads, 'trained_on': metadata.get('trained_on')}
     model.to(args.device)
-    if args.runs:  # before the batched evaluation, so the peak memory is that of batch-1 detection
-        images = [cv2.imread(str(path), cv2.IMREAD_COLOR)[..., ::-1].copy() for path in dataset.images[:20]]
-        report['latency'] = detection_latency(model, images, size, warmup=args.warmup, runs=args.runs,
-                                              device=args.device, confidence=args.conf, iou_threshold=args.iou)
-        report.update(peak_memory_mb(args.device))
-    predictions, targets = predict_dataset(model, dataset, batch=args.batch, device=args.device)
+    with tempfile.TemporaryDirectory() as folder:
+        forward = inference_engine(args, model.eval(), size, Path(folder))
+        report['backend'] = args.backend + ' int8' * args.int8
+        if args.runs:  # before the batched evaluation, so the peak memory is that of batch-1 detection
+            images = [cv2.imread(str(path), cv2.IMREAD_COLOR)[..., ::-1].copy() for path in dataset.images[:20]]
+            report['latency'] = detection_latency(forward, images, size, warmup=args.warmup, runs=args.runs,
+                                                  device=args.device, confidence=args.conf, iou_threshold=args.iou)
+            report.update(peak_memory_mb(args.device))
+        predictions, targets = predict_dataset(forward, dataset, batch=args.batch, device=args.device)
     metrics = coco_metrics(predictions, targets, names, [(size, size)] * len(predictions), confidence=args.conf)
     if keypoint_count(model) and dataset.keypoints:
         metrics['keypoints'] = keypoint_metrics(predictions, targets, names, [(size, size)] * len(predictions),
@@ -152,23 +154,67 @@ def _number(value: float | None) -> str:
 
 
 def command_bench(args: argparse.Namespace) -> None:
-    """Median batch-1 forward time: eager torch (eval, no grad, channels-last) and ONNX Runtime."""
+    """Predict time per image, stage by stage: ours in torch, ONNX Runtime (and int8), ultralytics' when importable."""
     torch.set_num_threads(args.threads)
-    image = torch.rand(1, 3, args.imgsz, args.imgsz)
-    eager = {}
-    with tempfile.TemporaryDirectory() as folder:
-        for name, modules in MODELS.items():
-            model = Detector(ablation_config(modules, WEED_CLASSES, args.imgsz)).eval()
-            onnx_path = export_onnx(model, Path(folder) / f'{name}.onnx', args.imgsz)
-            fast = model.to(memory_format=torch.channels_last)
-            with torch.no_grad():
-                eager[name] = median_ms(fast, image.contiguous(memory_format=torch.channels_last), args.warmup,
-                                        args.runs)
-            onnx_ms = median_ms(OnnxDetector(onnx_path, args.threads), image, args.warmup, args.runs)
-            print(f'{name}: eager torch {eager[name]:.1f} ms, ONNX Runtime {onnx_ms:.1f} ms '
-                  f'(x{eager[name] / onnx_ms:.2f}); median of {args.runs}, batch 1, {args.imgsz}x{args.imgsz}, '
-                  f'{args.threads} threads')
-    print(f"mcs-yolov8 / yolov8n eager forward time: {eager['mcs-yolov8'] / eager['yolov8n']:.2f}")
+    model, _ = checkpoint.load(args.weights or checkpoint.shipped_weights())
+    size = args.imgsz or model.config.image_size
+    images = [image for image, _ in read_images(args.source)]
+    if not images:
+        raise SystemExit(f'weed-detector bench: no images in {" ".join(args.source)}')
+    calibration = calibration_images(args.data, args.calibration_images) if args.data else []
+    with tempfile.TemporaryDirectory(prefix='weed-detector-bench-') as folder:
+        engines = our_engines(model.eval(), size, args.threads, Path(folder), rect=not args.square,
+                              calibration_images=calibration)
+        if args.ultralytics_weights:
+            try:
+                engines += [(f"ultralytics {Path(args.ultralytics_weights).stem}{', onnxruntime' * onnx}",
+                             ultralytics_engine(args.ultralytics_weights, size, onnx, Path(folder)))
+                            for onnx in (False, True)]
+            except ImportError:
+                print('ultralytics is not installed: its YOLOv8n rows are skipped (pip install ultralytics in '
+                      'another environment to compare)')
+        timed = run_bench(engines, images, warmup=args.warmup, runs=args.runs)
+    print(f"{model.config.variant} ({args.weights or 'shipped weights'}), input {size}"
+          f"{' square' if args.square else ' rect'}, {len(images)} images, median of {args.runs} per engine after "
+          f'{args.warmup} warm-ups, engines taking turns, batch 1, {args.threads} threads')
+    print(bench_table(timed))
+
+
+def read_images(sources: list[str]):
+    """(RGB uint8 image, path) for every readable image file in `sources` (files or folders, recursively)."""
+    files = [p for source in map(Path, sources) for p in (sorted(source.rglob('*')) if source.is_dir() else [source])
+             if p.suffix.lower() in IMAGE_SUFFIXES]
+    for path in files:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            print(f'skipped {path}: not an image', file=sys.stderr)
+            continue
+        yield np.ascontiguousarray(image[..., ::-1]), path
+
+
+def calibration_images(data: str, count: int) -> list[Path]:
+    """The first `count` images of DATA's train split, evenly spread over it (int8 calibration)."""
+    images = YoloDataset(data, 'train').images
+    return [images[k] for k in np.linspace(0, len(images) - 1, min(count, len(images))).astype(int)]
+
+
+def calibration_set(args: argparse.Namespace) -> list[Path]:
+    data = args.calibration_data or getattr(args, 'data', '')
+    if not data:
+        raise SystemExit('--int8 needs --data (its train split calibrates the int8 graph)')
+    return calibration_images(data, args.calibration_images)
+
+
+def inference_engine(args: argparse.Namespace, model, size: int, folder: Path):
+    """The model itself or its ONNX graph (int8 with --int8, calibrated on --data's train split) in ONNX Runtime."""
+    if args.backend == 'torch':
+        if args.int8:
+            raise SystemExit('--int8 runs on --backend onnxruntime')
+        return model.to(memory_format=torch.channels_last)
+    onnx_path = export_onnx(model, folder / 'model.onnx', size)
+    if args.int8:
+        onnx_path = quantize_int8(onnx_path, folder / 'model.int8.onnx', calibration_set(args), size)
+    return OnnxDetector(onnx_path, args.threads, keypoints=model.config.keypoints)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -230,15 +276,39 @@ def main(argv: list[str] | None = None) -> int:
     predicting.add_argument('--conf', type=float, default=0.25, help='confidence threshold')
     predicting.add_argument('--iou', type=float, default=0.45, help='NMS IoU threshold')
     predicting.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
-    exporting = commands.add_parser('export', help='ONNX model with box decoding inside (NMS outside)')
+    exporting = commands.add_parser('export', help='ONNX model with box decoding inside (NMS outside), any input '
+                                                   'shape; --int8: quantised')
     exporting.add_argument('--weights', required=True)
-    exporting.add_argument('--output', default=None, help='default: the weights path with .onnx')
-    exporting.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
-    bench = commands.add_parser('bench', help='batch-1 forward latency of YOLOv8n and MCS-YOLOv8 on this CPU')
-    bench.add_argument('--imgsz', type=int, default=640)
-    bench.add_argument('--runs', type=int, default=30)
-    bench.add_argument('--warmup', type=int, default=10)
-    bench.add_argument('--threads', type=int, default=2)
+    exporting.add_argument('--output', default=None, help='default: the weights path with .onnx (.int8.onnx)')
+    exporting.add_argument('--imgsz', type=int, default=0, help='input size traced and calibrated (default: the '
+                                                                "checkpoint's)")
+    bench = commands.add_parser('bench', help='predict time per image (letterbox, forward, NMS) of ours in torch, '
+                                              "ONNX Runtime and int8, and ultralytics' YOLOv8n when installed")
+    bench.add_argument('--weights', default='', help='our checkpoint (default: the shipped weights)')
+    bench.add_argument('--source', nargs='+', required=True, help='image files or folders')
+    bench.add_argument('--imgsz', type=int, default=640, help="input size, the long side (0: the checkpoint's)")
+    bench.add_argument('--square', action='store_true', help='square letterbox (default: rectangular)')
+    bench.add_argument('--data', default='', help='data.yaml whose train split calibrates an int8 row (default: none)')
+    bench.add_argument('--calibration-images', type=int, default=64, help='int8 calibration images')
+    bench.add_argument('--ultralytics-weights', default='',
+                       help='ultralytics YOLOv8n weights (.pt): adds its predict in torch and through its own ONNX '
+                            'export, when the ultralytics package is importable')
+    bench.add_argument('--runs', type=int, default=40, help='timed images per engine')
+    bench.add_argument('--warmup', type=int, default=5, help='untimed images per engine first')
+    bench.add_argument('--threads', type=int, default=2, help='CPU threads of torch and ONNX Runtime')
+    for engine_user in (predicting, exporting, validation):
+        if engine_user is not exporting:
+            engine_user.add_argument('--backend', choices=['torch', 'onnxruntime'], default='torch',
+                                     help='torch, or the ONNX graph in ONNX Runtime (default torch)')
+        engine_user.add_argument('--int8', action='store_true', help='the int8 ONNX graph (static quantisation, '
+                                                                     "calibrated on --data's train split)")
+        engine_user.add_argument('--calibration-data' if engine_user is validation else '--data',
+                                 dest='calibration_data', default='',
+                                 help='data.yaml whose train split calibrates --int8' +
+                                      (' (default: --data)' if engine_user is validation else ''))
+        engine_user.add_argument('--calibration-images', type=int, default=64, help='int8 calibration images')
+    predicting.add_argument('--square', action='store_true', help='square letterbox (default: rectangular)')
+    predicting.add_argument('--threads', type=int, default=2, help='CPU threads')
     ablation = commands.add_parser('ablation', help="train and evaluate the paper's ablation configurations with one "
                                                     'recipe and budget; its Tables 3, 4 and 7 beside ours')
     baselines = commands.add_parser('baselines', help="Table 5: train YOLOv8n, MCS-YOLOv8 and torchvision's SSDlite, "
@@ -318,8 +388,15 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == 'export':
         model, _ = checkpoint.load(args.weights)
+        size = args.imgsz or model.config.image_size
+        output = Path(args.output) if args.output else onnx_beside(args.weights, args.int8)
         try:
-            output = export_onnx(model, args.output or Path(args.weights).with_suffix('.onnx'), args.imgsz or None)
+            if args.int8:
+                with tempfile.TemporaryDirectory() as folder:
+                    quantize_int8(export_onnx(model, Path(folder) / 'model.onnx', size), output, calibration_set(args),
+                                  size)
+            else:
+                export_onnx(model, output, size)
         except ValueError as exc:
             parser.error(str(exc))
         print(f'wrote {output}')

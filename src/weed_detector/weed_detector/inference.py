@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from weed_detector.box_losses import iou
+from weed_detector.models import Detector
 
 DETECTION_COLUMNS = 9
 
@@ -24,9 +25,12 @@ def keypoint_count(forward) -> int:
     return int(getattr(config, 'keypoints', 0) if config is not None else getattr(forward, 'keypoints', 0))
 
 
+STRIDE = 32   # the detectors' coarsest feature stride: network input sides are multiples of it
+
+
 @dataclass(frozen=True)
 class Letterbox:
-    """How an image was fitted into the square network input: scale, then padding."""
+    """How an image was fitted into the network input: scale, then padding."""
 
     scale: float
     pad_x: float
@@ -45,17 +49,34 @@ class Letterbox:
         return out
 
 
-def letterbox(image: np.ndarray, size: int, fill: int = 114) -> tuple[torch.Tensor, Letterbox]:
-    """HxWx3 uint8 RGB (any aspect ratio) to a (1, 3, size, size) float tensor in [0, 1]."""
+def letterbox(image: np.ndarray, size: int, fill: int = 114, rect: bool = False) -> tuple[torch.Tensor, Letterbox]:
+    """HxWx3 uint8 RGB (any aspect ratio) to a (1, 3, H, W) float tensor in [0, 1], channels-last in memory.
+
+    The long side is scaled to `size`. Square (H = W = `size`) by default; with `rect`, the short side is
+    padded only up to the next multiple of STRIDE (ultralytics' rectangular 'auto' letterbox: a 1280x800
+    frame at 640 is 640x416), which spares the network the padding rows.
+    """
     height, width = image.shape[:2]
     scale = min(size / width, size / height)
     new_w, new_h = int(round(width * scale)), int(round(height * scale))
-    pad_x, pad_y = (size - new_w) / 2, (size - new_h) / 2
-    canvas = np.full((size, size, 3), fill, np.uint8)
+    canvas_w, canvas_h = (-(-new_w // STRIDE) * STRIDE, -(-new_h // STRIDE) * STRIDE) if rect else (size, size)
+    pad_x, pad_y = (canvas_w - new_w) / 2, (canvas_h - new_h) / 2
     left, top = int(round(pad_x - 0.1)), int(round(pad_y - 0.1))
-    canvas[top:top + new_h, left:left + new_w] = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
+    resized = image if (new_w, new_h) == (width, height) else cv2.resize(image, (new_w, new_h),
+                                                                         interpolation=cv2.INTER_LINEAR)
+    canvas = cv2.copyMakeBorder(np.ascontiguousarray(resized), top, canvas_h - new_h - top, left,
+                                canvas_w - new_w - left, cv2.BORDER_CONSTANT, value=(fill, fill, fill))
+    # The HWC buffer viewed as NCHW is torch's channels-last layout: no transposing copy here.
     tensor = torch.from_numpy(canvas).permute(2, 0, 1).float().div_(255.0).unsqueeze(0)
     return tensor, Letterbox(scale, left, top, width, height)
+
+
+def takes_any_shape(forward) -> bool:
+    """Whether `forward` runs inputs of any stride-aligned shape (our detectors, a shape-dynamic ONNX graph).
+
+    torchvision baselines and ONNX graphs exported with a fixed input take only their square size.
+    """
+    return isinstance(forward, Detector) or getattr(forward, 'input_size', 0) is None
 
 
 def with_box_centres(rows: torch.Tensor) -> torch.Tensor:
@@ -66,34 +87,36 @@ def with_box_centres(rows: torch.Tensor) -> torch.Tensor:
 
 def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_threshold: float = 0.45,
                         max_detections: int = 300, keypoints: int = 0) -> torch.Tensor:
-    """One image's (4 + C + 3 * keypoints, A) network output to (K, DETECTION_COLUMNS) rows.
+    """One image's (4 + C + 3 * keypoints, A) network output to (K, DETECTION_COLUMNS) rows, highest score first.
 
-    Greedy and class-aware: a box suppresses only lower-scoring boxes of its own class.
+    Greedy and class-aware: a box suppresses only lower-scoring boxes of its own class. Only the anchors
+    above `confidence` are gathered and each class is suppressed on its own: the IoU matrices stay small.
     """
-    extra = 3 * keypoints
-    boxes, class_scores = decoded[:4].T, decoded[4:len(decoded) - extra].T
-    points = decoded[len(decoded) - extra:].T if keypoints else None
-    scores, classes = class_scores.max(1)
-    keep = scores > confidence
-    boxes, scores, classes = boxes[keep], scores[keep], classes[keep]
-    order = scores.argsort(descending=True)[: max_detections * 10]
-    boxes, scores, classes = boxes[order], scores[order], classes[order]
-    if points is not None:
-        points = points[keep][order]
-    kept = []
-    suppressed = torch.zeros(len(boxes), dtype=torch.bool)
-    overlaps = iou(boxes[:, None, :], boxes[None, :, :]) if len(boxes) else torch.zeros(0, 0)
-    same_class = classes[:, None] == classes[None, :]
-    for i in range(len(boxes)):
-        if suppressed[i]:
-            continue
-        kept.append(i)
-        if len(kept) == max_detections:
-            break
-        suppressed |= (overlaps[i] > iou_threshold) & same_class[i]
-    index = torch.tensor(kept, dtype=torch.long)
-    rows = torch.cat([boxes[index], scores[index, None], classes[index, None].float()], 1)
-    return torch.cat([rows, points[index, :3]], 1) if points is not None else with_box_centres(rows)
+    classes_end = len(decoded) - 3 * keypoints
+    scores, classes = decoded[4:classes_end].max(0)
+    candidates = torch.nonzero(scores > confidence).squeeze(1)
+    candidates = candidates[scores[candidates].argsort(descending=True)[: max_detections * 10]]
+    rows = decoded[:, candidates].T
+    boxes, scores, classes = rows[:, :4], scores[candidates], classes[candidates]
+    kept = np.zeros(len(rows), bool)
+    class_ids = classes.numpy()
+    for class_id in np.unique(class_ids):
+        members = np.flatnonzero(class_ids == class_id)   # in descending score order
+        same = boxes[torch.from_numpy(members)]
+        overlapping = (iou(same[:, None, :], same[None, :, :]) > iou_threshold).numpy()
+        suppressed = np.zeros(len(members), bool)
+        count = 0
+        for i in range(len(members)):
+            if suppressed[i]:
+                continue
+            kept[members[i]] = True
+            count += 1
+            if count == max_detections:
+                break
+            suppressed |= overlapping[i]
+    index = torch.from_numpy(np.flatnonzero(kept)[:max_detections])
+    out = torch.cat([boxes[index], scores[index, None], classes[index, None].float()], 1)
+    return torch.cat([out, rows[index, classes_end:classes_end + 3]], 1) if keypoints else with_box_centres(out)
 
 
 def image_detections(output: torch.Tensor | list[torch.Tensor], index: int, confidence: float = 0.25,
@@ -110,17 +133,19 @@ def image_detections(output: torch.Tensor | list[torch.Tensor], index: int, conf
 
 
 def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.25, iou_threshold: float = 0.45,
-           max_detections: int = 300, device: str = 'cpu', timings: dict[str, float] | None = None) -> torch.Tensor:
+           max_detections: int = 300, device: str = 'cpu', rect: bool = False,
+           timings: dict[str, float] | None = None) -> torch.Tensor:
     """(K, DETECTION_COLUMNS) detections (box, score, class, base keypoint) in the pixels of an RGB uint8 image.
 
-    `forward` is an eval-mode Detector, BaselineDetector or an OnnxDetector. With `timings`, the seconds of
-    the three stages the paper's latency sums are stored there: preprocess, forward, nms.
+    `forward` is an eval-mode Detector, BaselineDetector or an OnnxDetector. `rect`: the rectangular
+    letterbox where `forward` takes it (`takes_any_shape`), else the square one. With `timings`, the
+    seconds of the three stages the paper's latency sums are stored there: preprocess, forward, nms.
     """
     started = time.perf_counter()
-    tensor, fit = letterbox(rgb, image_size)
+    tensor, fit = letterbox(rgb, image_size, rect=rect and takes_any_shape(forward))
     tensor = tensor.to(device)
     prepared = time.perf_counter()
-    with torch.no_grad():
+    with torch.inference_mode():
         output = forward(tensor)
         output = [rows.cpu() for rows in output] if isinstance(output, list) else output.cpu()  # waits for a GPU
     forwarded = time.perf_counter()

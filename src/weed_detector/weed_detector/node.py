@@ -8,7 +8,6 @@ drops stale frames (sensor-data QoS, depth 1).
 """
 from __future__ import annotations
 
-from pathlib import Path
 import time
 
 import numpy as np
@@ -16,27 +15,33 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 import torch
 
+from weed_common.cdr import CdrError, decode_image
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import ImageError, numpy_to_image, to_rgb
+from weed_common.images import image_bytes, ImageError, ros_header, to_rgb
 from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
-from weed_detector.export import export_onnx, OnnxDetector
-from weed_detector.inference import detect, draw
+from weed_detector.export import inference_backend, open_onnx_beside
+from weed_detector.inference import detect, draw, takes_any_shape
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
 PARAMETERS = [
     Parameter('weights', '', "Checkpoint file (weed-detector train output); '' = the shipped MCS-YOLOv8, trained "
               'on simulated scenes (share/weed_detector/weights/MODEL_CARD.md).', read_only=True),
-    Parameter('backend', 'torch', 'Inference engine; onnxruntime runs WEIGHTS with .onnx beside the checkpoint '
-              '(exported at start when missing).', choices=['torch', 'onnxruntime'], read_only=True),
+    Parameter('backend', 'auto', 'Inference engine: onnxruntime runs the .onnx beside WEIGHTS (exported at start when '
+              'missing or older than WEIGHTS), torch the checkpoint itself; auto = onnxruntime where it is installed, '
+              'else torch.', choices=['auto', 'onnxruntime', 'torch'], read_only=True),
+    Parameter('int8', False, 'onnxruntime: run the int8 graph beside WEIGHTS (.int8.onnx, written by weed-detector '
+              'export --int8).', read_only=True),
     Parameter('device', 'cpu', "Torch device ('cpu', 'cuda', 'cuda:1'); onnxruntime runs on the CPU.", read_only=True),
-    Parameter('threads', 2, 'Torch CPU threads.', minimum=1, maximum=64, read_only=True),
-    Parameter('image_size', 0, "Square network input in pixels (multiple of 32); 0 = the checkpoint's.",
+    Parameter('threads', 2, 'CPU threads of torch or ONNX Runtime.', minimum=1, maximum=64, read_only=True),
+    Parameter('image_size', 0, "Network input's long side in pixels (multiple of 32); 0 = the checkpoint's.",
               minimum=0, maximum=2048, read_only=True, check=lambda v: None if v % 32 == 0 else
               f'image_size={v} is not a multiple of 32'),
+    Parameter('rect', True, "Letterbox to the image's aspect (the short side padded to a multiple of 32), not to a "
+              'square: less padding to compute.', read_only=True),
     Parameter('confidence_threshold', 0.25, 'Minimum class score of a published detection.', minimum=0.0,
               maximum=1.0),
     Parameter('iou_threshold', 0.45, 'IoU above which NMS suppresses a same-class box.', minimum=0.0, maximum=1.0),
@@ -57,36 +62,43 @@ class DetectorNode(Node):
             raise StartupError(f"cannot load weights '{weights}': {exc}") from None
         self.image_size = self.params['image_size'] or self.model.config.image_size
         self.forward = self.model
-        if self.params['backend'] == 'onnxruntime':
-            onnx_path = Path(weights).with_suffix('.onnx')
-            if not onnx_path.is_file():
-                export_onnx(self.model, onnx_path, self.image_size)
-            self.forward = OnnxDetector(onnx_path, self.params['threads'], keypoints=self.model.config.keypoints)
-            self.image_size = self.forward.input_size  # an .onnx found beside the weights fixes the input size
+        try:
+            self.backend = inference_backend(self.params['backend'], self.params['int8'])
+            if self.backend == 'onnxruntime':
+                self.forward = open_onnx_beside(self.model, weights, self.params['threads'], self.image_size,
+                                                self.params['int8'])
+                self.image_size = self.forward.input_size or self.image_size  # an old fixed-size export fixes it
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
+        if self.forward is self.model and self._device() == 'cpu':
+            self.model.to(memory_format=torch.channels_last)   # the letterbox's layout; faster CPU convolutions
         self.class_names = self.model.config.class_names
         # One pass before the first frame: lazy initialisation would otherwise delay it by a second or more.
         detect(self.forward, np.zeros((self.image_size, self.image_size, 3), np.uint8), self.image_size,
-               device=self._device())
+               device=self._device(), rect=self.params['rect'])
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({weights})')
         self.publisher = self.create_publisher(WeedDetectionArray, 'detections', publisher_qos(),
                                                qos_overriding_options=overridable())
         self.annotated = (self.create_publisher(Image, 'detections/image', publisher_qos(depth=2))
                           if self.params['publish_annotated'] else None)
+        # Raw: the pixels are read where they arrived (weed_common.cdr), not copied by rclpy's conversion.
         self.create_subscription(Image, 'image', self.on_image, sensor_qos(depth=1),
-                                 qos_overriding_options=overridable())
-        self.get_logger().info(f'{self.model.config.variant} on {self.params["backend"]}/{self.params["device"]}, '
-                               f'input {self.image_size}, '
+                                 qos_overriding_options=overridable(), raw=True)
+        self.get_logger().info(f'{self.model.config.variant} on {self.backend}{" int8" * self.params["int8"]}/'
+                               f'{self._device()} (backend {self.params["backend"]}), input {self.image_size}'
+                               f'{" rect" * (self.params["rect"] and takes_any_shape(self.forward))}, '
                                f'classes {", ".join(self.class_names)}')
 
     def _device(self) -> str:
-        return 'cpu' if self.params['backend'] == 'onnxruntime' else self.params['device']
+        return 'cpu' if self.backend == 'onnxruntime' else self.params['device']
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, data: bytes) -> None:
         self.diagnostics.count('images in')
         try:
+            msg = decode_image(data)
             rgb = to_rgb(msg)
-        except ImageError as exc:
+        except (CdrError, ImageError) as exc:
             self.diagnostics.error('bad images', f'skipped an image: {exc}')
             return
         started = time.perf_counter()
@@ -95,10 +107,10 @@ class DetectorNode(Node):
                       confidence=self.get_parameter('confidence_threshold').value,
                       iou_threshold=self.get_parameter('iou_threshold').value,
                       max_detections=self.get_parameter('max_detections').value,
-                      device=self._device())
+                      device=self._device(), rect=self.params['rect'])
         # The stage's own compute time, without the message and its publishing (the graph's transport).
         elapsed_ms = (time.perf_counter() - started) * 1000
-        out = WeedDetectionArray(header=msg.header, image_width=msg.width, image_height=msg.height)
+        out = WeedDetectionArray(header=ros_header(msg.header), image_width=msg.width, image_height=msg.height)
         for x0, y0, x1, y1, score, class_id, base_x, base_y, base_confidence in kept.tolist():
             out.detections.append(WeedDetection(class_id=int(class_id), label=self.class_names[int(class_id)],
                                                 score=float(score), x_min=x0, y_min=y0, x_max=x1, y_max=y1,
@@ -108,7 +120,7 @@ class DetectorNode(Node):
         self.diagnostics.latency(stamp_ns(msg.header))
         self.diagnostics.duration('compute', elapsed_ms)
         if self.annotated is not None:
-            self.annotated.publish(numpy_to_image(draw(rgb, kept, self.class_names), 'rgb8', msg.header))
+            self.annotated.publish(image_bytes(draw(rgb, kept, self.class_names), 'rgb8', msg.header))
 
 
 main = main_for(DetectorNode)

@@ -6,24 +6,11 @@ from __future__ import annotations
 
 import resource
 import statistics
-import time
-from typing import Callable
 
 import numpy as np
 import torch
 
 from weed_detector.inference import detect
-
-
-def median_ms(run: Callable[[torch.Tensor], object], tensor: torch.Tensor, warmup: int, runs: int) -> float:
-    """Median wall time of `run(tensor)` in milliseconds, after `warmup` untimed calls."""
-    times = []
-    for index in range(warmup + runs):
-        started = time.perf_counter()
-        run(tensor)
-        if index >= warmup:
-            times.append(time.perf_counter() - started)
-    return statistics.median(times) * 1000
 
 
 def detection_latency(forward, images: list[np.ndarray], image_size: int, *, warmup: int = 50, runs: int = 100,

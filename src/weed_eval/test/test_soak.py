@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from weed_bringup.frame_gate import PARAMETERS as GATE_PARAMETERS
 from weed_common.ament import find_executable
 from weed_common.testing import Process
 from weed_eval.fault_injection import theil_sen_slope
@@ -27,6 +28,7 @@ MAX_TREND_MB_PER_MIN = 5.0
 RECORDER = 'bag_recorder'
 # Whatever the machine does, no process may end the soak this much above its start.
 MAX_GROWTH_MB = 120.0
+GATE_LIMIT = next(spec.default for spec in GATE_PARAMETERS if spec.name == 'max_in_flight')   # the robot's
 
 
 @pytest.mark.parametrize('rate', [2, 5])
@@ -41,14 +43,14 @@ def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_
     assert status == 0 and report['status'] == 0 and report['restarted'] == [], soak.output[-3000:]
 
     # The player kept the rate, the stages could not: the frame gate dropped captures at the entrance,
-    # held at most one frame inside, and the latency of what came out did not grow.
+    # held at most its limit of frames inside, and the latency of what came out did not grow.
     assert report['input_rate_fps'] >= 0.8 * 10 * rate
     frames = report['frames']
     assert frames['dropped_at_gate'] > 0 and frames['reached'] > 0
     # Every admitted frame came out, but perhaps the first: on the robot's QoS (best effort) an image
     # subscriber that has just matched may miss its first message (seen once, at the detector).
     assert frames['lost_inside'] == int(frames['first_admitted_lost'])
-    assert report['gate_in_flight_max'] == 1
+    assert 1 <= report['gate_in_flight_max'] <= GATE_LIMIT
     assert report['latency_trend']['grew'] is False
 
     # Memory flat, per process.

@@ -34,7 +34,7 @@ from localizer.hand_eye import HandEye
 from localizer.target_depth import box_median_depth, DepthOptions, measure_target
 from stereo_depth.estimator import DisparityEstimator
 from weed_common.stereo import box_iou, RectifiedStereo
-from weed_eval.perception import load_detector, sgbm_for
+from weed_eval.perception import load_detector
 from wls_refiner import refine
 from wls_refiner.refinement import DEFAULT_LAMBDA_BACKGROUND, DEFAULT_LAMBDA_TARGET, DEFAULT_S_MIN
 
@@ -247,7 +247,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--truth_score', type=float, default=0.9, help='score given to ground-truth boxes and board dots')
     p.add_argument('--backend', choices=['sgbm', 'raft'], default='sgbm', help='initial disparity')
     p.add_argument('--weights', help='RAFT-Stereo weights (backend raft)')
-    p.add_argument('--iters', type=int, default=32, help='RAFT-Stereo iterations')
+    p.add_argument('--preset', default='', help="disparity speed preset (stereo_depth.presets; '' = the backend's "
+                   'default): processing scale, SGBM mode and block size, RAFT-Stereo iterations')
+    p.add_argument('--iters', type=int, default=0, help="RAFT-Stereo iterations (0 = the preset's)")
     p.add_argument('--lambda_background', type=float, default=RefineSettings.lambda_background)
     p.add_argument('--lambda_target', type=float, default=RefineSettings.lambda_target)
     p.add_argument('--s_min', type=float, default=RefineSettings.s_min)
@@ -274,11 +276,14 @@ def main(argv: list[str] | None = None) -> int:
             yield frame
 
     camera = next(read_frames(args.bags / BOARD_BAG)).stereo
-    if args.backend == 'raft':
-        from stereo_depth.raft import RAFTStereoEstimator
-        estimator = RAFTStereoEstimator(args.weights, iters=args.iters)
-    else:
-        estimator = sgbm_for(camera)
+    from stereo_depth.presets import preset_stage, speed_preset
+    try:
+        preset = speed_preset(args.backend, args.preset).with_overrides(iterations=args.iters)
+    except ValueError as exc:
+        print(f'error: {exc}', file=sys.stderr)
+        return 2
+    estimator = preset_stage(preset, weights=args.weights)
+    estimator.set_stereo(camera)
     hand_eye = HandEye.load(args.hand_eye) if args.hand_eye else HandEye.load(_default_hand_eye())
     evaluation = Evaluation(estimator, boxes=args.boxes, truth_score=args.truth_score,
                             detector=load_detector().detect if args.boxes == 'detector' else None,
@@ -294,7 +299,8 @@ def main(argv: list[str] | None = None) -> int:
     table11 = {name: {axis: error_statistics(values) for axis, values in axes.items()} for name, axes in board.items()}
     timing = {name: float(np.median(values)) * 1000 for name, values in evaluation.seconds.items() if values}
 
-    print(f'\nTable 9: target depth error ({args.backend} initial disparity, {args.boxes} boxes)\n')
+    print(f'\nTable 9: target depth error ({args.backend} initial disparity, preset {preset.name}, '
+          f'{args.boxes} boxes)\n')
     print(format_table9(table9))
     for distance, detail in details.items():
         print(f'  {distance} mm: {detail}')

@@ -45,9 +45,11 @@ from weed_bringup.pipeline import PLAYER as PLAYER_NODE, RECORDER
 from weed_common.cdr import header_stamp_ns, same_payload
 from weed_common.images import image_to_numpy, numpy_to_image
 from weed_common.markdown import markdown_table
+from weed_common.stereo import OAK_D_SR, RectifiedStereo
 from weed_common.sync import stamp_ns
 from weed_eval.recorded_run import CAMERA_TOPICS, last_status_values
 from weed_msgs.msg import WeedDetection, WeedDetectionArray, WeedTargetArray
+from weed_sim.truth_detector_node import truth_detection
 
 LEFT, RIGHT, LEFT_INFO, RIGHT_INFO = CAMERA_TOPICS
 DISPARITY = '/stereo/disparity'
@@ -105,17 +107,11 @@ class Frame:
 
 
 def detections_from_truth(truth: WeedTargetArray, info: CameraInfo) -> WeedDetectionArray:
-    """The ground truth's weeds as a perfect detector with the base keypoint would report them."""
-    fx, cx, fy, cy = info.k[0], info.k[2], info.k[4], info.k[5]
-
-    def detection(t) -> WeedDetection:
-        p = t.position_camera   # the base, projected; + 0.5: edge coordinates, as the box
-        return WeedDetection(class_id=t.class_id, label=t.label, score=t.score, x_min=t.x_min, y_min=t.y_min,
-                             x_max=t.x_max, y_max=t.y_max, base_x=fx * p.x / p.z + cx + 0.5,
-                             base_y=fy * p.y / p.z + cy + 0.5, base_confidence=1.0)
-
+    """The ground truth's plants as a perfect detector with the base keypoint reports them (weed_sim's)."""
+    # The baseline does not enter a projection into the left image.
+    stereo = RectifiedStereo.from_left_camera_info(info, OAK_D_SR.baseline_m)
     return WeedDetectionArray(header=truth.header, image_width=info.width, image_height=info.height,
-                              detections=[detection(t) for t in truth.targets])
+                              detections=[truth_detection(t, stereo, info.width, info.height) for t in truth.targets])
 
 
 def load_frames(bag: Path) -> list[Frame]:

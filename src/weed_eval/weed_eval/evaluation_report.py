@@ -76,7 +76,8 @@ class Budget:
     """How much work each tool does: the full report's, or the smoke run's (`--quick`)."""
 
     bag_scale: float = 1.0
-    static_frames: int = 10
+    bag_frames: int | None = None              # frames of every simulated sequence (None: sim bags' own)
+    pipeline_passes: int = 1                   # Table 10 plays the conveyor bag this many times (--loop)
     # About 30 minutes of training on 2 CPU cores for the nine configurations: 400 training
     # images, 10 epochs of 50 steps. Far from the paper's 300 epochs at 640 on a GPU, but past
     # the point where the models detect anything (8 epochs of 12 steps left every mAP at 0).
@@ -92,8 +93,8 @@ class Budget:
     pointing_conditions: tuple[str, ...] = ()  # Table 12's conditions to run (none named: all)
 
 
-QUICK = Budget(bag_scale=0.25, static_frames=2, detector_scenes=8, detector_scale=0.25, detector_epochs=1,
-               detector_imgsz=64, detector_batch=4, attention_images=2, trials=1, pointing_scale=0.25,
+QUICK = Budget(bag_scale=0.25, bag_frames=2, pipeline_passes=5, detector_scenes=8, detector_scale=0.25,
+               detector_epochs=1, detector_imgsz=64, detector_batch=4, attention_images=2, trials=1, pointing_scale=0.25,
                pointing_duration_s=8.0, pointing_conditions=('switching',))
 
 
@@ -102,7 +103,8 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
     steps = [
         Step('simulated bags', 'weed_sim', 'sim',
              ['bags', '--large', '--out', str(bags), '--scale', f'{budget.bag_scale:g}',
-              '--frames', str(budget.static_frames)], bags, done_when='sim_conveyor_50mm_s/metadata.yaml'),
+              *(['--frames', str(budget.bag_frames)] if budget.bag_frames else [])], bags,
+             done_when='sim_conveyor_50mm_s/metadata.yaml'),
         Step('simulated detector dataset', 'weed_sim', 'sim',
              ['yolo', '--scenes', str(budget.detector_scenes), '--scale', f'{budget.detector_scale:g}',
               '--out', str(yolo)], yolo, done_when='data.yaml'),
@@ -131,6 +133,7 @@ def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[
         # CPU, so the graph is given a minute after the last frame to finish the ones in flight.
         extra = ['--processing-scale', '0.5'] if backend == 'raft' and budget.bag_scale > 0.5 else []
         extra += ['--drain', '60'] if backend == 'raft' else []
+        extra += ['--loop', str(budget.pipeline_passes)] if budget.pipeline_passes > 1 else []
         steps.append(Step(f'Table 10: pipeline timing, {backend}', 'weed_eval', 'pipeline-bench',
                           ['--bag', str(bags / 'sim_conveyor_50mm_s'), '--backend', backend,
                            '--output', str(output / f'pipeline_{backend}'), *extra],

@@ -3,7 +3,7 @@
 ROS-free: `fault_cli` runs the graph, injects and observes; this module holds the plan and judges
 the records, so that the judgement is unit-tested on made-up records.
 
-Faults (`faults`), during a looped replay in robot mode (the frame gate admits one frame at a time):
+Faults (`faults`), during a looped replay in robot mode (the frame gate drops what finds the pipeline full):
 each node in turn is killed with SIGKILL; the graph runner restarts it; the other processes must keep
 running and the pipeline must produce targets again from frames captured after the restart. The laser
 must go off and stay off until someone asks it to fire again: the restarted laser driver comes up

@@ -233,7 +233,7 @@ def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: d
         'instants, it never slows the bed)' if rate else '- Camera: fewer than two captures',
         f"- Pipeline: {'the true boxes and bases in place of the detector, ' if options.detector == 'truth' else ''}"
         f'{options.backend}, robot mode; {processed} of {frames} captures reached the localizer '
-        '(the gate admits one frame at a time)',
+        '(the gate admits a frame once the detector and the disparity node are free)',
         f"- Laser: the driver's shot controller, prediction {'on' if options.predict else 'off'}; the judge "
         "uses the unit's true geometry and the device's own beam reports",
         f"- Machine: {machine.get('cpu', '?')}, {machine.get('cores', '?')} cores", '',

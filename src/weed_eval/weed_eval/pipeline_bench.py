@@ -1,7 +1,7 @@
 """pipeline-bench: what the node graph costs on top of its stages' own compute (the paper's Table 10).
 
     ./ws run weed_eval pipeline-bench --bag BAG --backend sgbm|raft --output DIR
-        [--rate R] [--processing-scale S] [--torch-threads N] [--drain S] [--json]
+        [--rate R] [--loop N] [--max-in-flight N] [--processing-scale S] [--torch-threads N] [--drain S] [--json]
 
 It runs the replay graph once on BAG with the robot's QoS (each image subscriber keeps only
 the newest frame, so a stage that falls behind drops frames instead of queueing them), then
@@ -17,23 +17,33 @@ reads the bag the graph recorded (DIR/bag):
 - Each stage's own compute time: the median over its last frames that the node reported in its
   last /diagnostics status (detector and disparity: the algorithm alone; WLS: the solve;
   localizer: representative depth, 3D point, hand-eye and tracking, the paper's "Calc.").
+- Throughput: frames completed per second over the run, from the recorder's receipt times of
+  /weeds/targets ((completed - 1) / the time from the first to the last). With the frame gate
+  pipelining (detector and disparity on the next frame while WLS and the localizer finish one)
+  it exceeds 1 / latency.
 - Table 10 as the paper has it: Det., disparity, WLS, Calc., Total (their sum) and FPS =
-  1000 / Total. The "No WLS" row takes the same run's stage times without WLS (the graph ran
-  with it). Beside them what the graph adds: the critical path, max(Det., disparity) + WLS +
-  Calc. (detector and disparity run in parallel processes), and the transport overhead =
+  1000 / Total (the paper's definition, not a measured rate), beside the measured throughput.
+  The "No WLS" row takes the same run's stage times without WLS (the graph ran with it).
+  Beside them what the graph adds: the critical path, max(Det., disparity) + WLS + Calc.
+  (detector and disparity run in parallel processes), and the transport overhead =
   end-to-end median - critical path: messages, serialisation and copies, stamp pairing, time
   waiting for a busy stage, and the CPU the graph's other processes (player, recorder, report)
   take from the stages.
 
 Rate. At the bag's rate (`--rate 1`, the default: the camera's own rate, the robot's case) a
-2-core CPU is slower than the camera: the frame gate admits one frame at a time and drops the
-captures that come while it is in the pipeline, so the latency does not grow over the run (the
-output compares the median of its first and last third of frames) and the detector and disparity
-branches work on the same frame (the output counts where frames were lost: at the gate or
-later). A rate slow enough that each frame is done before the next one
+2-core CPU is slower than the camera: the frame gate admits a frame only once the detector and
+the disparity node are free and fewer than `--max-in-flight` frames (default: the gate's own, 2)
+are inside, and drops the captures that come meanwhile, so the latency does not grow over the
+run (the output compares the median of its first and last third of frames) and the detector and
+disparity branches work on the same frame (the output counts where frames were lost: at the
+gate or later). A rate slow enough that each frame is done before the next one
 is played drops nothing and gives the latency without waiting: pick a frame period above the
 critical path (1280x800 SGBM on a busy 2-core CPU took about 4.5 s: `--rate 0.02`, a frame
 every 5 s at the bag's 10 Hz, dropped nothing).
+
+`--loop N` plays the bag N times, each pass restamped one pass later (`bag play --loop --restamp
+--passes N`), so that every stage takes it for new frames: a 30-frame bag at 10 Hz measures over
+N x 3 s (`--loop 20`: a minute, over which the latency must not grow).
 
 The player waits `--drain` seconds after the last frame before the graph stops; a frame still
 inside a stage then counts as dropped. At the bag's rate the last frame may wait for a whole
@@ -76,6 +86,7 @@ class Row:
     disparity_ms: float
     wls_ms: float
     calc_ms: float
+    measured_fps: float | None = None   # frames completed per second in the run (ours with WLS; the paper gives none)
 
     @property
     def total_ms(self) -> float:
@@ -88,7 +99,7 @@ class Row:
     def as_dict(self) -> dict[str, Any]:
         return {'hardware': self.hardware, 'model': self.model, 'det_ms': self.det_ms,
                 'disparity_ms': self.disparity_ms, 'wls_ms': self.wls_ms, 'calc_ms': self.calc_ms,
-                'total_ms': round(self.total_ms, 2), 'fps': round(self.fps, 2)}
+                'total_ms': round(self.total_ms, 2), 'fps': round(self.fps, 2), 'measured_fps': self.measured_fps}
 
 
 # The paper's Table 10 (RAFT-Stereo as the disparity stage), ms.
@@ -108,6 +119,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--output', required=True, help='output folder (the recorded bag and the reports)')
     parser.add_argument('--rate', type=float, default=1.0,
                         help="playback speed factor (default 1: the camera's rate; slower: nothing drops)")
+    parser.add_argument('--loop', type=positive_int, default=1, metavar='N',
+                        help='play the bag N times, each pass restamped as new frames (default 1)')
+    parser.add_argument('--max-in-flight', type=positive_int, default=None, metavar='N',
+                        help="the frame gate's max_in_flight (default: its own, 2; 1: a frame goes in only once "
+                             'the one before is out)')
     parser.add_argument('--processing-scale', type=float, default=None,
                         help="the disparity node's processing_scale (default: its own, 1.0; 0.5 for the "
                              'shipped RAFT-Stereo weights on 1280x800, trained at 640x400)')
@@ -120,9 +136,18 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+def positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be 1 or more, got {value}')
+    return value
+
+
 # --- the run ------------------------------------------------------------------------------------
 def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
-    overrides: dict[str, dict[str, Any]] = {'detector': {}, 'disparity': {}}
+    overrides: dict[str, dict[str, Any]] = {'detector': {}, 'disparity': {}, 'frame_gate': {}}
+    if args.max_in_flight is not None:
+        overrides['frame_gate']['max_in_flight'] = args.max_in_flight
     if args.processing_scale is not None:
         overrides['disparity']['processing_scale'] = args.processing_scale
     if args.torch_threads is not None:
@@ -131,6 +156,8 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
                                            lossless=False, overrides=overrides))
     # The player's own --hold comes first in its arguments; argparse takes the last one given.
     graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
+    if args.loop > 1:
+        graph.node(PLAYER).arguments += ['--loop', '--restamp', '--passes', str(args.loop)]
     record_captures(graph)
     return graph
 
@@ -146,7 +173,7 @@ def image_size(input_bag: BagReader) -> tuple[int, int]:
 def our_rows(figures: dict[str, Any], label: str) -> list[Row]:
     stages = figures['stages_median_ms']
     with_wls = Row(label, 'WLS', stages[DETECTOR.column], stages[DISPARITY.column], stages[WLS.column],
-                   stages[CALC.column])
+                   stages[CALC.column], figures['throughput']['frames_per_s'])
     return [Row(label, 'No WLS (same run, WLS time left out)', with_wls.det_ms, with_wls.disparity_ms, 0.0,
                 with_wls.calc_ms), with_wls]
 
@@ -167,8 +194,11 @@ def settings(args: argparse.Namespace, graph: GraphConfig, input_bag: BagReader)
                  for name in ('backend', 'processing_scale', 'iterations')}
     if args.backend != 'raft':
         del disparity['iterations']
+    gate = {name: configured(graph, 'frame_gate', 'weed_bringup', 'frame_gate.yaml', name)
+            for name in ('max_in_flight', 'wait_for_first_stages')}
     return {
-        'bag': str(input_bag.path), 'image_size': [width, height], 'rate': args.rate,
+        'bag': str(input_bag.path), 'image_size': [width, height], 'rate': args.rate, 'passes': args.loop,
+        'frame_gate': gate,
         'bag_frame_rate_fps': frame_rate([m.log_time_ns for m in input_bag.messages([LEFT])]),
         'backend': args.backend, 'disparity': disparity, 'drain_s': args.drain,
         'hardware': {
@@ -185,25 +215,35 @@ def settings(args: argparse.Namespace, graph: GraphConfig, input_bag: BagReader)
 def hardware_label(report: dict[str, Any]) -> str:
     width, height = report['image_size']
     return (f"this CPU ({report['hardware']['cores']} cores, {report['backend'].upper()} {width}x{height}, "
-            f"rate {report['rate']:g})")
+            f"rate {report['rate']:g}, max in flight {report['frame_gate']['max_in_flight']})")
 
 
 # --- outputs --------------------------------------------------------------------------------------
 def table_lines(rows: list[Row]) -> list[str]:
-    lines = ['| hardware | model | Det. (ms) | disparity (ms) | WLS (ms) | Calc. (ms) | Total (ms) | FPS |',
-             '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |']
+    lines = ['| hardware | model | Det. (ms) | disparity (ms) | WLS (ms) | Calc. (ms) | Total (ms) | '
+             "FPS = 1000 / Total (the paper's) | measured throughput (frames/s) |",
+             '| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |']
     lines += [f'| {r.hardware} | {r.model} | {r.det_ms:.2f} | {r.disparity_ms:.2f} | {r.wls_ms:.2f} | '
-              f'{r.calc_ms:.2f} | {r.total_ms:.2f} | {r.fps:.2f} |' for r in rows]
+              f'{r.calc_ms:.2f} | {r.total_ms:.2f} | {r.fps:.2f} | {fps_text(r.measured_fps)} |' for r in rows]
     return lines
 
 
-def overhead_lines(report: dict[str, Any]) -> list[str]:
-    e2e, frames = report['end_to_end_ms'], report['frames']
-    overhead = report['transport_overhead']
-    per_stage = ', '.join(f'{topic} {count}' for topic, count in frames['reached_each_stage'].items())
+def throughput_and_latency_lines(report: dict[str, Any]) -> list[str]:
+    """The two figures of a run, apart: how many frames a second come out, and how old each is when it does."""
+    throughput, e2e, trend = report['throughput'], report['end_to_end_ms'], report['latency_trend']
     return [
+        f"- Throughput: {fps_text(throughput['frames_per_s'])} frames/s ({throughput['measured_as']}: "
+        f"{throughput['frames_completed']} frames over {throughput['seconds']:.1f} s)",
         f"- End-to-end latency ({e2e['measured_as']}): median {e2e['median']:.1f} ms, max {e2e['max']:.1f} ms "
         f"over {e2e['frames']} frames",
+        f'- Latency over the run: {growth(trend)}',
+    ]
+
+
+def overhead_lines(report: dict[str, Any]) -> list[str]:
+    frames, overhead = report['frames'], report['transport_overhead']
+    per_stage = ', '.join(f'{topic} {count}' for topic, count in frames['reached_each_stage'].items())
+    return [
         f'- Critical path, max(Det., disparity) + WLS + Calc. (detector and disparity run in parallel '
         f"processes): {report['critical_path_ms']:.1f} ms",
         f"- Transport overhead, end-to-end median - critical path: {overhead['ms']:.1f} ms "
@@ -215,9 +255,8 @@ def overhead_lines(report: dict[str, Any]) -> list[str]:
         f"- Frames: {frames['played']} played, {frames['reached_targets']} reached {TARGETS}, "
         f"{frames['dropped']} dropped (reached each stage: {per_stage}; {frames['detected_with_disparity']} had "
         f"detections and disparity, {frames['lost_pairing_at_wls']} of them lost in the WLS node's stamp pairing)",
-        f"- Rate: {fps_text(report['input_rate_fps'])} frames/s in (bag rate x {report['rate']:g}), "
-        f"{fps_text(report['output_rate_fps'])} frames/s out",
-        f"- Latency over the run: {growth(report['latency_trend'])}",
+        f"- Rate: {fps_text(report['input_rate_fps'])} frames/s in (bag rate x {report['rate']:g}, "
+        f"{report['passes']} pass(es) of the bag), {fps_text(report['throughput']['frames_per_s'])} frames/s out",
     ]
 
 
@@ -244,8 +283,16 @@ def markdown(report: dict[str, Any], ours: list[Row]) -> str:
         *table_lines([*PAPER_ROWS, *ours]),
         '',
         "Stage times: each node's median compute time over its last frames (its /diagnostics); Total = their "
-        "sum, FPS = 1000 / Total. The paper's disparity stage is RAFT-Stereo. Our \"No WLS\" row is the same "
-        "run's stage times without WLS.",
+        'sum, FPS = 1000 / Total as the paper defines it (a rate only if one frame at a time went through the '
+        'stages one after another). Measured throughput: frames completed per second in this run (the graph '
+        "ran with WLS). The paper's disparity stage is RAFT-Stereo. Our \"No WLS\" row is the same run's stage "
+        'times without WLS.',
+        '',
+        f"Frame gate: at most {report['frame_gate']['max_in_flight']} frame(s) in flight"
+        + (', each admitted once detector and disparity are free.' if report['frame_gate']['wait_for_first_stages']
+           else '.'),
+        '',
+        *throughput_and_latency_lines(report),
         '',
         *overhead_lines(report),
     ]
@@ -270,7 +317,8 @@ def plot(report: dict[str, Any], path: Path) -> None:
     over_run.axhline(critical, color='tab:red', linestyle='--', label=f'critical path compute {critical:.0f} ms')
     over_run.set(xlabel="capture time (s from the bag's first frame)", ylabel='ms',
                  ylim=(0, 1.3 * max(*latencies, critical)),
-                 title=f"{report['backend'].upper()}, rate {report['rate']:g}")
+                 title=f"{report['backend'].upper()}, rate {report['rate']:g}: "
+                       f"{fps_text(report['throughput']['frames_per_s'])} frames/s out")
     over_run.legend(loc='best', fontsize='small')
     parallel = max(stages[DETECTOR.column], stages[DISPARITY.column])
     parts = [(f'max(Det., disparity) {parallel:.0f}', parallel), (f'WLS {stages[WLS.column]:.0f}', stages[WLS.column]),
@@ -313,16 +361,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f'pipeline-bench: error: {exc}', file=sys.stderr)
         return 2
     report = settings(args, graph, input_bag)
-    print(f'pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames at rate {args.rate:g}, '
+    print(f'pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames x {args.loop} pass(es) at rate '
+          f'{args.rate:g}, '
           f'{args.backend}: running the graph (its nodes log below)', flush=True)
     status = GraphRunner(graph).run()
     report['hardware']['load_average_1min_at_end'] = load_average()
     print(f'pipeline-bench: graph done (status {status}); reading {output / "bag"}', flush=True)
     try:
-        report.update(measure(input_bag, BagReader(output / 'bag')))
+        report.update(measure(input_bag, BagReader(output / 'bag'), passes=args.loop))
     except BagError as exc:
         print(f'pipeline-bench: error: {exc}', file=sys.stderr)
         return status or 1
+    report['throughput'] = {
+        'frames_per_s': report.pop('output_rate_fps'), 'frames_completed': report['frames']['reached_targets'],
+        'seconds': report.pop('completions_span_s'),
+        'measured_as': "(frames completed - 1) / time from the first to the last /weeds/targets, the recorder's "
+                       'receipt times'}
     ours = our_rows(report, hardware_label(report))
     report['table10'] = [row.as_dict() for row in ours]
     table = write_outputs(report, ours, output)

@@ -12,6 +12,7 @@ import statistics
 from typing import Any
 
 from weed_bag.errors import BagError
+from weed_bag.player import pass_length_ns
 from weed_bag.reader import BagReader
 from weed_bringup.pipeline import PLAYER, RECORDER
 from weed_common.cdr import header_stamp_ns
@@ -69,8 +70,17 @@ def first_receipt_by_stamp(recorded: BagReader, topic: str) -> dict[int, int]:
     return found
 
 
-def played_stamps(input_bag: BagReader) -> list[int]:
-    return sorted(header_stamp_ns(m.data) for m in input_bag.messages([LEFT]))
+def played_stamps(input_bag: BagReader, passes: int = 1) -> list[int]:
+    """The left image stamps the player publishes: the bag's, or with `passes` > 1 those of a loop.
+
+    A looped bag with restamped passes (`bag play --loop --restamp --passes N`, the camera's topics): each
+    pass one pass length later than the one before.
+    """
+    stamps = sorted(header_stamp_ns(m.data) for m in input_bag.messages([LEFT]))
+    if passes == 1:
+        return stamps
+    pass_ns = pass_length_ns(sorted({m.log_time_ns for m in input_bag.messages(list(CAMERA_TOPICS))}))
+    return [stamp + k * pass_ns for k in range(passes) for stamp in stamps]
 
 
 def last_status_values(recorded: BagReader) -> dict[str, dict[str, str]]:
@@ -168,8 +178,8 @@ def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[in
     return result
 
 
-def measure(input_bag: BagReader, recorded: BagReader) -> dict[str, Any]:
-    return measure_frames(played_stamps(input_bag), recorded)
+def measure(input_bag: BagReader, recorded: BagReader, passes: int = 1) -> dict[str, Any]:
+    return measure_frames(played_stamps(input_bag, passes), recorded)
 
 
 def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
@@ -182,6 +192,7 @@ def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
     targets = reached[TARGETS]
     measured = [s for s in played if s in targets and s in left]
     latencies_ms = [(targets[s] - left[s]) / 1e6 for s in measured]
+    completed = [targets[s] for s in played if s in targets]
     if not latencies_ms:
         raise BagError(f'no played frame reached {TARGETS}: a stage may still have been busy when the graph '
                        f'stopped (give --drain more) or failed (see the graph log above)')
@@ -199,7 +210,9 @@ def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
                              medians),
         'frames': frame_counts(played, reached),
         'input_rate_fps': frame_rate([left[s] for s in played if s in left]),
-        'output_rate_fps': frame_rate([targets[s] for s in played if s in targets]),
+        # The throughput: frames completed per second, from the first completion to the last.
+        'output_rate_fps': frame_rate(completed),
+        'completions_span_s': round((max(completed) - min(completed)) / 1e9, 3),
         'latency_trend': latency_trend(latencies_ms, critical),
         # Capture times on the bag's clock, from its first frame: gaps are the dropped frames.
         'per_frame': [{'capture_s': round((s - played[0]) / 1e9, 3), 'latency_ms': round(v, 2)}

@@ -36,14 +36,16 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image
 
 from weed_bag.player import SUBSCRIBERS_SETTLE_S
+from weed_common.cdr import Header
 from weed_common.diagnostics import NodeDiagnostics
+from weed_common.images import image_bytes
 from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos
 from weed_common.sync import stamp_ns
 from weed_msgs.msg import LaserBeam, WeedTargetArray
 from weed_sim.camera import StereoCamera
-from weed_sim.export import camera_info, image_message, LEFT_FRAME, RIGHT_FRAME, truth_target
+from weed_sim.export import camera_info, LEFT_FRAME, RIGHT_FRAME, truth_target
 from weed_sim.field import BedFrame, capture, field_trial_entropy, FieldBed, generate_bed, SENSOR_STREAM
 from weed_sim.laser import LaserUnit
 from weed_sim.render import StereoRenderer
@@ -293,7 +295,7 @@ class SimCameraNode(Node):
         self.beam.forget_before(stamp)
         self.diagnostics.duration('render', (time.perf_counter() - started) * 1000)
         for side, pixels, frame_id in (('left', frame.left, LEFT_FRAME), ('right', frame.right, RIGHT_FRAME)):
-            self.image_publishers[side].publish(image_message(pixels, 'rgb8', stamp, frame_id))
+            self.image_publishers[side].publish(image_bytes(pixels, 'rgb8', Header.at(stamp, frame_id)))
             self.info_publishers[side].publish(camera_info(self.camera, stamp, right=side == 'right'))
         self.truth_publisher.publish(truth_message(frame, self.bed, stamp))
         self.diagnostics.count('frames published')

@@ -2,7 +2,8 @@
 
 Its commands:
 
-    sim bags [--out bags] [--large]     the bundled test bags (or the full-size set)
+    sim bags [--out bags] [--large [--seed S] [--frames N] [--only NAME ...]]
+                                        the bundled test bags (or the full-size set)
     sim yolo --scenes N --out DIR       a YOLO detection dataset (split by scene)
     sim stereo --scenes N --out DIR     a stereo training set (left, right, disparity)
     sim contact-sheet --out FILE.png    one plant per class under each lighting
@@ -26,7 +27,7 @@ from weed_sim.imaging import Sensor
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.render import StereoRenderer
 from weed_sim.scene import generate_scene, LIGHTING_NAMES
-from weed_sim.scene_seeds import dataset_scene, dataset_seeds
+from weed_sim.scene_seeds import dataset_scene, dataset_seeds, large_bag_seed
 from weed_sim.sequences import board_sequence, conveyor_sequence, render_sequence, SequenceSpec, static_sequence
 
 DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
@@ -41,22 +42,35 @@ def bundled_bags(scale: float) -> dict[str, SequenceSpec]:
     }
 
 
-def full_bags(scale: float = 1.0, static_frames: int = 10) -> dict[str, SequenceSpec]:
+def full_bags(scale: float = 1.0, frames: int | None = None, seed: int | None = None) -> dict[str, SequenceSpec]:
     """Table 9, 11 and 12 sequences, 1280x800 at scale 1: regenerate with `sim bags --large`.
 
-    A smaller scale and fewer static frames make a quick set of the same scenes (for smoke runs
-    of the evaluation report); the conveyor keeps its 30 frames, its motion needs them.
+    `frames` applies to every sequence (None: 10 for the static ones and the board, 30 for the conveyor,
+    whose motion needs them; its target switch comes half-way). A smaller scale and fewer frames make a
+    quick set of the same scenes (for smoke runs of the evaluation report). `seed` draws other scenes
+    (None: the committed ones, `scene_seeds.large_bag_seed`).
     """
     camera = StereoCamera().scaled(scale)
-    specs = {f'sim_static_{mm}mm': static_sequence(400 + mm, camera, mm / 1000, frames=static_frames)
+    static_frames = frames or 10
+    conveyor_frames = frames or 30
+    specs = {f'sim_static_{mm}mm': static_sequence(large_bag_seed(400 + mm, seed), camera, mm / 1000,
+                                                   frames=static_frames)
              for mm in (300, 500, 800)}
-    specs['sim_board_300mm'] = board_sequence(500, camera, 0.30, frames=static_frames)
-    specs['sim_conveyor_50mm_s'] = conveyor_sequence(501, camera, speed=0.05, frames=30, switch_frame=15)
+    specs['sim_board_300mm'] = board_sequence(large_bag_seed(500, seed), camera, 0.30, frames=static_frames)
+    specs['sim_conveyor_50mm_s'] = conveyor_sequence(large_bag_seed(501, seed), camera, speed=0.05,
+                                                     frames=conveyor_frames, switch_frame=conveyor_frames // 2)
     return specs
 
 
 def command_bags(args: argparse.Namespace) -> None:
-    specs = full_bags(args.scale or 1.0, args.frames) if args.large else bundled_bags(args.scale or 0.25)
+    if not args.large and (args.seed is not None or args.frames is not None):
+        raise SystemExit('sim bags: error: --seed and --frames go with --large (the bundled bags are fixed)')
+    specs = full_bags(args.scale or 1.0, args.frames, args.seed) if args.large else bundled_bags(args.scale or 0.25)
+    if args.only:
+        unknown = sorted(set(args.only) - set(specs))
+        if unknown:
+            raise SystemExit(f"sim bags: error: no sequence {', '.join(unknown)}; there are {', '.join(specs)}")
+        specs = {name: spec for name, spec in specs.items() if name in args.only}
     for name, spec in specs.items():
         if (args.out / name / 'metadata.yaml').is_file():  # regenerating: replace the old bag
             shutil.rmtree(args.out / name)
@@ -137,7 +151,13 @@ def main(argv: list[str] | None = None) -> int:
     bags.add_argument('--large', action='store_true', help='1280x800, 10-30 frames per sequence (hundreds of MB)')
     bags.add_argument('--scale', type=float, default=None,
                       help='resolution factor (default: 0.25 for the bundled bags, 1 with --large)')
-    bags.add_argument('--frames', type=int, default=10, help='frames of each static sequence with --large')
+    bags.add_argument('--frames', type=int, default=None,
+                      help='with --large: frames of every sequence (default 10 each, the conveyor 30)')
+    bags.add_argument('--seed', type=int, default=None,
+                      help='with --large: draw the scenes from this seed, so that a benchmark runs on scenes '
+                           'nobody tuned on (default: the committed scenes)')
+    bags.add_argument('--only', nargs='+', metavar='NAME', default=None,
+                      help='write only these sequences (e.g. sim_conveyor_50mm_s)')
     for name in ('yolo', 'stereo'):
         dataset = commands.add_parser(name, help=f'render a {name} dataset')
         dataset.add_argument('--scenes', type=int, required=True)

@@ -24,7 +24,7 @@ from weed_sim import geometry as g
 from weed_sim.camera import StereoCamera
 from weed_sim.ground_truth import frame_truth, FrameTruth
 from weed_sim.imaging import develop_pair, Sensor
-from weed_sim.laser import beam_hit, draw_spot, LaserUnit
+from weed_sim.laser import draw_beam, LaserUnit
 from weed_sim.plants import CLASS_NAMES, CROP_CLASS
 from weed_sim.render import StereoRenderer
 from weed_sim.scene import (_add_distractors, _soil_look, add_plant, Ground, Lighting, make_ground, make_lighting,
@@ -249,10 +249,6 @@ def capture(bed: FieldBed, renderer: StereoRenderer, elapsed_s: float, *, beam: 
     hidden = bed.hidden_at(elapsed_s)
     render = renderer.render(scene, camera=bed.camera, offset=offset, hidden=hidden)
     truth = frame_truth(scene, bed.camera, render, offset=offset, hidden=hidden)
-    spot = beam_hit(laser, *beam, bed.camera, render.left) if beam is not None else None
-    if spot is not None:
-        draw_spot(render.left.radiance, render.left.depth, bed.camera, spot)
-        right_point = spot - np.array([bed.camera.stereo.baseline_m, 0.0, 0.0])
-        draw_spot(render.right.radiance, render.right.depth, bed.camera, right_point)
+    spot = draw_beam(laser, *beam, bed.camera, render) if beam is not None else None
     left, right = develop_pair(render, scene.lighting, sensor, rng)
     return BedFrame(elapsed_s, offset_x, left, right, truth, spot)

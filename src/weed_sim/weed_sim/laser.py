@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from weed_sim.camera import StereoCamera
-from weed_sim.render import View
+from weed_sim.render import StereoRender, View
 
 
 def _rotation_x(angle: float) -> np.ndarray:
@@ -86,3 +86,17 @@ def draw_spot(radiance: np.ndarray, depth: np.ndarray, camera: StereoCamera, poi
     weight = np.exp(-((cols - u) ** 2 + (rows - v) ** 2) / (2 * sigma ** 2))
     visible = np.abs(depth[r0:r1, c0:c1] - point_view[2]) < 0.004
     radiance[r0:r1, c0:c1] += (power * weight * visible)[..., None] * np.asarray(colour, np.float32)
+
+
+def draw_beam(laser: LaserUnit, pan: float, tilt: float, camera: StereoCamera,
+              render: StereoRender) -> np.ndarray | None:
+    """Draw the spot of a beam at (pan, tilt) into both views of `render`; returns where it met the scene.
+
+    The spot's point in the right view's optical frame is the left one's moved by the baseline.
+    """
+    spot = beam_hit(laser, pan, tilt, camera, render.left)
+    if spot is not None:
+        draw_spot(render.left.radiance, render.left.depth, camera, spot)
+        draw_spot(render.right.radiance, render.right.depth, camera,
+                  spot - np.array([camera.stereo.baseline_m, 0.0, 0.0]))
+    return spot

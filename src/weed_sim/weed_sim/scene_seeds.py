@@ -7,6 +7,8 @@
   (EVALUATION_TAG, S, k, h in mm). SeedSequence hashes every word of its entropy, so a
   four-word entropy gives another generator state than any one-word seed: whatever S, no
   evaluation scene is a training scene.
+- `sim bags --large` sequence with scene seed b: b itself (the committed bags), or with `--seed S`
+  the entropy words (LARGE_BAGS_TAG, S, b): other scenes for each S, none a training scene.
 """
 from __future__ import annotations
 
@@ -18,11 +20,17 @@ from weed_sim.sequences import SequenceSpec, static_sequence
 
 DATASET_SEED_BASE = 10_000
 EVALUATION_TAG = 0x41494D   # 'AIM'
+LARGE_BAGS_TAG = 0x424147   # 'BAG'
 
 
 def dataset_seeds(scenes: int) -> list[int]:
     """The first and last scene seed of a data set of `scenes` scenes."""
     return [DATASET_SEED_BASE, DATASET_SEED_BASE + scenes - 1]
+
+
+def large_bag_seed(base: int, seed: int | None) -> int | list[int]:
+    """The scene seed of the `sim bags --large` sequence whose committed seed is `base`, drawn from `seed`."""
+    return base if seed is None else [LARGE_BAGS_TAG, int(seed), base]
 
 
 def dataset_scene(index: int, camera: StereoCamera) -> SequenceSpec:

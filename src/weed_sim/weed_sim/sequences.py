@@ -16,7 +16,7 @@ import numpy as np
 from weed_sim.camera import StereoCamera
 from weed_sim.ground_truth import frame_truth, FrameTruth
 from weed_sim.imaging import develop_pair, Sensor
-from weed_sim.laser import beam_hit, draw_spot, LaserUnit
+from weed_sim.laser import draw_beam, LaserUnit
 from weed_sim.render import StereoRenderer
 from weed_sim.scene import generate_board, generate_scene, Scene
 
@@ -66,11 +66,7 @@ def render_sequence(spec: SequenceSpec, *, sensor: Sensor = Sensor(), renderer: 
         if laser is not None and command is not None:
             angles = command(index, truth)
             if angles is not None:
-                spot = beam_hit(laser, *angles, spec.camera, render.left)
-            if spot is not None:
-                draw_spot(render.left.radiance, render.left.depth, spec.camera, spot)
-                right_point = spot - np.array([spec.camera.stereo.baseline_m, 0.0, 0.0])
-                draw_spot(render.right.radiance, render.right.depth, spec.camera, right_point)
+                spot = draw_beam(laser, *angles, spec.camera, render)
         left, right = develop_pair(render, spec.scene.lighting, sensor, rng)
         truth = current
         yield Frame(index, START_NS + index * FRAME_PERIOD_NS, left, right, current, spot)
@@ -82,13 +78,13 @@ def static_sequence(seed: int | list[int], camera: StereoCamera, height_m: float
     return SequenceSpec(generate_scene(seed, at, kind=kind, lighting=lighting), at, frames, seed=seed)
 
 
-def board_sequence(seed: int, camera: StereoCamera, height_m: float = 0.3, *, frames: int = 10,
+def board_sequence(seed: int | list[int], camera: StereoCamera, height_m: float = 0.3, *, frames: int = 10,
                    lighting: str = 'overcast') -> SequenceSpec:
     at = camera.at(height_m)
     return SequenceSpec(generate_board(seed, at, lighting=lighting), at, frames, seed=seed)
 
 
-def conveyor_sequence(seed: int, camera: StereoCamera, *, speed: float = 0.05, frames: int = 30,
+def conveyor_sequence(seed: int | list[int], camera: StereoCamera, *, speed: float = 0.05, frames: int = 30,
                       lighting: str = 'overcast', switch_frame: int | None = None) -> SequenceSpec:
     """Plants on a belt moving along +x at `speed` m/s; the belt is as long as the run needs."""
     travel = speed * frames * FRAME_PERIOD_NS / 1e9

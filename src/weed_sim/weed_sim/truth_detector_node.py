@@ -27,7 +27,9 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from weed_common.cdr import CdrError, decode_image, ImageView
 from weed_common.diagnostics import NodeDiagnostics
+from weed_common.images import ros_header
 from weed_common.node_main import main_for
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
@@ -140,8 +142,9 @@ class TruthDetectorNode(Node):
         self.diagnostics.set_value('model', 'ground truth (weed_sim)')
         self.publisher = self.create_publisher(WeedDetectionArray, 'detections', publisher_qos(),
                                                qos_overriding_options=overridable())
+        # Raw: only the image's header and size are read, not its pixels (weed_common.cdr).
         self.create_subscription(Image, 'image', self.on_image, sensor_qos(depth=1),
-                                 qos_overriding_options=overridable())
+                                 qos_overriding_options=overridable(), raw=True)
         self.create_subscription(WeedTargetArray, 'ground_truth/targets', self.on_truth, LATCHED_QOS)
         self.create_subscription(CameraInfo, 'camera_info', self.on_camera_info, sensor_qos(depth=1),
                                  qos_overriding_options=overridable())
@@ -164,8 +167,13 @@ class TruthDetectorNode(Node):
         self.matcher.add_truth(stamp_ns(msg.header), msg)
         self.publish_ready()
 
-    def on_image(self, msg: Image) -> None:
+    def on_image(self, data: bytes) -> None:
         self.diagnostics.count('images in')
+        try:
+            msg = decode_image(data)
+        except CdrError as exc:
+            self.diagnostics.error('bad images', f'skipped an image: {exc}')
+            return
         self.matcher.add_image(stamp_ns(msg.header), msg, time.monotonic_ns())
         self.publish_ready()
 
@@ -183,8 +191,8 @@ class TruthDetectorNode(Node):
         self.diagnostics.set_value('images waiting', self.matcher.pending)
         self.diagnostics.set_value('truth stamps held', self.matcher.truth_stamps)
 
-    def publish(self, image: Image, truth: WeedTargetArray) -> None:
-        out = WeedDetectionArray(header=image.header, image_width=image.width, image_height=image.height)
+    def publish(self, image: ImageView, truth: WeedTargetArray) -> None:
+        out = WeedDetectionArray(header=ros_header(image.header), image_width=image.width, image_height=image.height)
         out.detections = [truth_detection(target, self.stereo, image.width, image.height)
                           for target in [*truth.targets, *truth.crops]]
         self.publisher.publish(out)

@@ -18,5 +18,8 @@ wls_refiner:
     edge_alpha: 2.0
     # Sigma of the edge weight (smaller = stronger edge stops).
     edge_sigma: 0.01
+    # CPU threads of the fast solver (at most the cores numba sees). 1: in the graph the other stages
+    # keep the cores busy, and a second thread only waits for them (docs/results.md, real time).
+    threads: 1
     # Messages per input kept while waiting for the same stamp on the others.
     sync_queue_size: 4

@@ -48,6 +48,21 @@ def test_fast_matches_exact_inside_the_box(scene):
     assert np.all(np.isfinite(fast)) and np.all(np.isfinite(exact))   # holes and the NaN patch filled
 
 
+def test_the_float32_solve_is_the_float64_one_to_single_precision(scene):
+    # The refiner solves in float32; in float64 the same passes are the solver's earlier arithmetic.
+    boxes, scores = detections()
+    data_weight = weights.fidelity_map(scene['initial'].shape, boxes, scores, s_min=0.1)
+    data_weight[~valid_mask(scene['initial'])] = 0.0
+    smoothing = weights.smoothing_map(scene['initial'].shape, boxes, scores, lambda_background=20.0, lambda_target=0.5)
+    c_x, c_y = weights.pair_weights(smoothing, *weights.edge_weights(weights.grey(scene['guide'])))
+    single = solvers.solve_fast(scene['initial'], data_weight, c_x, c_y)
+    double = solvers.solve_fast(scene['initial'], *(a.astype(np.float64) for a in (data_weight, c_x, c_y)))
+    assert single.dtype == np.float32 and double.dtype == np.float64
+    relative = np.abs(single - double) / np.abs(double)
+    print(f'float32 against float64: median {np.median(relative):.1e}, largest {relative.max():.1e}')
+    assert relative.max() < 1e-4
+
+
 def test_refinement_moves_the_box_towards_the_truth(scene):
     refined = refine(scene['initial'], scene['guide'], *detections())
     usable = scene['inside'] & ~scene['holes']
@@ -99,7 +114,7 @@ def test_all_invalid_gives_nan():
 def test_rgb_guide_is_accepted(scene):
     rgb = np.repeat(scene['guide'][..., None], 3, axis=2)
     np.testing.assert_allclose(refine(scene['initial'], rgb, *detections()),
-                               refine(scene['initial'], scene['guide'], *detections()), rtol=1e-6)
+                               refine(scene['initial'], scene['guide'], *detections()), rtol=1e-5)   # float32
 
 
 @pytest.mark.parametrize('change, problem', [

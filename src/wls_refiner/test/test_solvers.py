@@ -101,21 +101,31 @@ def dense_line_solve(data_weight: np.ndarray, edges: np.ndarray, values: np.ndar
     return np.linalg.solve(system, data_weight * values)
 
 
-def test_row_and_column_passes_match_dense_solves():
+@pytest.mark.parametrize('dtype, rtol', [(np.float64, 1e-10), (np.float32, 1e-4)])
+def test_row_and_column_passes_match_dense_solves(dtype, rtol):
     rng = np.random.default_rng(3)
-    height, width = 7, 130   # more columns than one parallel block of the column pass
+    # More rows than one parallel block of the row pass, more columns than one chunk of the column pass.
+    height, width = solvers.ROW_BLOCK + 3, solvers.COLUMN_CHUNK + 2
     data_weight = rng.uniform(0.01, 1.0, (height, width))
     channels = rng.standard_normal((2, height, width))
     c_x, c_y = rng.uniform(0.0, 5.0, (height, width - 1)), rng.uniform(0.0, 5.0, (height - 1, width))
-    rows, columns = channels.copy(), channels.copy()
-    solvers.smooth_rows(data_weight, c_x, rows)
-    solvers.smooth_columns(data_weight, c_y, columns)
+    rows, columns = channels.astype(dtype), channels.astype(dtype)
+    solvers.smooth_rows(data_weight.astype(dtype), c_x.astype(dtype), *rows)
+    solvers.smooth_columns(data_weight.astype(dtype), c_y.astype(dtype), *columns)
     for k in range(2):
         for r in range(height):
-            np.testing.assert_allclose(rows[k, r], dense_line_solve(data_weight[r], c_x[r], channels[k, r]), rtol=1e-10)
+            np.testing.assert_allclose(rows[k, r], dense_line_solve(data_weight[r], c_x[r], channels[k, r]),
+                                       rtol=rtol, atol=rtol)
         for c in range(width):
             np.testing.assert_allclose(columns[k, :, c],
-                                       dense_line_solve(data_weight[:, c], c_y[:, c], channels[k, :, c]), rtol=1e-10)
+                                       dense_line_solve(data_weight[:, c], c_y[:, c], channels[k, :, c]),
+                                       rtol=rtol, atol=rtol)
+
+
+def test_a_pass_refuses_mixed_precision():
+    weight = np.ones((3, 4), np.float32)
+    with pytest.raises(ValueError, match='one precision'):
+        solvers.smooth_rows(weight, np.ones((3, 3)), np.ones((3, 4), np.float32), np.ones((3, 4), np.float32))
 
 
 def test_schedule_decays_by_four_and_sums_to_one():

@@ -77,7 +77,8 @@ def test_grey_is_bt601_in_unit_range():
 def test_edge_weights_follow_the_exponential_form():
     intensity = np.array([[0.0, 0.1, 0.3], [0.0, 0.1, 0.3]])
     w_x, w_y = weights.edge_weights(intensity, alpha=2.0, sigma=0.01)
-    np.testing.assert_allclose(w_x, [[np.exp(-1.0), np.exp(-4.0)]] * 2)
+    assert w_x.dtype == w_y.dtype == np.float32   # the solver's precision
+    np.testing.assert_allclose(w_x, [[np.exp(-1.0), np.exp(-4.0)]] * 2, rtol=1e-6)
     np.testing.assert_allclose(w_y, np.ones((1, 3)))
     w_x, _ = weights.edge_weights(np.array([[0.0, 1.0]]), alpha=1.0, sigma=1e-3)
     assert w_x[0, 0] == pytest.approx(weights.MIN_EDGE_WEIGHT, rel=1e-6)   # exp(-1000) floored: still connected

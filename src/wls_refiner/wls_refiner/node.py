@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -20,8 +21,9 @@ from rclpy.parameter import Parameter as RclpyParameter
 from sensor_msgs.msg import Image
 from stereo_msgs.msg import DisparityImage
 
+from weed_common.cdr import decode_disparity, decode_image, DisparityView, ImageView
 from weed_common.diagnostics import NodeDiagnostics
-from weed_common.images import image_to_numpy, ImageError, numpy_to_image, to_rgb
+from weed_common.images import disparity_bytes, image_to_numpy, ImageError, to_rgb
 from weed_common.node_main import main_for
 from weed_common.parameters import declare_parameters, Parameter, ParameterError
 from weed_common.qos import overridable, publisher_qos, sensor_qos
@@ -51,6 +53,9 @@ PARAMETERS = [
               minimum=0.1, maximum=4.0),
     Parameter('edge_sigma', DEFAULT_EDGE_SIGMA, 'Sigma of the edge weight (smaller = stronger edge stops).',
               minimum=1e-5, maximum=10.0),
+    Parameter('threads', 1, 'CPU threads of the fast solver (at most the cores numba sees). 1: in the graph the '
+              'other stages keep the cores busy, and a second thread only waits for them.', minimum=1, maximum=64,
+              read_only=True),
     Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the same stamp on the others.',
               minimum=1, maximum=100, read_only=True),
 ]
@@ -85,12 +90,17 @@ class WlsRefinerNode(Node):
                                                qos_overriding_options=overridable())
         # Detections are small and must not be lost: reliable; the images follow sensor-data QoS.
         self.inputs = SyncedInputs(self, self.diagnostics, [
-            SyncedInput(DisparityImage, 'stereo/disparity', sensor_qos(depth=2), 'disparities in'),
+            SyncedInput(DisparityImage, 'stereo/disparity', sensor_qos(depth=2), 'disparities in', decode_disparity),
             SyncedInput(WeedDetectionArray, 'detections', publisher_qos(), 'detections in'),
-            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in'),
+            SyncedInput(Image, 'stereo/left/image_rect', sensor_qos(depth=2), 'images in', decode_image),
         ], self.on_frame, queue_size=self.params['sync_queue_size'])
         self.inputs.subscribe()
-        refine(np.ones((4, 4), np.float32), np.zeros((4, 4), np.uint8), [], [])   # compile the solver now
+        numba.set_num_threads(min(self.params['threads'], numba.config.NUMBA_NUM_THREADS))
+        # Compile the solver now, for read-only inputs as the subscriptions' views over the messages are.
+        warm_up = np.ones((4, 4), np.float32), np.zeros((4, 4, 3), np.uint8)
+        for array in warm_up:
+            array.flags.writeable = False
+        refine(*warm_up, [], [])
         self.get_logger().info('adaptive WLS ready, waiting for disparity, detections and images')
 
     def _check_change(self, changes: list[RclpyParameter]) -> SetParametersResult:
@@ -102,7 +112,7 @@ class WlsRefinerNode(Node):
     def _adopt(self, changes: list[RclpyParameter]) -> None:
         self.params.update({change.name: change.value for change in changes})
 
-    def on_frame(self, disparity_msg: DisparityImage, detections: WeedDetectionArray, image: Image) -> None:
+    def on_frame(self, disparity_msg: DisparityView, detections: WeedDetectionArray, image: ImageView) -> None:
         try:
             disparity = image_to_numpy(disparity_msg.image)
             guide = to_rgb(image)
@@ -134,11 +144,10 @@ class WlsRefinerNode(Node):
             self.diagnostics.error('bad input', f'dropped a frame: {exc}')
             return
         elapsed_ms = (time.perf_counter() - started) * 1000
-        out = DisparityImage(header=disparity_msg.header, image=numpy_to_image(refined, '32FC1', disparity_msg.header),
-                             f=disparity_msg.f, t=disparity_msg.t, valid_window=disparity_msg.valid_window,
-                             min_disparity=disparity_msg.min_disparity, max_disparity=disparity_msg.max_disparity,
-                             delta_d=disparity_msg.delta_d)
-        self.publisher.publish(out)
+        self.publisher.publish(disparity_bytes(
+            refined, disparity_msg.header, f=disparity_msg.f, t=disparity_msg.t,
+            valid_window=disparity_msg.valid_window, min_disparity=disparity_msg.min_disparity,
+            max_disparity=disparity_msg.max_disparity, delta_d=disparity_msg.delta_d))
         self.diagnostics.count('refined out')
         self.diagnostics.latency(stamp_ns(disparity_msg.header))
         self.diagnostics.duration('refine', elapsed_ms)

@@ -65,11 +65,10 @@ def refine(initial: np.ndarray, guide: np.ndarray, boxes: np.ndarray, scores: np
     smoothing = weights.smoothing_map(shape, boxes, scores, lambda_background=lambda_background,
                                       lambda_target=lambda_target, confidence_map=confidence_map)
     data_weight = weights.fidelity_map(shape, boxes, scores, s_min=s_min)
-    data_weight[~valid_mask(initial, valid_range)] = 0.0
+    np.copyto(data_weight, 0.0, where=~valid_mask(initial, valid_range))
     c_x, c_y = weights.pair_weights(smoothing, *weights.edge_weights(intensity, **edge_params))
-    values = initial.astype(np.float64)
     if solver == 'exact':
-        refined = solvers.solve_exact(values, data_weight, c_x, c_y)
+        refined = solvers.solve_exact(initial, data_weight, c_x, c_y)
     else:
-        refined = solvers.solve_fast(values, data_weight, c_x, c_y, iterations=iterations)
-    return refined.astype(np.float32)
+        refined = solvers.solve_fast(initial, data_weight, c_x, c_y, iterations=iterations)
+    return refined.astype(np.float32, copy=False)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import numba
 import numpy as np
 
 from weed_common.stereo import box_pixel_slices
@@ -56,10 +57,10 @@ def check_detections(boxes: np.ndarray, scores: np.ndarray) -> tuple[np.ndarray,
 
 
 def box_response(shape: tuple[int, int], boxes: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """max_k M_k(p) · values_k as an (H, W) float64 map; 0 where no box covers a pixel."""
+    """max_k M_k(p) · values_k as an (H, W) float32 map; 0 where no box covers a pixel."""
     height, width = shape
-    response = np.zeros(shape, dtype=np.float64)
-    for box, value in zip(boxes, values):
+    response = np.zeros(shape, dtype=np.float32)
+    for box, value in zip(boxes, np.asarray(values, dtype=np.float32)):
         covered = response[box_pixel_slices(box, width, height)]
         np.maximum(covered, value, out=covered)
     return response
@@ -68,14 +69,27 @@ def box_response(shape: tuple[int, int], boxes: np.ndarray, values: np.ndarray) 
 def smoothing_map(shape: tuple[int, int], boxes: np.ndarray, scores: np.ndarray, *,
                   lambda_background: float, lambda_target: float,
                   confidence_map: ConfidenceMap = identity_confidence) -> np.ndarray:
-    """Eq. 9: Λ(p) = λ_bg - max_k M_k(p) f(s_k) (λ_bg - λ_t), (H, W) float64."""
+    """Eq. 9: Λ(p) = λ_bg - max_k M_k(p) f(s_k) (λ_bg - λ_t), (H, W) float32."""
     strength = np.clip(np.asarray(confidence_map(scores), dtype=np.float64), 0.0, 1.0)
-    return lambda_background - box_response(shape, boxes, strength) * (lambda_background - lambda_target)
+    smoothing = box_response(shape, boxes, strength)
+    smoothing *= np.float32(lambda_target - lambda_background)
+    smoothing += np.float32(lambda_background)
+    return smoothing
 
 
 def fidelity_map(shape: tuple[int, int], boxes: np.ndarray, scores: np.ndarray, *, s_min: float) -> np.ndarray:
-    """Eq. 10: S(p) = s_min + (1 - s_min) max_k M_k(p) s_k, (H, W) float64 in [s_min, 1]."""
-    return s_min + (1.0 - s_min) * box_response(shape, boxes, scores)
+    """Eq. 10: S(p) = s_min + (1 - s_min) max_k M_k(p) s_k, (H, W) float32 in [s_min, 1]."""
+    fidelity = box_response(shape, boxes, scores)
+    fidelity *= np.float32(1.0 - s_min)
+    fidelity += np.float32(s_min)
+    return fidelity
+
+
+@numba.njit(parallel=True, cache=True)
+def _luma(rgb, luma, out):
+    for r in numba.prange(rgb.shape[0]):
+        for c in range(rgb.shape[1]):
+            out[r, c] = luma[0] * rgb[r, c, 0] + luma[1] * rgb[r, c, 1] + luma[2] * rgb[r, c, 2]
 
 
 def grey(guide: np.ndarray) -> np.ndarray:
@@ -84,7 +98,9 @@ def grey(guide: np.ndarray) -> np.ndarray:
     if guide.dtype != np.uint8:
         raise ValueError(f'guide must be uint8, got {guide.dtype}')
     if guide.ndim == 3 and guide.shape[2] == 3:
-        return guide.astype(np.float32) @ _LUMA
+        intensity = np.empty(guide.shape[:2], np.float32)
+        _luma(guide, _LUMA, intensity)
+        return intensity
     if guide.ndim == 2:
         return guide.astype(np.float32) / np.float32(255.0)
     raise ValueError(f'guide must be HxW or HxWx3, got shape {guide.shape}')
@@ -105,20 +121,52 @@ def edge_weights(intensity: np.ndarray, *, alpha: float = DEFAULT_EDGE_ALPHA,
     if not alpha > 0.0 or not sigma > 0.0:
         raise ValueError(f'edge parameters must be positive, got alpha={alpha}, sigma={sigma}')
 
-    def weight(difference: np.ndarray) -> np.ndarray:
-        magnitude = np.abs(difference)
-        # alpha = 2 (the default) as a product: a general power costs several times more.
-        powered = magnitude * magnitude if alpha == 2.0 else magnitude ** np.float32(alpha)
-        return np.maximum(np.exp(powered * np.float32(-1.0 / sigma)), np.float32(MIN_EDGE_WEIGHT))
+    intensity = np.ascontiguousarray(intensity, dtype=np.float32)
+    height, width = intensity.shape
+    exponents = (np.empty((height, width - 1), np.float32), np.empty((height - 1, width), np.float32))
+    _edge_exponents(intensity, np.float32(alpha), np.float32(-1.0 / sigma), *exponents)
+    for exponent in exponents:   # numpy's exp is vectorised, a compiled loop's is not
+        np.exp(exponent, out=exponent)
+        np.maximum(exponent, np.float32(MIN_EDGE_WEIGHT), out=exponent)
+    return exponents
 
-    return weight(np.diff(intensity, axis=1)), weight(np.diff(intensity, axis=0))
+
+@numba.njit(parallel=True, cache=True)
+def _edge_exponents(intensity, alpha, factor, along_rows, along_columns):
+    """-|ΔI|^alpha / sigma (factor = -1 / sigma) on the edges of both directions."""
+    height, width = intensity.shape
+    for r in numba.prange(height):
+        for c in range(width - 1):
+            difference = intensity[r, c + 1] - intensity[r, c]
+            # alpha = 2 (the default) as a product: a general power costs several times more.
+            powered = difference * difference if alpha == 2 else abs(difference) ** alpha
+            along_rows[r, c] = powered * factor
+        if r < height - 1:
+            for c in range(width):
+                difference = intensity[r + 1, c] - intensity[r, c]
+                powered = difference * difference if alpha == 2 else abs(difference) ** alpha
+                along_columns[r, c] = powered * factor
 
 
 def pair_weights(smoothing: np.ndarray, w_x: np.ndarray, w_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Edge weights of the energy's smoothness term with the per-pixel Λ folded in.
+    """Edge weights of the energy's smoothness term with the per-pixel Λ folded in, float32.
 
     Eq. 8 sums Λ(p) w_pq (D(p) - D(q))² over ordered neighbour pairs, so each unordered edge {p, q}
     appears twice and carries (Λ(p) + Λ(q)) w_pq: the exact energy, and symmetric by construction.
     """
-    return ((smoothing[:, :-1] + smoothing[:, 1:]) * w_x,
-            (smoothing[:-1, :] + smoothing[1:, :]) * w_y)
+    smoothing = np.ascontiguousarray(smoothing, dtype=np.float32)
+    c_x, c_y = np.asarray(w_x, np.float32).copy(), np.asarray(w_y, np.float32).copy()
+    _fold_smoothing(smoothing, c_x, c_y)
+    return c_x, c_y
+
+
+@numba.njit(parallel=True, cache=True)
+def _fold_smoothing(smoothing, c_x, c_y):
+    """Multiply every edge's weight by Λ_p + Λ_q, in place."""
+    height, width = smoothing.shape
+    for r in numba.prange(height):
+        for c in range(width - 1):
+            c_x[r, c] *= smoothing[r, c] + smoothing[r, c + 1]
+        if r < height - 1:
+            for c in range(width):
+                c_y[r, c] *= smoothing[r, c] + smoothing[r + 1, c]

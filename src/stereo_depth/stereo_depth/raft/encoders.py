@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from .packed import conv_relu
+
 
 class InstanceNorm(nn.Module):
     """nn.InstanceNorm2d as official (no affine, no running statistics, eps 1e-5), kept channels-last.
@@ -36,6 +38,13 @@ def norm_layer(kind: str, channels: int) -> nn.Module:
     raise ValueError(f'unknown norm {kind!r}')
 
 
+def conv_norm_relu(conv: nn.Module, norm: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """relu(norm(conv(x))); one fused call where the norm is folded away (packed.conv_relu)."""
+    if isinstance(norm, nn.Identity):
+        return conv_relu(conv, x)
+    return torch.relu_(norm(conv(x)))
+
+
 class ResidualBlock(nn.Module):
     """Two 3x3 conv-norm-ReLU layers with a (1x1 conv + norm) shortcut when shape changes."""
 
@@ -53,8 +62,8 @@ class ResidualBlock(nn.Module):
             self.downsample = nn.Sequential(nn.Conv2d(in_channels, channels, 1, stride=stride), self.norm3)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        y = self.relu(self.norm1(self.conv1(x)))
-        y = self.relu(self.norm2(self.conv2(y)))
+        y = conv_norm_relu(self.conv1, self.norm1, x)
+        y = conv_norm_relu(self.conv2, self.norm2, y)
         if self.downsample is not None:
             x = self.downsample(x)
         return self.relu(x + y)
@@ -71,13 +80,12 @@ class _Trunk(nn.Module):
         super().__init__()
         self.norm1 = norm_layer(norm, 64)
         self.conv1 = nn.Conv2d(3, 64, 7, stride=1 + (n_downsample > 2), padding=3)
-        self.relu1 = nn.ReLU(inplace=True)
         self.layer1 = _stage(64, 64, norm, 1)
         self.layer2 = _stage(64, 96, norm, 1 + (n_downsample > 1))
         self.layer3 = _stage(96, 128, norm, 1 + (n_downsample > 0))
 
     def trunk(self, x: torch.Tensor) -> torch.Tensor:
-        x = self.relu1(self.norm1(self.conv1(x)))
+        x = conv_norm_relu(self.conv1, self.norm1, x)
         return self.layer3(self.layer2(self.layer1(x)))
 
 

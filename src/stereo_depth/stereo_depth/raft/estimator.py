@@ -9,6 +9,7 @@ import torch
 from .checkpoint import load
 from .config import RAFTStereoConfig
 from .model import fold_batch_norm, RAFTStereo
+from .packed import pack_convolutions
 from .padding import Padding
 from ..estimator import check_pair
 
@@ -40,9 +41,11 @@ class RAFTStereoEstimator:
         self.device = torch.device(device)
         if not isinstance(model, RAFTStereo):
             model, _ = load(model, config)
-        # Folded BatchNorm and channels-last convolutions (oneDNN) are faster on CPU; results agree
-        # with the plain model to float32 round-off (test_raft_parity.py).
+        # Folded BatchNorm, channels-last convolutions and weights kept in oneDNN's layout are faster on
+        # CPU; results agree with the plain model to float32 round-off (test_raft_parity.py).
         self.model = fold_batch_norm(model).to(self.device, memory_format=torch.channels_last)
+        if self.device.type == 'cpu':
+            pack_convolutions(self.model)
         self.iters = model.config.iters if iters is None else iters
         if self.iters < 1:
             raise ValueError(f'iters must be at least 1, got {self.iters}')

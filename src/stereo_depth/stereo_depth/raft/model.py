@@ -45,7 +45,7 @@ class RAFTStereo(nn.Module):
             self.fnet = FeatureEncoder(config.n_downsample)
 
     def _encode(self, image1: torch.Tensor, image2: torch.Tensor) -> tuple[
-            list[torch.Tensor], list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor, torch.Tensor]:
+            list[torch.Tensor], list[tuple[torch.Tensor, ...]], torch.Tensor, torch.Tensor]:
         """GRU hidden states and context terms per level (finest first), left and right features."""
         levels = self.config.n_gru_layers
         if self.config.shared_backbone:
@@ -57,10 +57,10 @@ class RAFTStereo(nn.Module):
             fmap1, fmap2 = self.fnet(torch.cat([image1, image2])).chunk(2)
         net = [torch.tanh(hidden) for hidden, _ in outputs]
         # The GRU gates' context terms, computed once per pair instead of once per iteration.
-        context = []
-        for (_, ctx), conv in zip(outputs, self.context_zqr_convs):
-            czr, cq = conv(torch.relu(ctx)).split([2 * conv.out_channels // 3, conv.out_channels // 3], dim=1)
-            context.append((czr, cq))
+        # Contiguous, so that the GRUs' convolutions can add them as they write (packed.conv_add).
+        context = [tuple(term.contiguous(memory_format=torch.channels_last)
+                         for term in conv(torch.relu(ctx)).split(conv.out_channels // 3, dim=1))
+                   for (_, ctx), conv in zip(outputs, self.context_zqr_convs)]
         return net, context, fmap1.float(), fmap2.float()
 
     def _iterations(self, image1: torch.Tensor, image2: torch.Tensor, iters: int | None) -> Iterator[

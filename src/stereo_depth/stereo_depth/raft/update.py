@@ -6,6 +6,7 @@ from torch import nn
 import torch.nn.functional as F
 
 from .config import RAFTStereoConfig
+from .packed import conv_add, conv_relu
 
 
 class ConvGRU(nn.Module):
@@ -17,16 +18,14 @@ class ConvGRU(nn.Module):
         self.convr = nn.Conv2d(hidden_dim + input_dim, hidden_dim, 3, padding=1)
         self.convq = nn.Conv2d(hidden_dim + input_dim, hidden_dim, 3, padding=1)
 
-    def forward(self, h: torch.Tensor, context: tuple[torch.Tensor, torch.Tensor], *inputs: torch.Tensor
-                ) -> torch.Tensor:
-        """context: (cz and cr stacked on channels, cq), from the model's context_zqr_convs."""
-        czr, cq = context
+    def forward(self, h: torch.Tensor, context: tuple[torch.Tensor, torch.Tensor, torch.Tensor],
+                *inputs: torch.Tensor) -> torch.Tensor:
+        """context: (cz, cr, cq), from the model's context_zqr_convs."""
+        cz, cr, cq = context
         hx = torch.cat([h, *inputs], dim=1)
-        # z and r read the same input: one convolution with both filter banks.
-        zr = F.conv2d(hx, torch.cat([self.convz.weight, self.convr.weight]),
-                      torch.cat([self.convz.bias, self.convr.bias]), padding=1)
-        z, r = torch.sigmoid(zr + czr).chunk(2, dim=1)
-        q = torch.tanh(self.convq(torch.cat([r * h, hx[:, h.shape[1]:]], dim=1)) + cq)
+        z = torch.sigmoid(conv_add(self.convz, hx, cz))
+        r = torch.sigmoid(conv_add(self.convr, hx, cr))
+        q = torch.tanh(conv_add(self.convq, torch.cat([r * h, hx[:, h.shape[1]:]], dim=1), cq))
         return (1 - z) * h + z * q
 
 
@@ -42,12 +41,12 @@ class MotionEncoder(nn.Module):
         self.conv = nn.Conv2d(128, 126, 3, padding=1)
 
     def forward(self, flow_x: torch.Tensor, corr: torch.Tensor) -> torch.Tensor:
-        cor = F.relu(self.convc2(F.relu(self.convc1(corr))))
-        # The flow's y channel is always zero in stereo: only the x filters contribute.
-        flo = F.relu(F.conv2d(flow_x, self.convf1.weight[:, :1], self.convf1.bias, padding=3))
-        flo = F.relu(self.convf2(flo))
-        out = F.relu(self.conv(torch.cat([cor, flo], dim=1)))
-        return torch.cat([out, flow_x, torch.zeros_like(flow_x)], dim=1)
+        cor = conv_relu(self.convc2, conv_relu(self.convc1, corr))
+        # The flow's y channel is always zero in stereo.
+        flow = torch.cat([flow_x, torch.zeros_like(flow_x)], dim=1)
+        flo = conv_relu(self.convf2, conv_relu(self.convf1, flow))
+        out = conv_relu(self.conv, torch.cat([cor, flo], dim=1))
+        return torch.cat([out, flow], dim=1)
 
 
 class FlowHead(nn.Module):
@@ -55,11 +54,10 @@ class FlowHead(nn.Module):
         super().__init__()
         self.conv1 = nn.Conv2d(input_dim, hidden_dim, 3, padding=1)
         self.conv2 = nn.Conv2d(hidden_dim, 2, 3, padding=1)
-        self.relu = nn.ReLU(inplace=True)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The x-flow update only (the official y update is zeroed anyway)."""
-        return F.conv2d(self.relu(self.conv1(x)), self.conv2.weight[:1], self.conv2.bias[:1], padding=1)
+        return self.conv2(conv_relu(self.conv1, x))[:, :1]
 
 
 def pool2x(x: torch.Tensor) -> torch.Tensor:
@@ -86,7 +84,7 @@ class MultiLevelUpdate(nn.Module):
         self.mask = nn.Sequential(nn.Conv2d(d08, 256, 3, padding=1), nn.ReLU(inplace=True),
                                   nn.Conv2d(256, config.downsample_factor ** 2 * 9, 1))
 
-    def forward(self, net: list[torch.Tensor], context: list[tuple[torch.Tensor, torch.Tensor]],
+    def forward(self, net: list[torch.Tensor], context: list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]],
                 corr: torch.Tensor | None = None, flow_x: torch.Tensor | None = None,
                 iter08: bool = True, iter16: bool = True, iter32: bool = True) -> None:
         """Advance the hidden states `net` (finest first) in place; iter08 needs corr and flow_x."""
