@@ -51,9 +51,14 @@ THIRD_PARTY = {
     'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'python3-mcap-ros2-pip',
     'moderngl': 'python3-moderngl-pip',
+    'onnx': 'python3-onnx-pip',
     'onnxruntime': 'python3-onnxruntime-pip',
     'pycocotools': 'python3-pycocotools-pip',
     'rosbags': 'python3-rosbags-pip',
+}
+# Modules imported only where they are installed, never declared: a tool compares against them when present.
+OPTIONAL_IMPORTS = {
+    'ultralytics': 'weed-detector bench runs YOLOv8n beside ours where it is installed (not a dependency)',
 }
 # ROS Python packages that are not interface packages (the import name is the package name).
 ROS_PYTHON_PACKAGES = frozenset({
@@ -217,7 +222,7 @@ class PackageUses:
     def _add_import(self, dotted: str, scope: str, path: Path, line: int) -> None:
         parts = dotted.split('.')
         top = parts[0]
-        if top in self.own or top in sys.stdlib_module_names:
+        if top in self.own or top in sys.stdlib_module_names or top in OPTIONAL_IMPORTS:
             return
         if top in self.workspace or top in ROS_PYTHON_PACKAGES or (len(parts) > 1 and parts[1] in INTERFACE_KINDS):
             key = top

@@ -21,6 +21,7 @@ from weed_common.images import image_bytes, ImageError, ros_header, to_rgb
 from weed_common.node_main import main_for, StartupError
 from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import overridable, publisher_qos, sensor_qos
+from weed_common.stereo import OAK_D_SR
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
 from weed_detector.export import inference_backend, open_onnx_beside
@@ -73,8 +74,9 @@ class DetectorNode(Node):
         if self.forward is self.model and self._device() == 'cpu':
             self.model.to(memory_format=torch.channels_last)   # the letterbox's layout; faster CPU convolutions
         self.class_names = self.model.config.class_names
-        # One pass before the first frame: lazy initialisation would otherwise delay it by a second or more.
-        detect(self.forward, np.zeros((self.image_size, self.image_size, 3), np.uint8), self.image_size,
+        # One pass before the first frame, at the camera's aspect (a rectangular input has its own shape):
+        # lazy initialisation would otherwise delay the first frame by a second or more.
+        detect(self.forward, np.zeros((OAK_D_SR.height, OAK_D_SR.width, 3), np.uint8), self.image_size,
                device=self._device(), rect=self.params['rect'])
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({weights})')

@@ -1,4 +1,6 @@
-"""Load: the `soak` command replays the bundled bag looped at 2x and 5x the camera's rate.
+"""Load: the `soak` command replays the bundled bag looped at 5x the camera's rate.
+
+The lighter 2x load is left to the command: it took as long and found nothing 5x does not.
 
 Through the whole graph: memory flat, queues bounded, nothing lost by the recorder. Each run under
 2 minutes here; its table is printed (pytest -s shows it).
@@ -31,7 +33,7 @@ MAX_GROWTH_MB = 120.0
 GATE_LIMIT = next(spec.default for spec in GATE_PARAMETERS if spec.name == 'max_in_flight')   # the robot's
 
 
-@pytest.mark.parametrize('rate', [2, 5])
+@pytest.mark.parametrize('rate', [5])
 def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_path, rate):
     started = time.monotonic()
     soak = Process([find_executable('weed_eval', 'soak'), '--rate', rate, '--duration', SOAK_S,

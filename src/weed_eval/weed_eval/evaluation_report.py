@@ -94,8 +94,8 @@ class Budget:
 
 
 QUICK = Budget(bag_scale=0.25, bag_frames=2, pipeline_passes=5, detector_scenes=8, detector_scale=0.25,
-               detector_epochs=1, detector_imgsz=64, detector_batch=4, attention_images=2, trials=1, pointing_scale=0.25,
-               pointing_duration_s=8.0, pointing_conditions=('switching',))
+               detector_epochs=1, detector_imgsz=64, detector_batch=4, attention_images=2, trials=1,
+               pointing_scale=0.25, pointing_duration_s=8.0, pointing_conditions=('switching',))
 
 
 def plan(output: Path, data: Path, budget: Budget, backends: list[str]) -> list[Step]:

@@ -15,6 +15,7 @@ import yaml
 
 from weed_bag.writer import BagWriter
 from weed_common.classes import CROP_LABEL
+from weed_common.images import numpy_to_image
 from weed_msgs.msg import WeedTarget, WeedTargetArray
 from weed_sim.camera import StereoCamera
 from weed_sim.ground_truth import PlantTruth
@@ -49,10 +50,8 @@ def camera_info(camera: StereoCamera, stamp_ns: int, right: bool) -> CameraInfo:
 
 
 def image_message(pixels: np.ndarray, encoding: str, stamp_ns: int, frame_id: str) -> Image:
-    msg = Image(height=pixels.shape[0], width=pixels.shape[1], encoding=encoding,
-                step=pixels.shape[1] * pixels.dtype.itemsize * (pixels.shape[2] if pixels.ndim == 3 else 1))
+    msg = numpy_to_image(pixels, encoding)
     _stamp(msg.header, stamp_ns, frame_id)
-    msg.data = np.ascontiguousarray(pixels).tobytes()
     return msg
 
 
