@@ -68,6 +68,7 @@ from typing import Any
 
 import yaml
 
+from stereo_depth.presets import speed_preset
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
 from weed_bringup.pipeline import BACKENDS, pipeline_graph, PipelineOptions, PLAYER
@@ -125,7 +126,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="the frame gate's max_in_flight (default: its own, 2; 1: a frame goes in only once "
                              'the one before is out)')
     parser.add_argument('--processing-scale', type=float, default=None,
-                        help="the disparity node's processing_scale (default: its own, 1.0; 0.5 for the "
+                        help="the disparity node's processing_scale (default: its preset's, 1.0; 0.5 for the "
                              'shipped RAFT-Stereo weights on 1280x800, trained at 640x400)')
     parser.add_argument('--torch-threads', type=int, default=None,
                         help="torch CPU threads of the detector and of RAFT-Stereo (default: the nodes' own, 2); "
@@ -191,7 +192,11 @@ def configured(graph: GraphConfig, node: str, package: str, config: str, name: s
 def settings(args: argparse.Namespace, graph: GraphConfig, input_bag: BagReader) -> dict[str, Any]:
     width, height = image_size(input_bag)
     disparity = {name: configured(graph, 'disparity', 'stereo_depth', 'disparity.yaml', name)
-                 for name in ('backend', 'processing_scale', 'iterations')}
+                 for name in ('backend', 'preset', 'processing_scale', 'iterations')}
+    # What the node runs: its preset with the settings given explicitly (0 = the preset's).
+    preset = speed_preset(disparity['backend'], disparity['preset'] or '').with_overrides(
+        disparity['processing_scale'] or 0.0, disparity['iterations'] or 0)
+    disparity.update(preset=preset.name, processing_scale=preset.processing_scale, iterations=preset.iterations)
     if args.backend != 'raft':
         del disparity['iterations']
     gate = {name: configured(graph, 'frame_gate', 'weed_bringup', 'frame_gate.yaml', name)
