@@ -22,7 +22,7 @@ from weed_common.colours import class_colour
 from weed_common.images import ImageError, to_rgb
 from weed_common.node_main import main_for
 from weed_common.parameters import declare_parameters, Parameter
-from weed_common.qos import publisher_qos, sensor_qos
+from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.sync import stamp_ns
 from weed_msgs.msg import LaserState, WeedTargetArray
 
@@ -91,8 +91,11 @@ class WeedsReportNode(Node):
         self.aimed_track: int | None = None
         self.frames = 0
         self.create_subscription(WeedTargetArray, 'weeds/targets', self.on_targets, publisher_qos())
-        self.create_subscription(Image, 'stereo/left/image_rect', self.on_image, sensor_qos(depth=IMAGES_KEPT))
-        self.create_subscription(CameraInfo, 'stereo/left/camera_info', self.on_info, sensor_qos(depth=1))
+        # Overridable: a lossless replay (lossless.yaml) makes them reliable, so that every frame is drawn.
+        self.create_subscription(Image, 'stereo/left/image_rect', self.on_image, sensor_qos(depth=IMAGES_KEPT),
+                                 qos_overriding_options=overridable())
+        self.create_subscription(CameraInfo, 'stereo/left/camera_info', self.on_info, sensor_qos(depth=1),
+                                 qos_overriding_options=overridable())
         self.create_subscription(LaserState, 'laser/state', self.on_laser, publisher_qos())
 
     def on_image(self, msg: Image) -> None:
