@@ -12,8 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 import sys
 
-from weed_common.package_check import (CODE, PackageUses, read_manifest, RUNTIME_MAY_USE, RUNTIME_PACKAGES, TEST,
-                                       workspace_packages)
+from weed_common.package_check import (CODE, PackageUses, read_manifest, ROS_PACKAGES_BUILT_HERE, RUNTIME_MAY_USE,
+                                       RUNTIME_PACKAGES, TEST, workspace_packages)
 
 SRC = Path(__file__).resolve().parents[1] / 'src'
 
@@ -37,7 +37,7 @@ def main() -> int:
         used, tested = ', '.join(sorted(code[name])) or '-', ', '.join(sorted(tests[name])) or '-'
         print(f'{name:{width}}  -> {used} | {tested}{tag}')
     wrong = [(name, other) for name in RUNTIME_PACKAGES if name in code
-             for other in sorted(code[name] - set(RUNTIME_MAY_USE))]
+             for other in sorted(code[name] - set(RUNTIME_MAY_USE) - ROS_PACKAGES_BUILT_HERE)]
     for name, other in wrong:
         print(f'upward or sideways: {name} -> {other} (a runtime package may use only '
               f'{", ".join(RUNTIME_MAY_USE)})', file=sys.stderr)

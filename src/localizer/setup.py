@@ -21,5 +21,6 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'localizer_node = localizer.node:main',
+        'tf_publisher = localizer.tf_publisher:main',
     ]},
 )

@@ -3,7 +3,7 @@
 <package format="3">
   <name>weed_bringup</name>
   <version>0.1.0</version>
-  <description>weedbot bring-up: the graph runner (launch from one YAML file), bag record/play/info for rosbag2 MCAP bags, relay and topic monitor nodes, and the main replay job.</description>
+  <description>weedbot bring-up: the graph runner (launch from one YAML file), bag record/play/info for rosbag2 MCAP bags, relay and topic monitor nodes, the live view and Foxglove bridge, and the main replay job.</description>
   <maintainer email="weedbot@example.com">weedbot developers</maintainer>
   <license>Apache-2.0</license>
 
@@ -22,11 +22,14 @@
   <exec_depend>wls_refiner</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
   <test_depend>ament_flake8</test_depend>
   <test_depend>ament_pep257</test_depend>
   <test_depend>diagnostic_msgs</test_depend>
+  <test_depend>geometry_msgs</test_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-yaml</test_depend>
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -11,13 +11,14 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='weedbot developers',
     maintainer_email='weedbot@example.com',
-    description='weedbot bring-up: graph files, the main command, frame gate, topic monitor, weeds report, relay.',
+    description='weedbot bring-up: graph files, the main command, frame gate, topic monitor, weeds report, relay, '
+                'live view and Foxglove bridge.',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
@@ -25,6 +26,8 @@ setup(
             'frame_gate = weed_bringup.frame_gate:main',
             'topic_monitor = weed_bringup.topic_monitor:main',
             'weeds_report = weed_bringup.weeds_report:main',
+            'live_view = weed_bringup.live_view:main',
+            'foxglove_bridge = weed_bringup.foxglove_bridge:main',
             'main = weed_bringup.main:entry_point',
         ],
     },

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/WeedTargetArray.msg"
   "msg/LaserState.msg"
   "msg/LaserBeam.msg"
+  "srv/CalibrationBeam.srv"
   DEPENDENCIES std_msgs geometry_msgs builtin_interfaces
 )
 

@@ -44,3 +44,6 @@ laser_driver:
     min_sightings: 2
     # Longest wait between reconnection attempts (s).
     reconnect_max_s: 4.0
+    # Longest beam pulse ~/calibration_beam grants in calibrating mode (s): the shortest that still spans
+    # a camera frame is the safest.
+    calibration_pulse_max_s: 0.3

@@ -27,7 +27,12 @@ only turns messages into its inputs and its decisions into device calls:
 - arming: only with the link up, the e-stop released and the interlock closed; it starts afresh
   (no track shot yet, only targets received after it count);
 - reconnection: after a lost link, attempts with a back-off that doubles from RECONNECT_FIRST_S
-  up to `reconnect_max_s`.
+  up to `reconnect_max_s`;
+- calibrating mode (laser-camera calibration): no target is aimed at or shot while it lasts; instead
+  `calibration_aim` and `calibration_pulse` aim at given angles and pulse the beam for at most
+  `calibration_pulse_max_s`, each only with the interlocks a shot needs (armed, active, interlock
+  closed, no e-stop, no latched or reported fault; for a pulse also the axes settled), and refused
+  with the reason (CalibrationRefused) otherwise. Leaving the mode counts only targets received after it.
 
 Time comes from two injected clocks in ns: `clock`, steady, for every timeout, and `stamp_clock`,
 the time base of the targets' capture stamps (the ROS clock, which may follow a replay), for
@@ -54,7 +59,7 @@ if TYPE_CHECKING:
 RECONNECT_FIRST_S = 0.5   # wait before the first reconnection attempt after a lost link
 # Clearance kept between the beam's ground point and a crop's measured footprint: the beam spot's
 # radius and the pointing error take a few millimetres of it; the rest is for the crop's leaves,
-# which reach past the footprint the localizer measures (its box's farthest corner from the base, on the ground).
+# which reach past the footprint the localizer measures (its plant pixels' reach from the base, on the ground).
 CROP_MARGIN_M = 0.02
 
 
@@ -95,11 +100,13 @@ class ControllerSettings:
     min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
     crop_memory_s: float = 2.0   # a crop seen this long ago (stamp clock) still keeps the beam away
     min_shot_spacing_m: float = 0.015   # a target this close to an earlier shot's aim point counts as shot
+    calibration_pulse_max_s: float = 0.3   # longest beam pulse in calibrating mode
 
     def __post_init__(self) -> None:
         if self.policy not in POLICIES:
             raise ValueError(f'unknown targeting policy {self.policy!r}; choose from {", ".join(POLICIES)}')
-        for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s'):
+        for name in ('dwell_s', 'settle_timeout_s', 'stale_after_s', 'reconnect_max_s', 'step_period_s',
+                     'calibration_pulse_max_s'):
             if not getattr(self, name) > 0:
                 raise ValueError(f'{name} must be a positive number of seconds, got {getattr(self, name)!r}')
         if not self.min_shot_spacing_m >= 0:
@@ -169,6 +176,31 @@ class Reconnect:
     """Open the link again: the back-off since the last attempt has passed."""
 
 
+@dataclass(frozen=True)
+class StopBeam:
+    """Laser off now, staying armed, because of `reason`."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class CalibrationAim:
+    """Calibrating mode: point the axes at `angles` (pan, tilt; commanded rad), the beam off."""
+
+    angles: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class CalibrationPulse:
+    """Calibrating mode: the beam on for `duration_s` where the axes are."""
+
+    duration_s: float
+
+
+class CalibrationRefused(Exception):
+    """A calibration command the rules do not allow now; the message says why."""
+
+
 Decision = Aim | Fire | MakeSafe | Reconnect | None
 
 
@@ -211,6 +243,8 @@ class ShotController:
     status; carry out what it decides, and tell it what became of the device: `connected`,
     `connect_failed`, `link_lost`, `refused`, `protocol_error`, `set_fault`, and `may_arm` then
     `armed` around arming. `make_safe` is for the runner's own reasons (a lifecycle transition).
+    Calibration: `enter_calibration`, `calibration_aim`, `calibration_pulse`, `calibration_off`,
+    `leave_calibration`.
     """
 
     def __init__(self, settings: ControllerSettings = DEFAULTS, *, clock: Callable[[], int] = time.monotonic_ns,
@@ -240,6 +274,7 @@ class ShotController:
         self._firing_until_ns = 0
         self._reconnect_delay_s = RECONNECT_FIRST_S
         self._next_reconnect_ns = 0
+        self.calibrating = False
 
     @property
     def aiming_at(self) -> int | None:
@@ -277,9 +312,81 @@ class ShotController:
         if status is None:
             return Reconnect() if now >= self._next_reconnect_ns else None
         decision = self._check_faults(status, faults)
-        if decision is not None or not (active and status.armed) or self.fault[0] != FaultCode.NONE:
+        if (decision is not None or not (active and status.armed) or self.fault[0] != FaultCode.NONE
+                or self.calibrating):
             return decision
         return self._engage(status, now)
+
+    # --- calibrating mode ------------------------------------------------------------------
+    def enter_calibration(self) -> StopBeam:
+        """Calibrating mode: targets are no longer aimed at or shot; the shot in progress ends."""
+        self.calibrating = True
+        self._plan = None
+        self._firing_until_ns = 0
+        self.report.set_value('mode', 'calibrating')
+        return StopBeam('calibrating mode')
+
+    def leave_calibration(self) -> StopBeam:
+        """Back to shooting; only targets received from now on count (as after arming)."""
+        self.calibrating = False
+        self._targets = None
+        self.report.set_value('mode', 'shooting')
+        return StopBeam('calibrating mode left')
+
+    def calibration_aim(self, pan: float, tilt: float, status: DeviceStatus | None, *,
+                        active: bool = True) -> CalibrationAim:
+        """Aim at commanded (pan, tilt) with the beam off; CalibrationRefused unless the rules allow it."""
+        self._check_calibration(status, active)
+        for name, value, (low, high) in (('pan', pan, self.geometry.pan_limits),
+                                         ('tilt', tilt, self.geometry.tilt_limits)):
+            if not low <= value <= high:   # NaN fails too
+                raise CalibrationRefused(f"{name} {value} rad is outside the unit's limits [{low:.4f}, {high:.4f}]")
+        return CalibrationAim((float(pan), float(tilt)))
+
+    def calibration_pulse(self, duration_s: float, status: DeviceStatus | None, *,
+                          active: bool = True) -> CalibrationPulse:
+        """The beam on for `duration_s` where the axes are; CalibrationRefused unless the rules allow it."""
+        self._check_calibration(status, active)
+        longest = self.settings.calibration_pulse_max_s
+        if not 0 < duration_s <= longest:
+            raise CalibrationRefused(f'a calibration pulse must last more than 0 s and at most '
+                                     f'calibration_pulse_max_s = {longest:g} s, got {duration_s!r}')
+        if status.moving:
+            raise CalibrationRefused(f'the axes are still moving (at pan {status.pan:.4f}, tilt {status.tilt:.4f} '
+                                     'rad): wait for them to settle')
+        if status.firing:
+            raise CalibrationRefused('the beam is on: wait for the pulse to end, or switch it off')
+        return CalibrationPulse(float(duration_s))
+
+    def calibration_off(self, status: DeviceStatus | None) -> StopBeam:
+        """The beam off now, in calibrating mode (where no shot can be on that it would cut short)."""
+        if not self.calibrating:
+            raise CalibrationRefused('not in calibrating mode (call ~/calibrating with true first)')
+        if status is None:
+            raise CalibrationRefused('the laser unit is not connected')
+        return StopBeam('calibration beam off')
+
+    def _check_calibration(self, status: DeviceStatus | None, active: bool) -> None:
+        """The interlocks of a shot, and the mode: CalibrationRefused naming the first that fails."""
+        if not self.calibrating:
+            reason = 'not in calibrating mode (call ~/calibrating with true first)'
+        elif status is None:
+            reason = 'the laser unit is not connected'
+        elif self.estop_pressed or status.estop:
+            reason = 'the e-stop is pressed'
+        elif self.fault[0] != FaultCode.NONE:
+            reason = f'a fault is latched ({self.fault[1]}): arm again to clear it'
+        elif status.fault_code != FaultCode.NONE:
+            reason = f'the laser unit reports a fault: {status.fault_text}'
+        elif not status.interlock_closed:
+            reason = 'the interlock is open'
+        elif not active:
+            reason = 'the driver is not active'
+        elif not status.armed:
+            reason = 'the laser unit is not armed (arm through ~/arm)'
+        else:
+            return
+        raise CalibrationRefused(reason)
 
     # --- what became of the device ---------------------------------------------------------
     def connected(self, geometry: PanTiltGeometry | GalvoGeometry, slew_rate_rad_s: float) -> None:

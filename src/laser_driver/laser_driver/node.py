@@ -14,6 +14,13 @@ parameters, `weeds/targets` (its targets and crops), `estop`, `~/arm`, the lifec
 device, and runs it once per heartbeat. It publishes `laser/state` (weed_msgs/LaserState) every
 heartbeat and /diagnostics. On a lost serial link it reports FAULT_LINK_LOST with the laser off and
 reconnects with back-off.
+
+Laser-camera calibration (weed_eval `laser-calibrate --live`): `~/calibrating` (std_srvs/SetBool) enters
+or leaves the controller's calibrating mode, where no target is shot; `~/calibration_beam`
+(weed_msgs/srv/CalibrationBeam) then aims, pulses the beam for at most `calibration_pulse_max_s`, or
+switches it off, under the controller's rules (a shot's interlocks) and the device's own. Services, not
+an action: each request is one short exchange with the device (the settle is the client's to wait, so
+the heartbeat never waits behind it), and the client's grid of angles is its own loop.
 """
 from __future__ import annotations
 
@@ -23,11 +30,12 @@ from lifecycle_msgs.msg import State as StateMsg
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.time import Time
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool
 
-from laser_driver.controller import (Aim, ControllerSettings, Decision, DEFAULTS, Fire, MakeSafe, Reconnect,
-                                     ShotController, Target, TargetFrame)
+from laser_driver.controller import (Aim, CalibrationRefused, ControllerSettings, Decision, DEFAULTS, Fire, MakeSafe,
+                                     Reconnect, ShotController, StopBeam, Target, TargetFrame)
 from laser_driver.device import (DeviceError, DeviceProtocolError, DeviceRefused, DeviceStatus, DeviceTimeout,
                                  LaserDevice, LinkLost)
 from laser_driver.geometry import GalvoGeometry, PanTiltGeometry
@@ -38,6 +46,7 @@ from weed_common.parameters import declare_parameters, Parameter
 from weed_common.qos import publisher_qos
 from weed_common.sync import stamp_ns
 from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
+from weed_msgs.srv import CalibrationBeam
 
 LINK_ERRORS = (LinkLost, DeviceTimeout)
 PARAMETERS = [
@@ -83,6 +92,9 @@ PARAMETERS = [
               minimum=1, maximum=100),
     Parameter('reconnect_max_s', DEFAULTS.reconnect_max_s, 'Longest wait between reconnection attempts (s).',
               minimum=0.1, maximum=60.0, read_only=True),
+    Parameter('calibration_pulse_max_s', DEFAULTS.calibration_pulse_max_s, 'Longest beam pulse ~/calibration_beam '
+              'grants in calibrating mode (s): the shortest that still spans a camera frame is the safest.',
+              minimum=0.001, maximum=10.0),
 ]
 
 
@@ -119,6 +131,8 @@ class LaserDriverNode(LifecycleNode):
         self.create_subscription(WeedTargetArray, 'weeds/targets', self.on_targets, publisher_qos())
         self.create_subscription(Bool, 'estop', self.on_estop, publisher_qos())
         self.create_service(SetBool, '~/arm', self.on_arm)
+        self.create_service(SetBool, '~/calibrating', self.on_calibrating)
+        self.create_service(CalibrationBeam, '~/calibration_beam', self.on_calibration_beam)
         # The heartbeat runs on the steady clock: under a replay's /clock (use_sim_time) the ROS
         # clock can stand still, and the device's watchdog must never see the link go quiet for it.
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -209,6 +223,48 @@ class LaserDriverNode(LifecycleNode):
             response.message = 'armed' if response.success else self.controller.fault[1]
         return response
 
+    def on_calibrating(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        decision = self.controller.enter_calibration() if request.data else self.controller.leave_calibration()
+        failure = self._stop_beam(decision)
+        response.success = failure is None
+        response.message = (('calibrating: no target is shot; aim and pulse through ~/calibration_beam' if request.data
+                             else 'shooting: targets received from now on are shot')
+                            if failure is None else f'mode changed, but the beam could not be switched off: {failure}')
+        self.get_logger().info(response.message)
+        return response
+
+    def on_calibration_beam(self, request: CalibrationBeam.Request,
+                            response: CalibrationBeam.Response) -> CalibrationBeam.Response:
+        """Aim, pulse or beam off for the calibration; every refusal (the controller's or the device's) says why."""
+        active = self.lifecycle_state == StateMsg.PRIMARY_STATE_ACTIVE
+        try:
+            status = self.device.status() if self.device is not None and self.device.is_open else None
+            if request.command == CalibrationBeam.Request.AIM:
+                decision = self.controller.calibration_aim(request.pan, request.tilt, status, active=active)
+                response.settle_s = self.device.aim(*decision.angles)
+                response.beam_from = self.get_clock().now().to_msg()
+            elif request.command == CalibrationBeam.Request.PULSE:
+                decision = self.controller.calibration_pulse(request.duration_s, status, active=active)
+                sent_ns = self.get_clock().now().nanoseconds
+                granted_s = self.device.fire(decision.duration_s)
+                response.beam_from = self.get_clock().now().to_msg()
+                response.beam_until = Time(nanoseconds=sent_ns + round(granted_s * 1e9)).to_msg()
+                self.diagnostics.count('calibration pulses')
+            elif request.command == CalibrationBeam.Request.OFF:
+                self.controller.calibration_off(status)
+                self.device.stop()
+                response.beam_from = self.get_clock().now().to_msg()
+            else:
+                raise CalibrationRefused(f'unknown command {request.command} (AIM 0, PULSE 1, OFF 2)')
+        except CalibrationRefused as exc:
+            response.success, response.message = False, str(exc)
+            return response
+        except DeviceError as exc:   # the link's own failures are the heartbeat's to handle
+            response.success, response.message = False, f'the laser unit: {exc}'
+            return response
+        response.success, response.message = True, 'done'
+        return response
+
     # --- the control loop ------------------------------------------------------------------
     def tick(self) -> None:
         """Every heartbeat period: keep the link, read the status, carry out the controller's decision, report."""
@@ -285,6 +341,17 @@ class LaserDriverNode(LifecycleNode):
         self.controller.armed()
         self.get_logger().info('armed')
         return True
+
+    def _stop_beam(self, decision: StopBeam) -> str | None:
+        """Laser off, staying armed; None once done, else why not (a failed link is then the heartbeat's)."""
+        if self.device is None or not self.device.is_open:
+            return None
+        try:
+            self.device.stop()
+        except DeviceError as exc:
+            self.get_logger().error(f'could not switch the laser off ({decision.reason}): {exc}')
+            return str(exc)
+        return None
 
     def _make_safe(self, decision: MakeSafe) -> None:
         """Laser off and disarmed, as far as the link allows (the device's watchdog covers the rest)."""

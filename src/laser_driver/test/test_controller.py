@@ -1,4 +1,7 @@
-"""The shot controller's rules on a fake clock: choice, prediction, settle, stale data, faults, arming, reconnection."""
+"""The shot controller's rules on a fake clock.
+
+Choice, prediction, settle, stale data, faults, arming, reconnection, and the calibrating mode.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -6,8 +9,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from laser_driver.controller import (Aim, ControllerSettings, DEFAULTS, Fire, MakeSafe, Reconnect, ShotController,
-                                     Target, TargetFrame)
+from laser_driver.controller import (Aim, CalibrationAim, CalibrationPulse, CalibrationRefused, ControllerSettings,
+                                     DEFAULTS, Fire, MakeSafe, Reconnect, ShotController, StopBeam, Target,
+                                     TargetFrame)
 from laser_driver.device import DeviceStatus
 from laser_driver.geometry import PanTiltGeometry
 from laser_driver.protocol import FaultCode
@@ -324,3 +328,119 @@ def test_targets_out_of_reach_are_counted_and_skipped():
 def test_settings_refuse_an_unknown_policy():
     with pytest.raises(ValueError, match='unknown targeting policy'):
         ControllerSettings(policy='random')
+
+
+# --- calibrating mode: no target shot in it, and aim and pulse only with a shot's interlocks ---
+def calibrating(clock: FakeClock, **settings):
+    controller = armed_controller(clock, **settings)
+    assert isinstance(controller.enter_calibration(), StopBeam)
+    return controller
+
+
+def test_no_target_is_aimed_at_or_shot_while_calibrating_and_old_targets_do_not_count_after():
+    clock = FakeClock()
+    controller = calibrating(clock)
+    for _ in range(10):
+        controller.receive(frame(clock))
+        assert controller.step(status()) is None
+        clock.advance(0.1)
+    clock.advance(5.0)   # no targets for long: in calibrating mode that is no reason to disarm
+    assert controller.step(status()) is None
+    controller.receive(frame(clock))
+    assert isinstance(controller.leave_calibration(), StopBeam)
+    assert controller.step(status()) is None      # the frame came while calibrating: it does not count
+    controller.receive(frame(clock))
+    assert isinstance(controller.step(status()), Aim)
+
+
+def test_entering_calibrating_mode_ends_the_shot_being_aimed():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock))
+    aim = controller.step(status())
+    assert isinstance(aim, Aim)
+    controller.enter_calibration()
+    clock.advance(0.1)
+    assert controller.step(status(angles=aim.angles)) is None   # settled, but no Fire
+    assert controller.aiming_at is None
+
+
+def test_aim_and_pulse_are_allowed_with_the_interlocks_of_a_shot():
+    clock = FakeClock()
+    controller = calibrating(clock, calibration_pulse_max_s=0.25)
+    assert controller.calibration_aim(0.1, -0.2, status()) == CalibrationAim((0.1, -0.2))
+    assert controller.calibration_pulse(0.25, status(angles=(0.1, -0.2))) == CalibrationPulse(0.25)
+    assert isinstance(controller.calibration_off(status()), StopBeam)
+    controller.leave_calibration()
+    with pytest.raises(CalibrationRefused, match='not in calibrating mode'):
+        controller.calibration_off(status())
+
+
+@pytest.mark.parametrize('case, reason', [
+    ('shooting mode', 'not in calibrating mode'),
+    ('link down', 'not connected'),
+    ('disarmed', 'not armed'),
+    ('inactive', 'not active'),
+    ('interlock open', 'interlock is open'),
+    ('e-stop topic', 'e-stop'),
+    ('e-stop on the unit', 'e-stop'),
+    ('fault latched', 'fault is latched'),
+    ('fault reported', 'reports a fault'),
+])
+def test_aim_and_pulse_are_refused_without_them(case, reason):
+    clock = FakeClock()
+    controller = calibrating(clock)
+    device = status()
+    active = True
+    if case == 'shooting mode':
+        controller.leave_calibration()
+    elif case == 'link down':
+        device = None
+    elif case == 'disarmed':
+        device = status(armed=False)
+    elif case == 'inactive':
+        active = False
+    elif case == 'interlock open':
+        device = status(interlock_closed=False)
+    elif case == 'e-stop topic':
+        controller.estop(True)
+    elif case == 'e-stop on the unit':
+        device = dataclasses.replace(status(), estop=True)
+    elif case == 'fault latched':
+        controller.set_fault(FaultCode.HEARTBEAT_TIMEOUT, 'heartbeat timeout')
+    elif case == 'fault reported':
+        device = status(fault=(FaultCode.ON_TIME_EXCEEDED, 'on-time exceeded'))
+    with pytest.raises(CalibrationRefused, match=reason):
+        controller.calibration_aim(0.0, 0.0, device, active=active)
+    with pytest.raises(CalibrationRefused, match=reason):
+        controller.calibration_pulse(0.1, device, active=active)
+
+
+def test_a_pulse_needs_settled_axes_no_beam_on_and_a_short_duration():
+    clock = FakeClock()
+    controller = calibrating(clock)
+    with pytest.raises(CalibrationRefused, match='still moving'):
+        controller.calibration_pulse(0.1, status(moving=True))
+    firing = DeviceStatus(**{**dataclasses.asdict(status()), 'firing': True})
+    with pytest.raises(CalibrationRefused, match='beam is on'):
+        controller.calibration_pulse(0.1, firing)
+    for duration in (0.0, DEFAULTS.calibration_pulse_max_s + 0.01, float('nan')):
+        with pytest.raises(CalibrationRefused, match='calibration_pulse_max_s'):
+            controller.calibration_pulse(duration, status())
+
+
+def test_aims_beyond_the_units_limits_are_refused():
+    clock = FakeClock()
+    controller = calibrating(clock)
+    for pan, tilt in ((0.7, 0.0), (0.0, -0.61), (float('nan'), 0.0)):
+        with pytest.raises(CalibrationRefused, match='outside the unit'):
+            controller.calibration_aim(pan, tilt, status())
+
+
+def test_a_fault_while_calibrating_makes_safe_and_latches():
+    clock = FakeClock()
+    controller = calibrating(clock)
+    decision = controller.step(status(), [(FaultCode.INTERLOCK_OPEN, 'interlock opened')])
+    assert isinstance(decision, MakeSafe)
+    with pytest.raises(CalibrationRefused, match='fault is latched'):
+        controller.calibration_pulse(0.1, status())

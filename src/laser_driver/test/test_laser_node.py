@@ -176,3 +176,53 @@ def test_a_vanished_port_is_reported_and_the_driver_reconnects_disarmed(env, ros
         peer.spin_until(lambda: len(states) >= 3)
     assert all(not s.armed and not s.firing for s in states)
     assert node.stop() == 0
+
+
+def call(peer: DiagnosticsPeer, client, request, timeout: float = 10.0):
+    """A service call through the peer's executor; the response."""
+    assert client.wait_for_service(timeout_sec=timeout), f'no service {client.srv_name}'
+    future = client.call_async(request)
+    peer.spin_until(future.done, timeout=timeout)
+    return future.result()
+
+
+def test_the_calibration_services_aim_and_pulse_only_in_calibrating_mode(env, ros_domain_id, device):
+    from std_srvs.srv import SetBool
+
+    from weed_msgs.srv import CalibrationBeam
+
+    node = start_driver(env, device, 'calibration_pulse_max_s:=0.2')
+    node.wait_for_line('armed')
+    Beam = CalibrationBeam.Request
+    with DiagnosticsPeer() as peer:
+        mode = peer.node.create_client(SetBool, '/laser_driver/calibrating')
+        beam = peer.node.create_client(CalibrationBeam, '/laser_driver/calibration_beam')
+        refused = call(peer, beam, Beam(command=Beam.AIM, pan=0.1, tilt=-0.1))
+        assert not refused.success and 'not in calibrating mode' in refused.message
+        assert call(peer, mode, SetBool.Request(data=True)).success
+        # Targets in view while calibrating are not shot.
+        publisher = peer.publisher(WeedTargetArray, '/weeds/targets')
+        began = time.monotonic()
+        peer.spin_until(lambda: time.monotonic() > began + 0.6, each=lambda: publisher.publish(targets_message(peer)))
+        assert not device.laser_log
+        aimed = call(peer, beam, Beam(command=Beam.AIM, pan=0.1, tilt=-0.1))
+        assert aimed.success and aimed.settle_s > 0
+        too_long = call(peer, beam, Beam(command=Beam.PULSE, duration_s=0.5))
+        assert not too_long.success and 'calibration_pulse_max_s' in too_long.message
+        time.sleep(aimed.settle_s + 0.05)
+        pulse = call(peer, beam, Beam(command=Beam.PULSE, duration_s=0.15))
+        assert pulse.success, pulse.message
+        on = [event for event in device.laser_log if event.on]
+        assert len(on) == 1 and (on[0].pan, on[0].tilt) == pytest.approx((0.1, -0.1), abs=2e-3)
+        # The span the driver vouches for lies within the beam's true on-time (the device's own clock).
+        span_s = ((pulse.beam_until.sec - pulse.beam_from.sec)
+                  + (pulse.beam_until.nanosec - pulse.beam_from.nanosec) / 1e9)
+        assert 0.1 < span_s <= 0.15
+        assert call(peer, beam, Beam(command=Beam.OFF)).success
+        peer.node.create_publisher(Bool, '/estop', 10).publish(Bool(data=True))
+        peer.spin_until(lambda: not device.armed)
+        after_estop = call(peer, beam, Beam(command=Beam.PULSE, duration_s=0.1))
+        assert not after_estop.success and 'e-stop' in after_estop.message
+        assert call(peer, mode, SetBool.Request(data=False)).success
+    assert len([event for event in device.laser_log if event.on]) == 1
+    node.stop()

@@ -20,6 +20,9 @@ localizer:
       # Ground ring pixels this close to vegetation (by colour) are left out of the ground fit; -1
       # keeps them.
       vegetation_margin_px: 3
+      # Added to a footprint radius measured from the plant's pixels (a crop's no-fire zone), for leaf
+      # tips the vegetation mask misses and the aim point's error (m).
+      footprint_pad_m: 0.01
     aim:
       # The detector's base keypoint is the aim point (its ray met with the local ground) from this
       # confidence on; below it, the plant pixels' centroid dropped onto the ground.

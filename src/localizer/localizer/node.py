@@ -72,6 +72,9 @@ PARAMETERS = [
     Parameter('depth.vegetation_margin_px', DEPTH.vegetation_margin_px, 'Ground ring pixels this close to '
               'vegetation (by colour) are left out of the ground fit; -1 keeps them.', minimum=-1, maximum=100,
               read_only=True),
+    Parameter('depth.footprint_pad_m', DEPTH.footprint_pad_m, 'Added to a footprint radius measured from the '
+              "plant's pixels (a crop's no-fire zone), for leaf tips the vegetation mask misses and the aim "
+              "point's error (m).", minimum=0.0, maximum=1.0, read_only=True),
     Parameter('aim.min_keypoint_confidence', DEPTH.min_keypoint_confidence, "The detector's base keypoint is the "
               'aim point (its ray met with the local ground) from this confidence on; below it, the plant '
               "pixels' centroid dropped onto the ground.", minimum=0.0, maximum=1.0, read_only=True),
@@ -127,6 +130,7 @@ class LocalizerNode(Node):
         depth = DepthOptions(ring_fraction=p['depth.ring_fraction'], min_height_m=p['depth.min_height_m'],
                              height_sigmas=p['depth.height_sigmas'], min_plant_pixels=p['depth.min_plant_pixels'],
                              vegetation_margin_px=p['depth.vegetation_margin_px'],
+                             footprint_pad_m=p['depth.footprint_pad_m'],
                              min_keypoint_confidence=p['aim.min_keypoint_confidence'],
                              use_keypoint=p['aim.use_keypoint'])
         tracking = TrackerOptions(gate_m=p['tracking.gate_m'], max_unseen_s=p['tracking.max_unseen_s'],

@@ -50,10 +50,15 @@ median mixes all three (the soil pulls it far, more so the sparser the plant). I
    canopy, flat or box case that applies (the plant pixels' median, the flat point's depth, the box
    median); a keypoint moves the aim point only.
 
-The plant's footprint radius (TargetDepth.radius_m) is the distance from the aim point to the box's
-farthest corner, at the aim point's depth: a crop's extent for the laser's no-fire zone, which must
-cover the leaves on every side of the base, also when the base is not the box's centre (half the
-diagonal would fall short on the far side).
+The plant's footprint radius (TargetDepth.radius_m), a crop's extent for the laser's no-fire zone, must
+cover the leaves on every side of the base, also when the base is not the box's centre. Where the
+canopy method found the plant's leaves it is the distance from the aim point to the farthest plant
+pixel in the box (of any connected part), both dropped onto the ground plane: the box's corners lie
+beyond a round plant's leaves, and a zone that far out spares the weeds next to crops for nothing.
+Without leaves, or when the box touches the image border (the plant may go on outside the image), it
+is the distance from the aim point to the box's farthest corner at the aim's depth (half the diagonal
+would fall short on the far side). The leaves' radius gets `footprint_pad_m` on top, for what the
+vegetation mask and the aim point miss, up to that corner distance: no wider than the box allows.
 """
 from __future__ import annotations
 
@@ -86,13 +91,16 @@ class DepthOptions:
     # Ground ring pixels within this many pixels of vegetation (by colour) are left out of the ground fit;
     # -1 keeps them. Stereo matching spreads a leaf's disparity a few pixels onto the soil around it.
     vegetation_margin_px: int = 3
+    # Added to a footprint measured from the plant's pixels: leaf tips too thin or too pale for the
+    # vegetation mask, and the aim point's own error, would otherwise leave the zone short of the leaves.
+    footprint_pad_m: float = 0.01
 
     def __post_init__(self) -> None:
         if not (0 <= self.ring_fraction <= 2 and self.min_ring_px >= 1 and self.min_ring_points >= 3
                 and self.inlier_sigmas > 0 and self.plane_iterations >= 1 and self.height_sigmas >= 0
                 and self.min_height_m >= 0 and self.min_plant_pixels >= 1 and self.max_plane_points >= 3
                 and 0 <= self.min_keypoint_confidence <= 1 and self.keypoint_window_px >= 1
-                and self.vegetation_margin_px >= -1):
+                and self.vegetation_margin_px >= -1 and 0 <= self.footprint_pad_m <= 1):
             raise ValueError(f'invalid depth options: {self}')
 
 
@@ -143,7 +151,7 @@ class TargetDepth:
     base_camera: np.ndarray   # aim point (the plant's base), left optical frame, m
     plant_pixels: int         # pixels the depth was taken from (0 for a flat target)
     method: str               # how the aim point was found: one of AIM_METHODS (see the module docstring)
-    radius_m: float           # footprint radius on the ground: the aim point to the farthest box corner
+    radius_m: float           # footprint radius on the ground around the aim point (module docstring)
 
 
 def plane_sample_step(count: int, options: DepthOptions = DepthOptions()) -> int:
@@ -205,18 +213,23 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
     # Only the ring points the fit keeps are back-projected (fit_ground_plane's own sampling then keeps them all).
     plane = fit_ground_plane(window.points(ring, plane_sample_step(np.count_nonzero(ring), options)), options)
     box_valid = valid & inside
+    leaves = None
     if plane is None:
         target = _box_median(window.depth, box_valid, box, camera)
     else:
-        target = _on_ground(window, box_valid, plane, box, camera, options, green, (outer_rows, outer_cols),
-                            (rows, cols))
+        target, leaves = _on_ground(window, box_valid, plane, box, camera, options, green, (outer_rows, outer_cols),
+                                    (rows, cols))
     if target is None:
         return None
     if options.use_keypoint and base is not None and base_confidence >= options.min_keypoint_confidence:
         aim = keypoint_aim(disparity, base, camera, plane, options)
         if aim is not None:
             target = replace(target, base_camera=aim, method='keypoint')
-    return replace(target, radius_m=footprint_radius(box, target.base_camera, camera))   # around the final aim
+    radius = footprint_radius(box, target.base_camera, camera)
+    cut_by_border = rows.start == 0 or cols.start == 0 or rows.stop == height or cols.stop == width
+    if leaves is not None and not cut_by_border:
+        radius = min(radius, leaf_footprint_radius(leaves, target.base_camera, plane.normal) + options.footprint_pad_m)
+    return replace(target, radius_m=radius)   # around the final aim
 
 
 def keypoint_aim(disparity: np.ndarray, base: tuple[float, float], camera: RectifiedStereo,
@@ -255,10 +268,11 @@ def _ground_ring(ring: np.ndarray, green: np.ndarray | None, options: DepthOptio
 
 def _on_ground(window: DepthWindow, box_valid: np.ndarray, plane: GroundPlane, box, camera: RectifiedStereo,
                options: DepthOptions, green: np.ndarray | None, outer: tuple[slice, slice],
-               inner: tuple[slice, slice]) -> TargetDepth | None:
+               inner: tuple[slice, slice]) -> tuple[TargetDepth | None, np.ndarray | None]:
     """The canopy, flat or (the box centre's ray missing the plane) box target, given the ground plane.
 
-    green: the vegetation mask of the outer region (None without usable colour).
+    green: the vegetation mask of the outer region (None without usable colour). Also the points (N, 3)
+    of every plant pixel in the box for the canopy target (for its footprint), else None.
     """
     (outer_rows, outer_cols), (rows, cols) = outer, inner
     if green is not None:
@@ -276,11 +290,14 @@ def _on_ground(window: DepthWindow, box_valid: np.ndarray, plane: GroundPlane, b
         median = float(np.median(z))
         centroid = plant_points.mean(axis=0)
         base = centroid - plane.height(centroid) * plane.normal
-        return TargetDepth(median, ROBUST_SIGMA * float(np.median(np.abs(z - median))), base, count, 'canopy', 0.0)
+        spread = ROBUST_SIGMA * float(np.median(np.abs(z - median)))
+        # The footprint takes every plant pixel in the box, not only the component the aim is taken from:
+        # a plant's leaves need not touch one another in the image, and a zone short of a leaf is unsafe.
+        return TargetDepth(median, spread, base, count, 'canopy', 0.0), window.points(candidates)
     hit = plane.intersect(camera.ray(*_box_centre(box)))
     if hit is None:
-        return _box_median(window.depth, box_valid, box, camera)
-    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', 0.0)
+        return _box_median(window.depth, box_valid, box, camera), None
+    return TargetDepth(float(hit[2]), plane.noise_m, hit, 0, 'flat', 0.0), None
 
 
 def footprint_radius(box, aim_camera: np.ndarray, camera: RectifiedStereo) -> float:
@@ -289,6 +306,14 @@ def footprint_radius(box, aim_camera: np.ndarray, camera: RectifiedStereo) -> fl
     u, v = camera.project(np.asarray(aim_camera, float))
     du, dv = max(abs(x_min - u), abs(x_max - u)), max(abs(y_min - v), abs(y_max - v))
     return math.hypot(du / camera.fx, dv / camera.fy) * float(aim_camera[2])
+
+
+def leaf_footprint_radius(leaves: np.ndarray, aim_camera: np.ndarray, up: np.ndarray) -> float:
+    """The farthest of the (N, 3) leaf points from the aim point, measured along the ground (normal `up`) (m)."""
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    offsets = np.asarray(leaves, float) - np.asarray(aim_camera, float)
+    along_ground = offsets - np.outer(offsets @ up, up)
+    return float(np.sqrt(np.einsum('ij,ij->i', along_ground, along_ground).max()))
 
 
 def _box_centre(box) -> tuple[float, float]:

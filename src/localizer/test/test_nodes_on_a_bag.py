@@ -21,6 +21,7 @@ import yaml
 from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
 from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
+from localizer.target_depth import DepthOptions
 from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
 from weed_bag import BagReader
 from weed_bag.writer import BagWriter
@@ -166,8 +167,10 @@ def test_static_bag_gives_one_output_per_frame_with_targets_and_crops_near_the_t
                 nearest = min(true, key=lambda t: abs(t.x_min - target.x_min) + abs(t.y_min - target.y_min))
                 found_errors.append(np.linalg.norm(xyz(target.position_camera) - xyz(nearest.position_camera)))
                 # The bag's truth radius is half the true box's diagonal; the localizer's reaches from the aim
-                # point to the farthest corner, the same for a centred base and up to twice it at a corner.
-                assert 0.75 * nearest.radius < target.radius < 1.5 * nearest.radius
+                # point to the farthest leaf pixel in the box plus a pad: about half the box's side for a
+                # round plant on a centred base, never beyond the box's farthest corner (twice the truth).
+                pad = DepthOptions().footprint_pad_m
+                assert 0.5 * nearest.radius < target.radius < 2.0 * nearest.radius + pad
                 assert target.age.sec > 0 or target.age.nanosec > 0
         assert markers.markers[0].action == Marker.DELETEALL
         namespaces = [m.ns for m in markers.markers[1:]]

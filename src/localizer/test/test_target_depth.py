@@ -112,7 +112,7 @@ KEYPOINT = (KEYPOINT_UV[0] + 0.5, KEYPOINT_UV[1] + 0.5)   # the same point in ed
 
 @pytest.mark.parametrize('tilt', [0.0, 0.25])
 def test_a_confident_keypoint_aims_at_the_ground_under_its_pixel(tilt):
-    disparity, _, depth, plant, normal = scene(tilt=tilt)
+    disparity, ground, depth, plant, normal = scene(tilt=tilt)
     canopy = measure_target(disparity, BOX, CAMERA)
     result = measure_target(disparity, BOX, CAMERA, base=KEYPOINT, base_confidence=0.9)
     assert result.method == 'keypoint'
@@ -122,8 +122,44 @@ def test_a_confident_keypoint_aims_at_the_ground_under_its_pixel(tilt):
     # The representative depth is the plant's, as without the keypoint.
     assert (result.depth_m, result.spread_m, result.plant_pixels) == (canopy.depth_m, canopy.spread_m,
                                                                       canopy.plant_pixels)
-    # The footprint is measured around the aim: from the keypoint to the box's farthest corner.
-    assert result.radius_m == pytest.approx(footprint_radius(BOX, result.base_camera, CAMERA))
+    # The footprint is measured around the aim: the keypoint to the farthest plant pixel plus the pad, at most
+    # the box's farthest corner.
+    farthest = farthest_plant_pixel(depth, ground, result.base_camera, normal)
+    corner = footprint_radius(BOX, result.base_camera, CAMERA)
+    assert result.radius_m == pytest.approx(min(corner, farthest + DepthOptions().footprint_pad_m), abs=1e-6)
+
+
+def farthest_plant_pixel(depth: np.ndarray, ground: np.ndarray, aim: np.ndarray, normal: np.ndarray) -> float:
+    """The farthest pixel standing on the ground inside BOX from `aim`, both dropped onto the ground (m)."""
+    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    in_box = (u >= 140) & (u <= 180) & (v >= 80) & (v <= 120)
+    leaves_mask = in_box & (depth < ground - 0.01)
+    leaves = CAMERA.back_project(u[leaves_mask], v[leaves_mask], depth[leaves_mask])
+    along_ground = (leaves - aim) - np.outer((leaves - aim) @ normal, normal)
+    return float(np.linalg.norm(along_ground, axis=1).max())
+
+
+@pytest.mark.parametrize('tilt', [0.0, 0.25])
+def test_the_footprint_reaches_the_farthest_plant_pixel_not_the_box_corner(tilt):
+    disparity, ground, depth, plant, normal = scene(tilt=tilt)
+    result = measure_target(disparity, BOX, CAMERA, DepthOptions(footprint_pad_m=0.0))
+    # Every plant pixel in the box counts, the neighbour's reaching in too: the zone errs on the safe side.
+    farthest = farthest_plant_pixel(depth, ground, result.base_camera, normal)
+    assert result.radius_m == pytest.approx(farthest, abs=1e-6)
+    assert result.radius_m < footprint_radius(BOX, result.base_camera, CAMERA) - 0.005   # the loose box's corner
+    padded = measure_target(disparity, BOX, CAMERA, DepthOptions(footprint_pad_m=0.003))
+    assert padded.radius_m == pytest.approx(farthest + 0.003, abs=1e-6)
+
+
+def test_a_plant_cut_by_the_image_border_keeps_the_box_corner_footprint():
+    _, ground, *_ = scene()
+    depth = ground.copy()
+    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    depth[(u - 8) ** 2 + (v - 100) ** 2 <= 12 ** 2] -= 0.03   # a plant disc half outside the image
+    box = (0.0, 80.0, 31.0, 121.0)
+    result = measure_target(to_disparity(depth), box, CAMERA)
+    assert result.method == 'canopy'
+    assert result.radius_m == pytest.approx(footprint_radius(box, result.base_camera, CAMERA))
 
 
 def test_a_keypoint_on_noisy_disparity_is_within_a_fraction_of_a_millimetre():

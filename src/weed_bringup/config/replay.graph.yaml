@@ -74,6 +74,12 @@ nodes:
     package: localizer
     executable: localizer_node
     parameters: [lossless.yaml]
+  # The static TF tree on /tf_static (base_link -> camera optical frame -> laser frame), from the hand-eye
+  # file the localizer reads, so RViz, Foxglove and tf2 place the targets; latched (transient local), so
+  # the recorder and any later subscriber get it.
+  - name: tf_publisher
+    package: localizer
+    executable: tf_publisher
   - name: laser_device
     package: laser_driver
     executable: laser-device-sim

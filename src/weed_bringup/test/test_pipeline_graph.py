@@ -102,6 +102,25 @@ def test_a_replay_gate_passes_every_frame_losslessly_the_robots_one_frame_at_a_t
         assert 'max_in_flight' not in robot and 'qos_overrides' not in robot
 
 
+def test_view_adds_the_live_view_and_the_bridge_on_the_pipelines_clock_without_holding_the_gate(tmp_path):
+    plain = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path))
+    replay = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, view=True))
+    assert names(replay) == names(plain) + ['live_view', 'foxglove_bridge']
+    assert all(replay.node(n).parameters['use_sim_time'] is True for n in ('live_view', 'foxglove_bridge'))
+    # The gate counts the live view's subscriptions to its outputs on top of the pipeline's, so that the view's
+    # cannot open it before a slow starter (the detector) is there.
+    without = plain.node('frame_gate').parameters
+    assert replay.node('frame_gate').parameters == {
+        **without, 'expect_subscribers.left_image': without['expect_subscribers.left_image'] + 1,
+        'expect_subscribers.left_info': without['expect_subscribers.left_info'] + 1}
+    bridge = replay.node('foxglove_bridge')
+    assert (bridge.package, bridge.executable) == ('weed_bringup', 'foxglove_bridge')
+    assert [f.name for f in bridge.parameter_files] == ['foxglove_bridge.yaml']
+    live = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False, view=True))
+    assert live.node('live_view').parameters['use_sim_time'] is False   # the camera's clock
+    assert 'live_view' not in names(pipeline_graph(PipelineOptions(output=tmp_path, bag=None)))
+
+
 def test_the_live_camera_publishes_to_the_frame_gate(tmp_path):
     graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
     assert graph.node('camera').remappings == [(f'stereo/{topic}', f'/camera/{topic}') for topic in CAMERA_TOPICS]
@@ -114,6 +133,6 @@ def test_bundled_graph_files_are_valid(monkeypatch, tmp_path):
     from ament_index_python.packages import get_package_share_directory
     config = Path(get_package_share_directory('weed_bringup')) / 'config'
     graphs = sorted(config.glob('*.graph.yaml'))
-    assert graphs
+    assert {'replay.graph.yaml', 'view.graph.yaml'} <= {g.name for g in graphs}
     for path in graphs:
         assert load_graph(path).nodes

@@ -1,7 +1,8 @@
 """The main job: replay a bag through the weedbot graph and show what came out.
 
 With no arguments it replays the bundled bag; `--live` runs the same graph on the
-OAK-D-SR camera instead (until Ctrl-C). Each node runs in its own process under the
+OAK-D-SR camera instead (until Ctrl-C); `--view` adds the live view (an annotated image topic and
+a Foxglove bridge). Each node runs in its own process under the
 graph runner; the output folder gets the recorded bag of every topic, annotated images
 and a summary.
 """
@@ -75,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--output', default=None, help='output folder (default: output/<replay|live>-<time>)')
     parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
     parser.add_argument('--backend', choices=('sgbm', 'raft'), default='sgbm', help='disparity backend')
+    parser.add_argument('--view', action='store_true',
+                        help='also the live view: view/annotated and a Foxglove bridge on ws://127.0.0.1:8765 '
+                             '(open src/weed_bringup/config/foxglove_layout.json in Foxglove)')
     parser.add_argument('--laser-port', default=None,
                         help='serial port of a real laser unit (default: the simulated unit); its driver starts '
                              'inactive: activate and arm it yourself (see the laser driver section of the README)')
@@ -92,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     output.mkdir(parents=True, exist_ok=True)
     options = PipelineOptions(output=output, bag=input_bag.path if input_bag else None, rate=args.rate,
-                              backend=args.backend, lossless=not args.live, laser_port=args.laser_port)
+                              backend=args.backend, lossless=not args.live, laser_port=args.laser_port,
+                              view=args.view)
     try:
         graph = pipeline_graph(options)
     except GraphConfigError as exc:

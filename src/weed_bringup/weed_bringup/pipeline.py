@@ -6,8 +6,8 @@ recorder). The main command, the pipeline benchmark and the evaluation report st
 through `pipeline_graph`, which changes only what a run asks for: a camera node in place of
 the player (`live`: the OAK-D-SR, or another such as the simulator's), a real laser unit in
 place of its simulator, the disparity backend, the robot's keep-newest QoS and one-frame-at-
-a-time gate instead of the replay's lossless ones (both in `lossless.yaml`), and per-node
-parameter overrides.
+a-time gate instead of the replay's lossless ones (both in `lossless.yaml`), per-node
+parameter overrides, and the live view's nodes (`view`: `config/view.graph.yaml`).
 """
 from __future__ import annotations
 
@@ -26,11 +26,16 @@ RECORDER = 'bag_recorder'
 CAMERA = 'camera'
 LASER_SIMULATOR = 'laser_device'
 LASER_DRIVER = 'laser_driver'
+FRAME_GATE = 'frame_gate'
 BACKENDS = ('sgbm', 'raft')
 # The camera node's outputs go to the frame gate, which forwards admitted captures to /stereo/...
 # (the bag player gets the same remaps in the graph file).
 # The main job's bag, relative to the workspace root.
 DEFAULT_BAG = 'bags/sim_static_300mm'
+# The live view's subscriptions to the frame gate's outputs (live_view: the left image and its camera_info).
+# The gate counts every subscriber of an output before it opens, so with the view it must count these too:
+# otherwise the view's would stand in for a slow starter's and the first frames would miss that stage.
+VIEW_GATE_SUBSCRIBERS = {'left_image': 1, 'left_info': 1}
 CAMERA_REMAPS = [(f'stereo/{topic}', f'/camera/{topic}')
                  for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')]
 
@@ -42,6 +47,10 @@ def workspace_root() -> Path:
 
 def replay_graph_file() -> Path:
     return Path(get_package_share_directory('weed_bringup')) / 'config' / 'replay.graph.yaml'
+
+
+def view_graph_file() -> Path:
+    return Path(get_package_share_directory('weed_bringup')) / 'config' / 'view.graph.yaml'
 
 
 @dataclass(frozen=True)
@@ -74,6 +83,9 @@ class PipelineOptions:
     # configured but inactive: someone activates and arms it on purpose, never a replay.
     laser_port: str | None = None
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)   # node name -> parameters
+    # The live view: the annotated image on view/annotated and the Foxglove bridge serving it (the
+    # pipeline starts without waiting for a client to connect).
+    view: bool = False
 
     @property
     def live(self) -> bool:
@@ -87,6 +99,11 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
     os.environ.update(WEEDBOT_BAG=str(options.bag.resolve()) if options.bag else '',
                       WEEDBOT_OUTPUT=str(options.output.resolve()), WEEDBOT_RATE=str(options.rate))
     graph = load_graph(replay_graph_file())
+    if options.view:
+        graph.nodes += load_graph(view_graph_file()).nodes
+        gate = graph.node(FRAME_GATE).parameters
+        for stream, count in VIEW_GATE_SUBSCRIBERS.items():
+            gate[f'expect_subscribers.{stream}'] = gate.get(f'expect_subscribers.{stream}', 0) + count
     if options.live:
         graph.nodes = [camera_node(n, options.camera) if n.name == PLAYER else n for n in graph.nodes]
         for node in graph.nodes:

@@ -45,9 +45,11 @@ THIRD_PARTY = {
     'torch': 'python3-torch',
     'torchvision': 'python3-torchvision',
     'tqdm': 'python3-tqdm',
+    'websockets': 'python3-websockets',
     'yaml': 'python3-yaml',
     # Only on PyPI: rosdep's `-pip` keys.
     'depthai': 'python3-depthai-pip',
+    'foxglove': 'python3-foxglove-sdk-pip',
     'mcap': 'python3-mcap-pip',
     'mcap_ros2': 'python3-mcap-ros2-pip',
     'moderngl': 'python3-moderngl-pip',
@@ -73,6 +75,8 @@ WITHOUT_IMPORT = {
 # The packages that run on the robot, and what their code may depend on in the workspace besides itself.
 RUNTIME_PACKAGES = ('weed_detector', 'stereo_depth', 'wls_refiner', 'localizer', 'laser_driver')
 RUNTIME_MAY_USE = ('weed_common', 'weed_msgs')
+# ROS packages a system install has, built in the workspace only because PyPI lacks them: not one of its layers.
+ROS_PACKAGES_BUILT_HERE = frozenset({'tf2_msgs'})
 
 INTERFACE_NAME = re.compile(r'([a-z][a-z0-9_]*)/(?:msg|srv|action)/[A-Z][A-Za-z0-9]*')
 GRAPH_PACKAGE = re.compile(r'^\s*(?:-\s+)?package:\s*[\'"]?([A-Za-z][A-Za-z0-9_]*)[\'"]?\s*(?:#.*)?$', re.MULTILINE)
@@ -307,7 +311,7 @@ def check_package(package_dir: Path) -> list[Problem]:
             else:
                 problems.append(Problem('unused', f'<{tag}>{key}</{tag}>: nothing in the package uses it'))
     if manifest.name in RUNTIME_PACKAGES:
-        allowed = {*RUNTIME_MAY_USE, manifest.name}
+        allowed = {*RUNTIME_MAY_USE, *ROS_PACKAGES_BUILT_HERE, manifest.name}
         for key in sorted(found.workspace_edges(CODE) - allowed):
             use = found.first(key, CODE)
             problems.append(Problem('upward', f'{use.where} {use.how}: a runtime package may depend only on '

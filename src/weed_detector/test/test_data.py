@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from weed_detector.data import Augmentations, collate, DatasetError, label_path, YoloDataset
+from weed_detector.data import Augmentations, collate, DatasetError, holdout_split, label_path, YoloDataset
 
 RED, BLUE = (0, 0, 255), (255, 0, 0)  # BGR for cv2.imwrite
 
@@ -105,3 +105,17 @@ def test_broken_datasets_fail_with_the_file_named(dataset_dir):
     with pytest.raises(DatasetError, match="no 'test' split"):
         YoloDataset(dataset_dir / 'data.yaml', 'test')
     assert label_path(dataset_dir / 'images' / 'train' / 'x.jpg') == dataset_dir / 'labels' / 'train' / 'x.txt'
+
+
+def test_a_holdout_split_sets_train_images_apart_with_their_labels(dataset_dir, tmp_path_factory):
+    output = tmp_path_factory.mktemp('split')
+    data_yaml = holdout_split(dataset_dir / 'data.yaml', output, holdout=1, seed=3)
+    train, held = YoloDataset(data_yaml, 'train'), YoloDataset(data_yaml, 'val')
+    names = {p.name for p in train.images} | {p.name for p in held.images}
+    assert len(train) == 2 and len(held) == 1 and names == {'0.png', '1.png', '2.png'}
+    assert train.class_names == ('red', 'blue') and all(len(labels) == 2 for labels in train.labels + held.labels)
+    again = tmp_path_factory.mktemp('again')
+    assert [p.name for p in YoloDataset(holdout_split(dataset_dir / 'data.yaml', again, 1, seed=3), 'val').images] \
+        == [p.name for p in held.images]
+    with pytest.raises(DatasetError, match='--holdout must be between 1 and 2'):
+        holdout_split(dataset_dir / 'data.yaml', again, holdout=3)

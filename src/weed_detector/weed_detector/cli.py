@@ -4,6 +4,7 @@ Its commands:
 
     weed-detector info --model mcs-yolov8 --imgsz 640 --json
     weed-detector info --ablation MC            (any of M, C, S on the YOLOv8n base)
+    weed-detector split --data data.yaml --holdout 100 --output DIR   part of train held out (DIR/data.yaml)
     weed-detector train --data data.yaml [--model mcs-yolov8] [--epochs 300] ...
     torchrun --nproc_per_node 4 -m weed_detector.cli train --data data.yaml --device cuda   (DDP)
     weed-detector val --weights best.pt --data data.yaml [--json]   COCO metrics, latency, memory, plots
@@ -32,7 +33,7 @@ import torch
 from weed_detector import checkpoint
 from weed_detector.ablation import run_ablation, VARIANT_NAMES
 from weed_detector.complexity import gflops, parameter_count
-from weed_detector.data import IMAGE_SUFFIXES, YoloDataset
+from weed_detector.data import DatasetError, holdout_split, IMAGE_SUFFIXES, YoloDataset
 from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
 from weed_detector.evaluate import coco_metrics, confusion_matrix, keypoint_metrics, predict_dataset
 from weed_detector.export import export_onnx, onnx_beside, OnnxDetector, quantize_int8
@@ -46,6 +47,7 @@ from weed_detector.speed_bench import bench_table, our_engines, run_bench, ultra
 from weed_detector.train import Distributed, train, TrainOptions
 
 MODELS = {'yolov8n': '', 'mcs-yolov8': 'MCS'}
+WEIGHTS_HELP = f"checkpoint file or a shipped one's short name ({', '.join(checkpoint.SHIPPED_WEIGHTS)})"
 
 
 def command_info(args: argparse.Namespace) -> None:
@@ -156,7 +158,7 @@ def _number(value: float | None) -> str:
 def command_bench(args: argparse.Namespace) -> None:
     """Predict time per image, stage by stage: ours in torch, ONNX Runtime (and int8), ultralytics' when importable."""
     torch.set_num_threads(args.threads)
-    model, _ = checkpoint.load(args.weights or checkpoint.shipped_weights())
+    model, _ = checkpoint.load(args.weights)
     size = args.imgsz or model.config.image_size
     images = [image for image, _ in read_images(args.source)]
     if not images:
@@ -174,7 +176,7 @@ def command_bench(args: argparse.Namespace) -> None:
                 print('ultralytics is not installed: its YOLOv8n rows are skipped (pip install ultralytics in '
                       'another environment to compare)')
         timed = run_bench(engines, images, warmup=args.warmup, runs=args.runs)
-    print(f"{model.config.variant} ({args.weights or 'shipped weights'}), input {size}"
+    print(f'{model.config.variant} ({args.weights}), input {size}'
           f"{' square' if args.square else ' rect'}, {len(images)} images, median of {args.runs} per engine after "
           f'{args.warmup} warm-ups, engines taking turns, batch 1, {args.threads} threads')
     print(bench_table(timed))
@@ -230,6 +232,13 @@ def main(argv: list[str] | None = None) -> int:
     info.add_argument('--keypoints', type=int, choices=[0, 1], default=0, help='1: with the base keypoint head')
     info.add_argument('--threads', type=int, default=2, help='torch CPU threads')
     info.add_argument('--json', action='store_true', help='print one JSON object')
+    splitting = commands.add_parser('split', help="hold part of a data set's train split out as a val split of a new "
+                                                  'data set (symbolic links), for choices that keep the real val split '
+                                                  'a fair test')
+    splitting.add_argument('--data', required=True, help='data.yaml with a train split')
+    splitting.add_argument('--holdout', type=int, required=True, help='train images to hold out')
+    splitting.add_argument('--seed', type=int, default=0, help='which images (default 0)')
+    splitting.add_argument('--output', required=True, help='folder of the new data set (OUTPUT/data.yaml)')
     defaults = TrainOptions(data='')
     training = commands.add_parser('train', help="train on a YOLO-format data.yaml (the paper's recipe by default)")
     training.add_argument('--data', required=True, help='data.yaml with train and val splits')
@@ -254,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
                                'no keypoint head are fine: those layers start afresh)')
     validation = commands.add_parser('val', help='COCO metrics, latency, memory, PR curves and confusion matrix '
                                                  'of a checkpoint on a split of a data.yaml')
-    validation.add_argument('--weights', required=True)
+    validation.add_argument('--weights', required=True, help=WEIGHTS_HELP)
     validation.add_argument('--data', required=True)
     validation.add_argument('--split', default='val')
     validation.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
@@ -270,7 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--output', default='runs/val', help='folder for metrics.json and the PNGs')
     validation.add_argument('--json', action='store_true', help='print the report as one JSON object')
     predicting = commands.add_parser('predict', help='detect weeds in images; annotated PNGs and JSON lines out')
-    predicting.add_argument('--weights', required=True)
+    predicting.add_argument('--weights', required=True, help=WEIGHTS_HELP)
     predicting.add_argument('--source', nargs='+', required=True, help='image files or folders')
     predicting.add_argument('--output', default='runs/predict')
     predicting.add_argument('--conf', type=float, default=0.25, help='confidence threshold')
@@ -278,13 +287,13 @@ def main(argv: list[str] | None = None) -> int:
     predicting.add_argument('--imgsz', type=int, default=0, help="input size (default: the checkpoint's)")
     exporting = commands.add_parser('export', help='ONNX model with box decoding inside (NMS outside), any input '
                                                    'shape; --int8: quantised')
-    exporting.add_argument('--weights', required=True)
+    exporting.add_argument('--weights', required=True, help=WEIGHTS_HELP)
     exporting.add_argument('--output', default=None, help='default: the weights path with .onnx (.int8.onnx)')
     exporting.add_argument('--imgsz', type=int, default=0, help='input size traced and calibrated (default: the '
                                                                 "checkpoint's)")
     bench = commands.add_parser('bench', help='predict time per image (letterbox, forward, NMS) of ours in torch, '
                                               "ONNX Runtime and int8, and ultralytics' YOLOv8n when installed")
-    bench.add_argument('--weights', default='', help='our checkpoint (default: the shipped weights)')
+    bench.add_argument('--weights', default='', help=WEIGHTS_HELP + ' (default: sim)')
     bench.add_argument('--source', nargs='+', required=True, help='image files or folders')
     bench.add_argument('--imgsz', type=int, default=640, help="input size, the long side (0: the checkpoint's)")
     bench.add_argument('--square', action='store_true', help='square letterbox (default: rectangular)')
@@ -336,7 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     compare = commands.add_parser('compare', help="per class, the input with its ground truth beside each model's "
                                                   'detections (Figure 12)')
     for explaining in (cam, compare):
-        explaining.add_argument('--weights', nargs='+', required=True, help='checkpoints, one column each')
+        explaining.add_argument('--weights', nargs='+', required=True, help=WEIGHTS_HELP + ', one column each')
         explaining.add_argument('--data', required=True, help='data.yaml')
         explaining.add_argument('--split', default='val')
         explaining.add_argument('--conf', type=float, default=0.25,
@@ -357,6 +366,13 @@ def main(argv: list[str] | None = None) -> int:
     compare.add_argument('--iou', type=float, default=0.45, help='NMS IoU threshold')
     compare.add_argument('--output', default='runs/compare', help='one PNG per class and compare_grid.png')
     args = parser.parse_args(argv)
+    try:
+        if args.command in ('val', 'predict', 'export', 'bench'):
+            args.weights = str(checkpoint.resolve(args.weights))
+        elif args.command in ('cam', 'compare'):
+            args.weights = [str(checkpoint.resolve(w)) for w in args.weights]
+    except ValueError as exc:
+        parser.error(str(exc))
     if args.command in ('cam', 'compare'):
         torch.set_num_threads(args.threads)
         common = {'split': args.split, 'confidence': args.conf, 'image_size': args.imgsz, 'device': args.device}
@@ -379,6 +395,13 @@ def main(argv: list[str] | None = None) -> int:
                 run_comparison(options, Path(args.output), args.models, warmup=args.warmup, runs=args.runs)
         except ValueError as exc:
             parser.error(str(exc))
+        return 0
+    if args.command == 'split':
+        try:
+            data_yaml = holdout_split(args.data, args.output, args.holdout, args.seed)
+        except DatasetError as exc:
+            parser.error(str(exc))
+        print(f'wrote {data_yaml}')
         return 0
     if args.command == 'bench':
         command_bench(args)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+import random
 
 import cv2
 import numpy as np
@@ -229,3 +230,37 @@ def collate(batch: list[tuple[torch.Tensor, torch.Tensor]]) -> tuple[torch.Tenso
     images = torch.stack([image for image, _ in batch])
     targets = [torch.cat([torch.full((len(b), 1), float(i)), b], 1) for i, (_, b) in enumerate(batch)]
     return images, torch.cat(targets) if targets else torch.zeros(0, 1 + ROW_COLUMNS)
+
+
+def holdout_split(data_yaml: str | Path, output: str | Path, holdout: int, seed: int = 0) -> Path:
+    """A data set of the train split alone, `holdout` of its images set apart as its val split.
+
+    For choices (epochs, thresholds, which checkpoint to keep) without looking at the real val
+    split, which then stays a fair test. Images and labels are symbolic links into the original
+    (`OUTPUT/images/{train,holdout}`, `OUTPUT/labels/...`); returns OUTPUT/data.yaml. The same
+    data set, count and seed give the same split.
+    """
+    root, splits, names, source, _ = read_data_yaml(data_yaml)
+    if 'train' not in splits:
+        raise DatasetError(f"{data_yaml}: no 'train' split")
+    images = sorted(p for p in splits['train'].rglob('*') if p.suffix.lower() in IMAGE_SUFFIXES)
+    if not 0 < holdout < len(images):
+        raise DatasetError(f'--holdout must be between 1 and {len(images) - 1} (the train split has {len(images)} '
+                           f'images), got {holdout}')
+    held = set(random.Random(seed).sample(range(len(images)), holdout))
+    output = Path(output)
+    for index, image in enumerate(images):
+        split = 'holdout' if index in held else 'train'
+        relative = image.relative_to(splits['train'])
+        for source_path, link in ((image, output / 'images' / split / relative),
+                                  (label_path(image), output / 'labels' / split / relative.with_suffix('.txt'))):
+            if source_path.is_file():   # (an image without objects may have no label file)
+                link.parent.mkdir(parents=True, exist_ok=True)
+                link.unlink(missing_ok=True)
+                link.symlink_to(source_path.resolve())
+    spec = {'path': '.', 'train': 'images/train', 'val': 'images/holdout',
+            'names': dict(enumerate(names)),
+            'source': f'{Path(data_yaml).resolve()} train split, {holdout} images held out (seed {seed})'
+                      + (f'; {source}' if source else '')}
+    (output / 'data.yaml').write_text(yaml.safe_dump(spec, sort_keys=False))
+    return output / 'data.yaml'

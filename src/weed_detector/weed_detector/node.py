@@ -29,8 +29,9 @@ from weed_detector.inference import detect, draw, takes_any_shape
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
 
 PARAMETERS = [
-    Parameter('weights', '', "Checkpoint file (weed-detector train output); '' = the shipped MCS-YOLOv8, trained "
-              'on simulated scenes (share/weed_detector/weights/MODEL_CARD.md).', read_only=True),
+    Parameter('weights', '', "Checkpoint file (weed-detector train output) or a shipped one's short name: sim "
+              '(simulated beds, six weed species, crop, base keypoint) or sesame (real sesame-field photos, crop and '
+              "weed); '' = sim (share/weed_detector/weights/MODEL_CARD.md).", read_only=True),
     Parameter('backend', 'auto', 'Inference engine: onnxruntime runs the .onnx beside WEIGHTS (exported at start when '
               'missing or older than WEIGHTS), torch the checkpoint itself; auto = onnxruntime where it is installed, '
               'else torch.', choices=['auto', 'onnxruntime', 'torch'], read_only=True),
@@ -56,8 +57,8 @@ class DetectorNode(Node):
         super().__init__('detector')
         self.params = declare_parameters(self, PARAMETERS)
         torch.set_num_threads(self.params['threads'])
-        weights = self.params['weights'] or str(checkpoint.shipped_weights())
         try:
+            weights = str(checkpoint.resolve(self.params['weights']))
             self.model, self.metadata = checkpoint.load(weights, self.params['device'])
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load weights '{weights}': {exc}") from None

@@ -59,9 +59,8 @@ def test_spot_finding_and_triangulation_by_hand():
     assert triangulate((60.0, 20.0), (55.0, 23.0), stereo) is None   # not on one row
 
 
-# Measured on the simulator at a quarter of 1280x800, 4 x 4 angles over +-0.3 rad, two heights: 32 spots,
-# laser origin 0.17 mm, rotation 0.114 degrees and tilt offset 0.113 degrees from the truth. (The command's
-# defaults, 7 x 7 angles at half resolution and three heights: 0.50 mm, 0.071 and 0.038 degrees.)
+# The simulator at a quarter of 1280x800, 4 x 4 angles over +-0.3 rad, two heights; the figures are in
+# docs/results.md (laser-camera calibration, simulated).
 def test_the_simulated_procedure_recovers_the_unit():
     observations = simulated_observations(POSITION, ROTATION, TILT_OFFSET, angle_grid((-0.3, 0.3), (-0.3, 0.3), 4),
                                           heights=(0.30, 0.38), scale=0.25)

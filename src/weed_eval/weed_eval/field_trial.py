@@ -114,8 +114,10 @@ def trial_graph(options: TrialOptions, output: Path) -> GraphConfig:
         'switch_after_s': -1.0 if options.switch_after_s is None else options.switch_after_s,
         'laser_position': list(map(float, options.laser_position)), 'beam_topic': BEAM_TOPIC,
         'wait_for_subscribers': CAMERA_SUBSCRIBERS})
+    hand_eye_file = str(write_hand_eye(options, output / 'hand_eye.yaml'))
     overrides: dict[str, dict[str, Any]] = {
-        'localizer': {'hand_eye_file': str(write_hand_eye(options, output / 'hand_eye.yaml'))},
+        'localizer': {'hand_eye_file': hand_eye_file},
+        'tf_publisher': {'hand_eye_file': hand_eye_file},     # the TF tree from the same calibration
         'laser_driver': {'predict': options.predict},
     }
     if options.weights and options.detector == 'model':

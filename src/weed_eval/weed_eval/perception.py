@@ -38,7 +38,7 @@ def load_detector(weights: str = '', confidence: float = 0.25, image_size: int =
     from weed_detector import checkpoint
     from weed_detector.inference import detect
 
-    path = weights or str(checkpoint.shipped_weights())
+    path = str(checkpoint.resolve(weights))
     model, _ = checkpoint.load(path)
     size = image_size or model.config.image_size
     return LoadedDetector(lambda rgb: detect(model, rgb, size, confidence=confidence).numpy(),

@@ -10,6 +10,7 @@ from weed_bag.types import message_definition
 from weed_msgs.msg import LaserState, WeedDetection, WeedDetectionArray, WeedTarget, WeedTargetArray
 
 MSG_DIR = Path(__file__).resolve().parents[1] / 'msg'
+SRV_DIR = Path(__file__).resolve().parents[1] / 'srv'
 
 
 # Values exactly representable in float32, so equality after a round trip is exact.
@@ -35,6 +36,16 @@ def test_detection_array_and_laser_state_round_trip():
     assert deserialize_message(serialize_message(state), LaserState) == state
 
 
+def test_the_calibration_service_round_trips_through_cdr():
+    from weed_msgs.srv import CalibrationBeam
+
+    request = CalibrationBeam.Request(command=CalibrationBeam.Request.PULSE, duration_s=0.25)
+    assert deserialize_message(serialize_message(request), CalibrationBeam.Request) == request
+    response = CalibrationBeam.Response(success=False, message='the interlock is open', settle_s=0.125)
+    response.beam_from.sec, response.beam_until.sec = 7, 8
+    assert deserialize_message(serialize_message(response), CalibrationBeam.Response) == response
+
+
 def test_bag_definition_includes_dependencies():
     text = message_definition('weed_msgs/msg/WeedTargetArray')
     for dependency in ('weed_msgs/WeedTarget', 'geometry_msgs/Point', 'geometry_msgs/Vector3',
@@ -42,14 +53,14 @@ def test_bag_definition_includes_dependencies():
         assert f'MSG: {dependency}\n' in text
 
 
-@pytest.mark.parametrize('path', sorted(MSG_DIR.glob('*.msg')), ids=lambda p: p.name)
+@pytest.mark.parametrize('path', sorted([*MSG_DIR.glob('*.msg'), *SRV_DIR.glob('*.srv')]), ids=lambda p: p.name)
 def test_every_field_is_documented(path):
     """A comment line (or block) above each field, or one at its end, says what it is."""
     undocumented = []
     commented = False  # a comment block documents the fields below it, up to a blank line
     for line in path.read_text().splitlines():
         stripped = line.strip()
-        if not stripped:
+        if not stripped or stripped == '---':   # a blank line, or a service's request/response separator
             commented = False
         elif stripped.startswith('#'):
             commented = True

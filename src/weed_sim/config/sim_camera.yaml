@@ -27,8 +27,10 @@ sim_camera:
     # Table 12's switching: a weed appears in the upstream half of the view this long after the first
     # capture (s); negative = none.
     switch_after_s: -1.0
-    # The true laser unit's position in the left optical frame (m); its axes are the camera's.
+    # The true laser unit's position in the left optical frame (m).
     laser_position: [0.06, 0.0, 0.0]
+    # The true laser unit's axes in the left optical frame: xyz Euler angles (degrees) from the camera's.
+    laser_rotation_deg: [0.0, 0.0, 0.0]
     # The laser device's own beam reports (weed_msgs/LaserBeam).
     beam_topic: /laser_sim/beam
     # Before the first capture, wait until every image and camera_info topic has this many subscribers

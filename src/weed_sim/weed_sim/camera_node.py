@@ -18,7 +18,7 @@ stamps stay on the grid of capture instants, and the bed in an image is where it
 
 The laser spot: the device simulator reports its beam's transitions (weed_msgs/LaserBeam on
 `beam_topic`); a capture at a time the beam was on shows its spot where the beam from the true unit
-(`laser_position`, axes as the camera's) meets the scene, in both views.
+(`laser_position`, `laser_rotation_deg`) meets the scene, in both views.
 
 After `duration_s` of captures the node stays `hold_s` (the graph behind it finishes the last frames),
 then exits with status 0.
@@ -33,6 +33,7 @@ import time
 import numpy as np
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import CameraInfo, Image
 
 from weed_bag.player import SUBSCRIBERS_SETTLE_S
@@ -57,8 +58,8 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000, reliabilit
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def _three_values(value) -> str | None:
-    return None if len(value) == 3 else f'laser_position must hold 3 values (x, y, z), got {len(value)}'
+def _three_values(name: str):
+    return lambda value: None if len(value) == 3 else f'{name} must hold 3 values, got {len(value)}'
 
 
 PARAMETERS = [
@@ -85,8 +86,10 @@ PARAMETERS = [
     Parameter('switch_after_s', -1.0, "Table 12's switching: a weed appears in the upstream half of the view "
               'this long after the first capture (s); negative = none.', minimum=-1.0, maximum=3600.0,
               read_only=True),
-    Parameter('laser_position', [0.06, 0.0, 0.0], "The true laser unit's position in the left optical frame (m); "
-              "its axes are the camera's.", check=_three_values, read_only=True),
+    Parameter('laser_position', [0.06, 0.0, 0.0], "The true laser unit's position in the left optical frame (m).",
+              check=_three_values('laser_position'), read_only=True),
+    Parameter('laser_rotation_deg', [0.0, 0.0, 0.0], "The true laser unit's axes in the left optical frame: xyz "
+              "Euler angles (degrees) from the camera's.", check=_three_values('laser_rotation_deg'), read_only=True),
     Parameter('beam_topic', '/laser_sim/beam', "The laser device's own beam reports (weed_msgs/LaserBeam).",
               read_only=True),
     Parameter('wait_for_subscribers', 0, 'Before the first capture, wait until every image and camera_info topic '
@@ -170,7 +173,8 @@ class SimCameraNode(Node):
                                     crop_rows=p['crop_rows'], lighting=p['lighting'], switch_after_s=switch_after_s)
         except ValueError as exc:
             raise StartupError(str(exc)) from None
-        self.laser = LaserUnit(position_camera=np.asarray(p['laser_position'], float))
+        rotation = Rotation.from_euler('xyz', p['laser_rotation_deg'], degrees=True).as_matrix()
+        self.laser = LaserUnit(position_camera=np.asarray(p['laser_position'], float), rotation_camera=rotation)
         self.beam = BeamTimeline()
         self.diagnostics = NodeDiagnostics(self)
         qos = {'qos_profile': publisher_qos(depth=2), 'qos_overriding_options': overridable()}
