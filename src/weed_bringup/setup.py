@@ -28,6 +28,7 @@ setup(
             'weeds_report = weed_bringup.weeds_report:main',
             'live_view = weed_bringup.live_view:main',
             'foxglove_bridge = weed_bringup.foxglove_bridge:main',
+            'foxglove-probe = weed_bringup.foxglove_probe:entry_point',
             'main = weed_bringup.main:entry_point',
         ],
     },

@@ -11,27 +11,23 @@ import importlib.util
 import json
 from pathlib import Path
 import re
-import struct
 import time
 
 from geometry_msgs.msg import PoseArray
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import CameraInfo, Image
-from websockets.sync.client import connect
 import yaml
 
-from weed_bringup import foxglove_bridge, live_view
+from weed_bringup import foxglove_bridge, foxglove_probe, live_view
 from weed_bringup.foxglove_bridge import PARAMETERS as BRIDGE_PARAMETERS, Throttle, topic_and_type
+from weed_bringup.foxglove_probe import FoxgloveClient
 from weed_bringup.live_view import NewestFrame
 from weed_common.ament import find_executable
 from weed_common.testing import DiagnosticsPeer, Process
 from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
-# The Foxglove app offers both names; foxglove-sdk's server speaks the newer one.
-SUBPROTOCOLS = ['foxglove.sdk.v1', 'foxglove.websocket.v1']
-MESSAGE_DATA = 0x01   # binary frame opcode: uint32 subscription id, uint64 log time (ns), then the message
 WIDTH, HEIGHT = 320, 200
 IMAGE_RATE_HZ = 2.0
 
@@ -119,42 +115,14 @@ class FakePipeline:
         self.targets.publish(targets)
 
 
-class FoxgloveClient:
-    def __init__(self, socket) -> None:
-        self.socket = socket
-        self.channels: dict[str, dict] = {}
-        self.frames: dict[int, list[bytes]] = {}   # subscription id -> message payloads
-
-    def read(self) -> None:
-        """Every frame that has arrived by now."""
-        while True:
-            try:
-                message = self.socket.recv(timeout=0.01)
-            except TimeoutError:
-                return
-            if isinstance(message, str):
-                document = json.loads(message)
-                if document['op'] == 'advertise':
-                    self.channels.update({c['topic']: c for c in document['channels']})
-            else:
-                assert message[0] == MESSAGE_DATA, message[:16]
-                subscription, _log_time = struct.unpack_from('<IQ', message, 1)
-                self.frames.setdefault(subscription, []).append(message[13:])
-
-    def send(self, **document) -> None:
-        self.socket.send(json.dumps(document))
-
-
-def test_a_foxglove_client_gets_the_channels_and_decodes_the_targets_and_the_annotated_image(env):
+def test_a_foxglove_client_gets_the_channels_and_decodes_the_targets_and_the_annotated_image(env, capsys):
     view = start('live_view', env, 'scale:=0.5')
     bridge = start('foxglove_bridge', env, 'port:=0', f'max_image_rate_hz:={IMAGE_RATE_HZ}')
     host, port = re.search(r'Foxglove WebSocket server on ws://([\d.]+):(\d+)', bridge.wait_for_line(
         'Foxglove WebSocket server on')).groups()
     assert host == '127.0.0.1'   # localhost unless told otherwise
-    with connect(f'ws://{host}:{port}', subprotocols=SUBPROTOCOLS, proxy=None, open_timeout=10) as socket, \
-            DiagnosticsPeer() as peer:
-        assert socket.subprotocol == 'foxglove.sdk.v1'
-        client = FoxgloveClient(socket)
+    with FoxgloveClient.connect(f'ws://{host}:{port}') as client, DiagnosticsPeer() as peer:
+        assert client.socket.subprotocol == 'foxglove.sdk.v1'
         pipeline = FakePipeline(peer)
         expected = {'/view/annotated': 'sensor_msgs/msg/Image', '/weeds/targets': 'weed_msgs/msg/WeedTargetArray',
                     '/laser/state': 'weed_msgs/msg/LaserState', '/weeds/poses': 'geometry_msgs/msg/PoseArray',
@@ -176,8 +144,7 @@ def test_a_foxglove_client_gets_the_channels_and_decodes_the_targets_and_the_ann
         assert pipeline.poses.get_subscription_count() == 0
 
         subscriptions = {1: '/weeds/targets', 2: '/view/annotated', 3: '/weeds/poses'}
-        client.send(op='subscribe', subscriptions=[{'id': i, 'channelId': client.channels[t]['id']}
-                                                   for i, t in subscriptions.items()])
+        client.subscribe(subscriptions)
 
         def received() -> bool:
             client.read()
@@ -211,6 +178,13 @@ def test_a_foxglove_client_gets_the_channels_and_decodes_the_targets_and_the_ann
         # The client leaves the poses: the bridge drops its subscription.
         client.send(op='unsubscribe', subscriptionIds=[3])
         peer.spin_until(lambda: pipeline.poses.get_subscription_count() == 0, timeout=10)
+        # The command-line probe sees the same channels and counts what it receives.
+        for _ in range(3):
+            pipeline.frame()
+        capsys.readouterr()
+        assert foxglove_probe.main(['--url', f'ws://{host}:{port}', '--duration', '1.5']) == 0
+        probed = capsys.readouterr().out
+        assert '(foxglove.sdk.v1)' in probed and '/weeds/targets [weed_msgs/msg/WeedTargetArray]: ' in probed
     assert bridge.stop() == 0, bridge.output
     assert view.stop() == 0, view.output
     assert 'a client watches /weeds/poses: subscribed' in bridge.output
