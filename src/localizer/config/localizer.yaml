@@ -22,7 +22,7 @@ localizer:
       vegetation_margin_px: 3
       # Added to a footprint radius measured from the plant's pixels (a crop's no-fire zone), for leaf
       # tips the vegetation mask misses and the aim point's error (m).
-      footprint_pad_m: 0.01
+      footprint_pad_m: 0.005
     aim:
       # The detector's base keypoint is the aim point (its ray met with the local ground) from this
       # confidence on; below it, the plant pixels' centroid dropped onto the ground.

@@ -58,7 +58,7 @@ beyond a round plant's leaves, and a zone that far out spares the weeds next to 
 Without leaves, or when the box touches the image border (the plant may go on outside the image), it
 is the distance from the aim point to the box's farthest corner at the aim's depth (half the diagonal
 would fall short on the far side). The leaves' radius gets `footprint_pad_m` on top, for what the
-vegetation mask and the aim point miss, up to that corner distance: no wider than the box allows.
+vegetation mask and the aim point miss.
 """
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ class DepthOptions:
     vegetation_margin_px: int = 3
     # Added to a footprint measured from the plant's pixels: leaf tips too thin or too pale for the
     # vegetation mask, and the aim point's own error, would otherwise leave the zone short of the leaves.
-    footprint_pad_m: float = 0.01
+    footprint_pad_m: float = 0.005
 
     def __post_init__(self) -> None:
         if not (0 <= self.ring_fraction <= 2 and self.min_ring_px >= 1 and self.min_ring_points >= 3
@@ -225,10 +225,11 @@ def measure_target(disparity: np.ndarray, box, camera: RectifiedStereo,
         aim = keypoint_aim(disparity, base, camera, plane, options)
         if aim is not None:
             target = replace(target, base_camera=aim, method='keypoint')
-    radius = footprint_radius(box, target.base_camera, camera)
     cut_by_border = rows.start == 0 or cols.start == 0 or rows.stop == height or cols.stop == width
-    if leaves is not None and not cut_by_border:
-        radius = min(radius, leaf_footprint_radius(leaves, target.base_camera, plane.normal) + options.footprint_pad_m)
+    if leaves is None or cut_by_border:
+        radius = footprint_radius(box, target.base_camera, camera)
+    else:
+        radius = leaf_footprint_radius(leaves, target.base_camera, plane.normal) + options.footprint_pad_m
     return replace(target, radius_m=radius)   # around the final aim
 
 

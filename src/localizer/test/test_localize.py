@@ -7,7 +7,7 @@ import pytest
 from localizer.hand_eye import HandEye
 from localizer.localize import Detection, Localizer
 from localizer.merge import MergeOptions
-from localizer.target_depth import DepthOptions, footprint_radius
+from localizer.target_depth import DepthOptions
 from weed_common.classes import CROP_LABEL
 from weed_common.stereo import RectifiedStereo
 
@@ -64,15 +64,13 @@ def test_one_target_per_plant_and_the_crop_apart():
         np.testing.assert_allclose(plant.position_camera, ground_under(plant.detection.base), atol=1e-6)
         np.testing.assert_allclose(plant.position_laser, plant.position_camera + [0.04, 0.0, -0.01], atol=1e-12)
         assert plant.depth.depth_m == pytest.approx(GROUND_M - 0.03, abs=1e-4)
-        # The footprint reaches the farthest leaf of the disc (dropped onto the ground) plus the pad, at most the
-        # box's farthest corner.
+        # The footprint reaches the farthest leaf of the disc (dropped onto the ground), plus the pad.
         centre = WEED_CENTRE if plant.detection.label != CROP_LABEL else CROP_CENTRE
         v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
         disc = (u - centre[0]) ** 2 + (v - centre[1]) ** 2 <= 12 ** 2
         leaves = CAMERA.back_project(u[disc], v[disc], np.full(disc.sum(), GROUND_M - 0.03))
         farthest = np.hypot(*(leaves[:, :2] - plant.position_camera[:2]).T).max()
-        corner = footprint_radius(plant.detection.box, plant.position_camera, CAMERA)
-        assert plant.depth.radius_m == pytest.approx(min(corner, farthest + DepthOptions().footprint_pad_m), abs=1e-6)
+        assert plant.depth.radius_m == pytest.approx(farthest + DepthOptions().footprint_pad_m, abs=1e-6)
 
 
 def test_crops_and_weeds_are_tracked_apart_with_ids_and_velocities():

@@ -122,11 +122,9 @@ def test_a_confident_keypoint_aims_at_the_ground_under_its_pixel(tilt):
     # The representative depth is the plant's, as without the keypoint.
     assert (result.depth_m, result.spread_m, result.plant_pixels) == (canopy.depth_m, canopy.spread_m,
                                                                       canopy.plant_pixels)
-    # The footprint is measured around the aim: the keypoint to the farthest plant pixel plus the pad, at most
-    # the box's farthest corner.
+    # The footprint is measured around the aim: the keypoint to the farthest plant pixel, plus the pad.
     farthest = farthest_plant_pixel(depth, ground, result.base_camera, normal)
-    corner = footprint_radius(BOX, result.base_camera, CAMERA)
-    assert result.radius_m == pytest.approx(min(corner, farthest + DepthOptions().footprint_pad_m), abs=1e-6)
+    assert result.radius_m == pytest.approx(farthest + DepthOptions().footprint_pad_m, abs=1e-6)
 
 
 def farthest_plant_pixel(depth: np.ndarray, ground: np.ndarray, aim: np.ndarray, normal: np.ndarray) -> float:

@@ -47,10 +47,12 @@ def test_a_real_laser_replaces_the_simulator_and_starts_inactive(tmp_path):
 
 
 def test_backend_and_overrides_reach_the_nodes(tmp_path):
-    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, backend='raft',
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, backend='raft', detector_weights='sesame',
                                            overrides={'disparity': {'processing_scale': 0.5}}))
     disparity = graph.node('disparity').parameters
     assert disparity['backend'] == 'raft' and disparity['processing_scale'] == 0.5
+    assert graph.node('detector').parameters['weights'] == 'sesame'
+    assert 'weights' not in pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path)).node('detector').parameters
     with pytest.raises(ValueError, match='backend must be one of sgbm, raft'):
         pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, backend='bm'))
 

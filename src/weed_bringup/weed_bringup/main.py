@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--output', default=None, help='output folder (default: output/<replay|live>-<time>)')
     parser.add_argument('--rate', type=float, default=1.0, help='playback speed factor')
     parser.add_argument('--backend', choices=('sgbm', 'raft'), default='sgbm', help='disparity backend')
+    parser.add_argument('--detector-weights', default='', metavar='WEIGHTS',
+                        help="the detector's weights: sim (the default: simulated beds), sesame (real sesame-field "
+                             'photos, crop and weed) or a checkpoint file (weed_detector README)')
     parser.add_argument('--view', action='store_true',
                         help='also the live view: view/annotated and a Foxglove bridge on ws://127.0.0.1:8765 '
                              '(open src/weed_bringup/config/foxglove_layout.json in Foxglove)')
@@ -96,8 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             return 1
     output.mkdir(parents=True, exist_ok=True)
     options = PipelineOptions(output=output, bag=input_bag.path if input_bag else None, rate=args.rate,
-                              backend=args.backend, lossless=not args.live, laser_port=args.laser_port,
-                              view=args.view)
+                              backend=args.backend, detector_weights=args.detector_weights,
+                              lossless=not args.live, laser_port=args.laser_port, view=args.view)
     try:
         graph = pipeline_graph(options)
     except GraphConfigError as exc:

@@ -75,6 +75,7 @@ class PipelineOptions:
     camera: CameraSource = OAK_D_SR    # the camera of a live run
     rate: float = 1.0                  # playback speed factor of the bag
     backend: str = 'sgbm'              # the disparity node's backend
+    detector_weights: str = ''         # the detector node's weights: a shipped short name or a file; '' its default
     # A replay shows every frame (reliable, 10 deep); on the robot, and in the benchmark, each
     # image subscriber keeps only the newest frame, so a slow stage drops frames instead of
     # queueing them.
@@ -117,6 +118,8 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
         for node in graph.nodes:
             node.parameter_files = [f for f in node.parameter_files if f.name != 'lossless.yaml']
     graph.node('disparity').parameters['backend'] = options.backend
+    if options.detector_weights:
+        graph.node('detector').parameters['weights'] = options.detector_weights
     for name, parameters in options.overrides.items():
         graph.node(name).parameters.update(parameters)
     return graph
