@@ -112,3 +112,13 @@ def test_missing_weights_is_a_clear_start_error(env, tmp_path):
                     f'weights:={tmp_path / "absent.pt"}'], env)
     assert node.wait(30) == 2
     assert 'cannot load weights' in node.output and 'absent.pt' in node.output
+
+
+def test_shipped_weights_are_chosen_by_short_name(env):
+    detector = start_detector(env, 'sesame', 'torch')
+    detector.wait_for_line('mcs-yolov8 on torch/cpu', timeout=60)
+    assert detector.stop() == 0, detector.output
+    assert 'classes crop, weed' in detector.output   # the real-photo weights, not the simulated ones
+    misspelt = Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', 'weights:=sesam'], env)
+    assert misspelt.wait(30) == 2
+    assert "'sesam' is neither a checkpoint file nor a shipped weights name (sim, sesame)" in misspelt.output

@@ -69,3 +69,41 @@ def test_it_finds_the_plants_of_the_bundled_bag_and_their_bases(shipped):
     # 320x200 images at 0.3 m: fx 190 px, a pixel is 1.6 mm on the ground.
     median_base, median_centre = np.median(base_errors), np.median(centre_errors)
     assert median_base < 6.0, f'median base error {median_base} px (box centres: {median_centre} px)'
+
+
+def test_weights_are_chosen_by_short_name():
+    assert checkpoint.resolve('') == checkpoint.resolve('sim') == checkpoint.shipped_weights()
+    assert checkpoint.resolve('sesame').name == checkpoint.SHIPPED_WEIGHTS['sesame']
+    assert checkpoint.resolve('runs/x/best.pt') == Path('runs/x/best.pt')   # a path stays a path
+    with pytest.raises(ValueError, match='neither a checkpoint file nor a shipped weights name'):
+        checkpoint.resolve('sesam')
+
+
+@pytest.fixture(scope='module')
+def sesame():
+    return checkpoint.load('sesame')
+
+
+def test_the_real_photo_weights_say_what_they_were_trained_on(sesame):
+    model, metadata = sesame
+    assert checkpoint.shipped_weights('sesame').stat().st_size < 25 * 2 ** 20
+    assert model.config.variant == 'mcs-yolov8' and model.config.class_names == ('crop', 'weed')
+    assert model.config.keypoints == 0   # the photos label boxes only
+    assert 'weeds-sesame-crop' in metadata['data_source'] and 'held out' in metadata['data_source']
+    assert metadata['train_images'] == 800 and metadata['val_images'] == 100   # choices made on part of train
+
+
+def test_the_real_photo_weights_find_crops_and_weeds_in_the_valid_photos(sesame, shared_data):
+    """The valid split's first 80 photos (none trained on, none used for a choice); the card has all 260."""
+    from weed_detector.data import YoloDataset
+    from weed_detector.evaluate import coco_metrics, predict_dataset
+
+    model, _ = sesame
+    size = model.config.image_size
+    photos = YoloDataset(shared_data / 'weeds-sesame-crop' / 'data.yaml', 'val', size)
+    photos.images, photos.labels = photos.images[:80], photos.labels[:80]
+    with torch.inference_mode():
+        predictions, targets = predict_dataset(model, photos, batch=8)
+    metrics = coco_metrics(predictions, targets, model.config.class_names, [(size, size)] * len(photos))
+    assert metrics['map50'] >= 0.75, metrics['per_class']
+    assert min(c['ap50'] for c in metrics['per_class'].values()) >= 0.7, metrics['per_class']

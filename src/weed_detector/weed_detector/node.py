@@ -57,8 +57,9 @@ class DetectorNode(Node):
         super().__init__('detector')
         self.params = declare_parameters(self, PARAMETERS)
         torch.set_num_threads(self.params['threads'])
+        weights = self.params['weights']
         try:
-            weights = str(checkpoint.resolve(self.params['weights']))
+            weights = str(checkpoint.resolve(weights))
             self.model, self.metadata = checkpoint.load(weights, self.params['device'])
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load weights '{weights}': {exc}") from None
