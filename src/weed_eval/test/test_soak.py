@@ -13,6 +13,7 @@ import time
 import pytest
 
 from weed_bringup.frame_gate import PARAMETERS as GATE_PARAMETERS
+from weed_bringup.pipeline import pipeline_graph, PipelineOptions
 from weed_common.ament import find_executable
 from weed_common.testing import Process
 from weed_eval.fault_injection import theil_sen_slope
@@ -34,7 +35,7 @@ GATE_LIMIT = next(spec.default for spec in GATE_PARAMETERS if spec.name == 'max_
 
 
 @pytest.mark.parametrize('rate', [5])
-def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_path, rate):
+def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_path, rate, monkeypatch):
     started = time.monotonic()
     soak = Process([find_executable('weed_eval', 'soak'), '--rate', rate, '--duration', SOAK_S,
                     '--sample-period', SAMPLE_PERIOD_S, '--output', tmp_path], env)
@@ -55,8 +56,11 @@ def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_
     assert 1 <= report['gate_in_flight_max'] <= GATE_LIMIT
     assert report['latency_trend']['grew'] is False
 
-    # Memory flat, per process.
-    assert len(report['rss']) == 11
+    # Memory flat, per process: every process of the graph.
+    for name in ('WEEDBOT_BAG', 'WEEDBOT_OUTPUT', 'WEEDBOT_RATE'):    # pipeline_graph sets them
+        monkeypatch.setenv(name, '')
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path))
+    assert {row['node'] for row in report['rss']} == {node.name for node in graph.nodes}
     for row in report['rss']:
         assert row['samples'] >= SOAK_S // SAMPLE_PERIOD_S - 2, row
         settled = [(t, kb) for t, kb in report['rss_samples'][row['node']] if t >= SOAK_S / 2]

@@ -41,6 +41,8 @@ NOT_KILLED = {
     PLAYER: "the camera's stand-in: when it ends the replay ends (on_exit: shutdown), as the graph does "
             'when the camera node exits on the robot',
     RECORDER: 'the instrument the run is judged by: everything it received must be in its bag',
+    'tf_publisher': 'publishes the static transforms once (latched) and then only waits: no stage reads them, '
+                    'so killing it tests nothing of the pipeline',
 }
 # lifecycle_msgs/State ids, as weed_msgs/LaserState reports them.
 INACTIVE, ACTIVE = 2, 3
