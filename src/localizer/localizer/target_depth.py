@@ -286,7 +286,9 @@ def _on_ground(window: DepthWindow, box_valid: np.ndarray, plane: GroundPlane, b
                              slice(cols.start - outer_cols.start, cols.stop - outer_cols.start))
     count = int(np.count_nonzero(plant))
     if count >= options.min_plant_pixels:
-        plant_points = window.points(plant)
+        # Back-projected once: the plant is one part of the candidates (both in row-major order).
+        candidate_points = window.points(candidates)
+        plant_points = candidate_points[plant[candidates]]
         z = plant_points[:, 2]
         median = float(np.median(z))
         centroid = plant_points.mean(axis=0)
@@ -294,7 +296,7 @@ def _on_ground(window: DepthWindow, box_valid: np.ndarray, plane: GroundPlane, b
         spread = ROBUST_SIGMA * float(np.median(np.abs(z - median)))
         # The footprint takes every plant pixel in the box, not only the component the aim is taken from:
         # a plant's leaves need not touch one another in the image, and a zone short of a leaf is unsafe.
-        return TargetDepth(median, spread, base, count, 'canopy', 0.0), window.points(candidates)
+        return TargetDepth(median, spread, base, count, 'canopy', 0.0), candidate_points
     hit = plane.intersect(camera.ray(*_box_centre(box)))
     if hit is None:
         return _box_median(window.depth, box_valid, box, camera), None
