@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from weed_bringup.annotation import annotate, laser_status
+from weed_bringup.annotation import annotate, ImagesByStamp, laser_status
+from weed_common.cdr import CdrError, decode_image, Header, Time
+from weed_common.images import image_bytes
 from weed_msgs.msg import LaserState, WeedTarget, WeedTargetArray
 
 PROJECTION = np.array([[190.0, 0, 159.5, 0], [0, 190.0, 99.5, 0], [0, 0, 1, 0]])   # 320x200, f 190 px
@@ -63,3 +65,16 @@ def test_the_banner_says_whether_the_laser_fires_and_why_not():
     # The banner is drawn: the top rows darkened, with light text on them.
     image = annotate(np.full((200, 320, 3), 150, np.uint8), WeedTargetArray(), None, laser(armed=False))
     assert (image[1, :] == 50).all() and (image[:20] > 200).all(axis=-1).any()
+
+
+def test_the_newest_images_wait_by_stamp_for_their_targets_as_bytes():
+    store = ImagesByStamp(kept=2)
+    frames = {}
+    for k in range(3):
+        pixels = np.full((4, 6, 3), k, np.uint8)
+        frames[k] = image_bytes(pixels, 'rgb8', Header(Time(10, k), 'cam'))
+        store.add(frames[k])
+    assert store.get(10_000_000_000) is None   # the oldest made room
+    assert store.get(10_000_000_002) is frames[2] and decode_image(store.get(10_000_000_001)).width == 6
+    with pytest.raises(CdrError):
+        store.add(b'not an image')

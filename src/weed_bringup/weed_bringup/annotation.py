@@ -12,9 +12,12 @@ state: firing at which target, or why it does not fire.
 """
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import cv2
 import numpy as np
 
+from weed_common.cdr import header_stamp_ns
 from weed_common.colours import class_colour
 
 LIFECYCLE_ACTIVE = 3   # lifecycle_msgs/State PRIMARY_STATE_ACTIVE
@@ -113,3 +116,23 @@ def _no_fire_zone(projection: np.ndarray, crop, zoom: float) -> np.ndarray | Non
                        np.full_like(angles, c.z), np.ones_like(angles)])
     u, v, w = projection @ points
     return np.round(np.stack([(u / w + 0.5) * zoom, (v / w + 0.5) * zoom], axis=1)).astype(np.int32)
+
+
+class ImagesByStamp:
+    """The newest serialized left images by capture stamp, waiting for the targets of their frame.
+
+    The targets come some stages after their image; the bytes stay as they arrived (decoded only when
+    a frame is drawn). `add` raises weed_common.cdr.CdrError for bytes that are not an Image.
+    """
+
+    def __init__(self, kept: int) -> None:
+        self._kept = kept
+        self._images: OrderedDict[int, bytes] = OrderedDict()
+
+    def add(self, data: bytes) -> None:
+        self._images[header_stamp_ns(data)] = data
+        while len(self._images) > self._kept:
+            self._images.popitem(last=False)
+
+    def get(self, stamp_ns: int) -> bytes | None:
+        return self._images.get(stamp_ns)

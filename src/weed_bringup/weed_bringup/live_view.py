@@ -13,7 +13,6 @@ the node's subscriptions.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 import threading
 import time
 
@@ -21,8 +20,8 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from weed_bringup.annotation import annotate
-from weed_common.cdr import CdrError, decode_image, header_stamp_ns
+from weed_bringup.annotation import annotate, ImagesByStamp
+from weed_common.cdr import CdrError, decode_image
 from weed_common.diagnostics import NodeDiagnostics
 from weed_common.images import image_bytes, ImageError, to_rgb
 from weed_common.node_main import main_for
@@ -75,7 +74,7 @@ class LiveViewNode(Node):
         super().__init__('live_view')
         self.params = declare_parameters(self, PARAMETERS)
         self.diagnostics = NodeDiagnostics(self)
-        self.images: OrderedDict[int, bytes] = OrderedDict()   # capture stamp -> the left image's bytes
+        self.images = ImagesByStamp(self.params['images_kept'])
         self.projection: np.ndarray | None = None
         self.laser: LaserState | None = None
         self.publisher = self.create_publisher(Image, 'view/annotated', publisher_qos(),
@@ -92,13 +91,9 @@ class LiveViewNode(Node):
 
     def on_image(self, data: bytes) -> None:
         try:
-            stamp = header_stamp_ns(data)
+            self.images.add(data)
         except CdrError as exc:
             self.diagnostics.error('bad images', f'dropped an image: {exc}')
-            return
-        self.images[stamp] = data
-        while len(self.images) > self.params['images_kept']:
-            self.images.popitem(last=False)
 
     def on_info(self, msg: CameraInfo) -> None:
         self.projection = np.array(msg.p, dtype=np.float64).reshape(3, 4)

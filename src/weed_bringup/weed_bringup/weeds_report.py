@@ -9,7 +9,6 @@ target and state), the picture the live view publishes.
 """
 from __future__ import annotations
 
-from collections import OrderedDict
 from pathlib import Path
 
 import cv2
@@ -17,7 +16,8 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from weed_bringup.annotation import annotate
+from weed_bringup.annotation import annotate, ImagesByStamp
+from weed_common.cdr import CdrError, decode_image
 from weed_common.images import ImageError, to_rgb
 from weed_common.node_main import main_for
 from weed_common.parameters import declare_parameters, Parameter
@@ -41,22 +41,24 @@ class WeedsReportNode(Node):
         self.output = Path(self.params['output_dir']) if self.params['output_dir'] else None
         if self.output is not None:
             self.output.mkdir(parents=True, exist_ok=True)
-        self.images: OrderedDict[int, Image] = OrderedDict()
+        self.images = ImagesByStamp(IMAGES_KEPT)
         self.projection: np.ndarray | None = None
         self.laser: LaserState | None = None
         self.frames = 0
         self.create_subscription(WeedTargetArray, 'weeds/targets', self.on_targets, publisher_qos())
         # Overridable: a lossless replay (lossless.yaml) makes them reliable, so that every frame is drawn.
+        # Raw: an image is decoded (weed_common.cdr) only when its frame is drawn.
         self.create_subscription(Image, 'stereo/left/image_rect', self.on_image, sensor_qos(depth=IMAGES_KEPT),
-                                 qos_overriding_options=overridable())
+                                 qos_overriding_options=overridable(), raw=True)
         self.create_subscription(CameraInfo, 'stereo/left/camera_info', self.on_info, sensor_qos(depth=1),
                                  qos_overriding_options=overridable())
         self.create_subscription(LaserState, 'laser/state', self.on_laser, publisher_qos())
 
-    def on_image(self, msg: Image) -> None:
-        self.images[stamp_ns(msg.header)] = msg
-        while len(self.images) > IMAGES_KEPT:
-            self.images.popitem(last=False)
+    def on_image(self, data: bytes) -> None:
+        try:
+            self.images.add(data)
+        except CdrError as exc:
+            self.get_logger().error(f'dropped an image: {exc}')
 
     def on_info(self, msg: CameraInfo) -> None:
         self.projection = np.array(msg.p, dtype=np.float64).reshape(3, 4)
@@ -83,8 +85,8 @@ class WeedsReportNode(Node):
         if self.output is None or image is None or (self.frames - 1) % self.params['annotate_every']:
             return
         try:
-            rgb = to_rgb(image)
-        except ImageError as exc:
+            rgb = to_rgb(decode_image(image))
+        except (CdrError, ImageError) as exc:
             self.get_logger().error(f'cannot annotate frame {stamp}: {exc}')
             return
         path = self.output / f'frame_{stamp}.png'
