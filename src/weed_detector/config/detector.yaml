@@ -21,5 +21,9 @@ detector:
     iou_threshold: 0.45
     # Most detections per image.
     max_detections: 100
+    # Base refiner: estimates each weed's base again from a crop of its box (BaseNet). A checkpoint
+    # (weed-detector base-train) or shipped name (sim-base); auto = the shipped one that goes with the
+    # shipped weights (sim: sim-base, none for others); '' or none = the detector's own keypoint.
+    base_refiner: auto
     # Also publish detections/image with the boxes drawn.
     publish_annotated: false

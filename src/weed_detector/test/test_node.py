@@ -121,4 +121,20 @@ def test_shipped_weights_are_chosen_by_short_name(env):
     assert 'classes crop, weed' in detector.output   # the real-photo weights, not the simulated ones
     misspelt = Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', 'weights:=sesam'], env)
     assert misspelt.wait(30) == 2
-    assert "'sesam' is neither a checkpoint file nor a shipped weights name (sim, sesame)" in misspelt.output
+    assert "'sesam' is neither a checkpoint file nor a shipped weights name (sim, sesame, sim-base)" in misspelt.output
+
+
+def test_the_shipped_detector_brings_its_base_refiner_and_a_wrong_checkpoint_is_a_clear_start_error(env):
+    default = start_detector(env, 'sim', 'torch')
+    default.wait_for_line('mcs-yolov8 on torch/cpu', timeout=60)
+    assert default.stop() == 0, default.output
+    assert 'base refiner ' in default.output and checkpoint.SHIPPED_WEIGHTS['sim-base'] in default.output
+    off = start_detector(env, 'sim', 'torch', '-p', 'base_refiner:=none')
+    off.wait_for_line('mcs-yolov8 on torch/cpu', timeout=60)
+    assert off.stop() == 0 and 'base refiner none' in off.output
+    for weights, refiner, message in (
+            ('sim', 'sim', 'mcs_yolov8_sim.pt is a detector checkpoint, not a base refiner'),
+            ('sim-base', 'auto', 'base_net_sim.pt is a base refiner checkpoint, not a detector')):
+        wrong = Process([find_executable('weed_detector', 'detector_node'), '--ros-args', '-p', f'weights:={weights}',
+                         '-p', f'base_refiner:={refiner}'], env)
+        assert wrong.wait(30) == 2 and message in wrong.output, wrong.output

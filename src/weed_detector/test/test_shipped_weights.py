@@ -107,3 +107,40 @@ def test_the_real_photo_weights_find_crops_and_weeds_in_the_valid_photos(sesame,
     metrics = coco_metrics(predictions, targets, model.config.class_names, [(size, size)] * len(photos))
     assert metrics['map50'] >= 0.75, metrics['per_class']
     assert min(c['ap50'] for c in metrics['per_class'].values()) >= 0.7, metrics['per_class']
+
+
+def test_the_shipped_base_refiner_says_what_it_was_trained_on():
+    model, metadata = checkpoint.load('sim-base', kind='base refiner')
+    assert checkpoint.shipped_weights('sim-base').stat().st_size < 5 * 2 ** 20
+    assert 'weed_sim' in metadata['source'] and metadata['scene_seeds'][0] >= 10_000   # weed_sim.scene_seeds
+    assert metadata['val_plants'] > 500 and metadata['val_median_px'] < 6   # held-out scenes, 1280x800 pixels
+    assert checkpoint.refiner_for('sim', 'auto') == 'sim-base' and checkpoint.refiner_for('sesame', 'auto') == ''
+
+
+def test_the_base_refiner_puts_the_bundled_bags_bases_closer_than_the_detector(shipped):
+    """At 320x200 (a quarter of the full resolution it was trained at), 0.3 m: a pixel is 1.6 mm on the ground."""
+    from weed_detector.base_refiner import BaseRefiner
+
+    model, _ = shipped
+    refiner = BaseRefiner(checkpoint.load('sim-base', kind='base refiner')[0],
+                          skip_classes=(DATASET_CLASSES.index('crop'),))
+    reader = BagReader(BAG)
+    images = [to_rgb(deserialize_message(m.data, Image)) for m in reader.messages(['/stereo/left/image_rect'])]
+    truths = [deserialize_message(m.data, WeedTargetArray) for m in reader.messages(['/ground_truth/targets'])]
+    info = deserialize_message(next(iter(reader.messages(['/stereo/left/camera_info']))).data, CameraInfo)
+    fx, cx, fy, cy = info.k[0], info.k[2], info.k[4], info.k[5]
+    detector_errors, refined_errors = [], []
+    for image, truth in zip(images, truths):
+        detections = detect(model, image, model.config.image_size, confidence=0.25, rect=True)
+        refined = refiner.refine(image, detections)
+        for plant in truth.targets:
+            overlaps = iou(torch.tensor([[plant.x_min, plant.y_min, plant.x_max, plant.y_max]]), detections[:, :4])
+            best = int(overlaps.argmax())
+            if overlaps[best] < 0.5:
+                continue
+            p = plant.position_camera
+            u, v = fx * p.x / p.z + cx + 0.5, fy * p.y / p.z + cy + 0.5   # edge coordinates
+            detector_errors.append(float(torch.hypot(detections[best, 6] - u, detections[best, 7] - v)))
+            refined_errors.append(float(torch.hypot(refined[best, 6] - u, refined[best, 7] - v)))
+    assert len(refined_errors) >= 14
+    assert np.median(refined_errors) < min(4.0, 0.85 * np.median(detector_errors)), (refined_errors, detector_errors)

@@ -9,6 +9,9 @@ Its commands:
     torchrun --nproc_per_node 4 -m weed_detector.cli train --data data.yaml --device cuda   (DDP)
     weed-detector val --weights best.pt --data data.yaml [--json]   COCO metrics, latency, memory, plots
     weed-detector predict --weights best.pt --source images/ [--output runs/predict] [--backend onnxruntime [--int8]]
+    weed-detector base-train --data data.yaml --output base.pt [--epochs 40]   the base refiner (BaseNet)
+    weed-detector base-val --weights base.pt --data data.yaml [--detector sim]   base error on the detector's boxes:
+                                   box centre, the detector's keypoint, the refiner's
     weed-detector export --weights best.pt [--output best.onnx] [--int8 --data data.yaml]   (int8: best.int8.onnx)
     weed-detector bench --source images/ [--data data.yaml] [--ultralytics-weights yolov8n.pt]   predict time per
                                    image, stage by stage: ours in torch, ONNX Runtime and int8, ultralytics' YOLOv8n
@@ -32,6 +35,8 @@ import torch
 
 from weed_detector import checkpoint
 from weed_detector.ablation import run_ablation, VARIANT_NAMES
+from weed_detector.base_refiner import BaseRefiner
+from weed_detector.base_training import BaseTrainOptions, detector_base_errors, ESTIMATES, train_base_net
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import DatasetError, holdout_split, IMAGE_SUFFIXES, YoloDataset
 from weed_detector.detector_comparison import ENTRY_NAMES, run_comparison
@@ -69,7 +74,7 @@ def command_info(args: argparse.Namespace) -> None:
 
 def command_predict(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
-    model, _ = checkpoint.load(args.weights)
+    model, _ = checkpoint.load(args.weights, kind='detector')
     size = args.imgsz or model.config.image_size
     output = Path(args.output)
     output.mkdir(parents=True, exist_ok=True)
@@ -90,7 +95,7 @@ def command_predict(args: argparse.Namespace) -> None:
 
 def command_val(args: argparse.Namespace) -> None:
     torch.set_num_threads(args.threads)
-    model, metadata = checkpoint.load(args.weights)
+    model, metadata = checkpoint.load(args.weights, kind='detector')
     size = args.imgsz or model.config.image_size
     dataset = YoloDataset(args.data, args.split, size)
     names = model.config.class_names
@@ -151,6 +156,39 @@ def command_val(args: argparse.Namespace) -> None:
     print(f'  plots and metrics.json in {output}')
 
 
+def command_base_val(args: argparse.Namespace) -> None:
+    """The base error on the detector's boxes of a split: box centre, detector keypoint, refined."""
+    torch.set_num_threads(args.threads)
+    try:
+        refiner_model, metadata = checkpoint.load(args.weights, kind='base refiner')
+        detector, _ = checkpoint.load(args.detector, kind='detector')
+    except ValueError as exc:
+        raise SystemExit(f'weed-detector base-val: {exc}') from None
+    size = args.imgsz or detector.config.image_size
+    skip = tuple(k for k, name in enumerate(detector.config.class_names) if name == 'crop')
+    result = detector_base_errors(lambda rgb: detect(detector, rgb, size, confidence=args.conf, rect=True),
+                                  BaseRefiner(refiner_model, skip), args.data, args.split)
+    result.update(weights=args.weights, detector=args.detector, data=args.data, split=args.split,
+                  trained_on=metadata.get('source', ''))
+    if args.json:
+        print(json.dumps(result))
+        return
+    found = result['all']['bases']
+    print(f"base error on {args.data} [{args.split}]: {found} of {result['labelled_bases']} labelled weed bases in a "
+          f'detected box (IoU >= 0.5), detector {args.detector} at {size}, refiner {args.weights}')
+    print(f"{'class':>20} {'bases':>6} " + ' '.join(f'{name + " median (p90)":>26}' for name in ESTIMATES))
+    for name, row in [('all', result['all'])] + list(result['per_class'].items()):
+        if not row['bases']:
+            continue
+        cells = [f"{row[e]['median_px']:6.2f} ({row[e]['p90_px']:6.2f}) px {row[e]['median_relative']:.3f}"
+                 for e in ESTIMATES]
+        print(f"{name:>20} {row['bases']:>6} " + ' '.join(f'{c:>26}' for c in cells))
+    print('px: pixels of the images; the number after: the median in box sizes (sqrt of the true box area)')
+    if 'refine_ms_per_image' in result:
+        print(f"refining: {result['refine_ms_per_image']:.1f} ms per image with detections, "
+              f"{result['refine_ms_per_detection']:.2f} ms per detection ({args.threads} threads)")
+
+
 def _number(value: float | None) -> str:
     return 'n/a' if value is None else f'{value:.3f}'
 
@@ -158,7 +196,7 @@ def _number(value: float | None) -> str:
 def command_bench(args: argparse.Namespace) -> None:
     """Predict time per image, stage by stage: ours in torch, ONNX Runtime (and int8), ultralytics' when importable."""
     torch.set_num_threads(args.threads)
-    model, _ = checkpoint.load(args.weights)
+    model, _ = checkpoint.load(args.weights, kind='detector')
     size = args.imgsz or model.config.image_size
     images = [image for image, _ in read_images(args.source)]
     if not images:
@@ -278,6 +316,29 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--runs', type=int, default=100, help='timed batch-1 runs (0: no latency, no memory)')
     validation.add_argument('--output', default='runs/val', help='folder for metrics.json and the PNGs')
     validation.add_argument('--json', action='store_true', help='print the report as one JSON object')
+    base_defaults = BaseTrainOptions(data='', output='')
+    base_training = commands.add_parser('base-train', help="train the base refiner (BaseNet) on a pose data set's "
+                                                           'weeds (sim yolo); the best validation epoch is kept')
+    base_training.add_argument('--data', required=True, help='data.yaml with train and val splits and base keypoints')
+    base_training.add_argument('--output', required=True, help='checkpoint file to write (.pt)')
+    for name, field, kind, help_text in (('epochs', 'epochs', int, 'epochs'),
+                                         ('batch', 'batch', int, 'crops per batch'),
+                                         ('imgsz', 'input_size', int, 'crop side (multiple of 16)'),
+                                         ('lr', 'lr', float, 'peak learning rate (one-cycle AdamW)'),
+                                         ('seed', 'seed', int, 'random seed'),
+                                         ('threads', 'threads', int, 'CPU threads')):
+        base_training.add_argument(f'--{name}', dest=field, type=kind, default=getattr(base_defaults, field),
+                                   help=f'{help_text} (default {getattr(base_defaults, field)})')
+    base_validation = commands.add_parser('base-val', help="base error of a split's weeds on the detector's boxes: "
+                                                           "box centre, the detector's keypoint and the refiner's")
+    base_validation.add_argument('--weights', required=True, help='base refiner checkpoint or shipped name (sim-base)')
+    base_validation.add_argument('--detector', default='sim', help=WEIGHTS_HELP + ' (default: sim)')
+    base_validation.add_argument('--data', required=True)
+    base_validation.add_argument('--split', default='val')
+    base_validation.add_argument('--imgsz', type=int, default=0, help="detector input size (default: the checkpoint's)")
+    base_validation.add_argument('--conf', type=float, default=0.25, help='detection score threshold')
+    base_validation.add_argument('--threads', type=int, default=2, help='CPU threads')
+    base_validation.add_argument('--json', action='store_true', help='print the result as one JSON object')
     predicting = commands.add_parser('predict', help='detect weeds in images; annotated PNGs and JSON lines out')
     predicting.add_argument('--weights', required=True, help=WEIGHTS_HELP)
     predicting.add_argument('--source', nargs='+', required=True, help='image files or folders')
@@ -367,8 +428,10 @@ def main(argv: list[str] | None = None) -> int:
     compare.add_argument('--output', default='runs/compare', help='one PNG per class and compare_grid.png')
     args = parser.parse_args(argv)
     try:
-        if args.command in ('val', 'predict', 'export', 'bench'):
+        if args.command in ('val', 'predict', 'export', 'bench', 'base-val'):
             args.weights = str(checkpoint.resolve(args.weights))
+        if args.command == 'base-val':
+            args.detector = str(checkpoint.resolve(args.detector))
         elif args.command in ('cam', 'compare'):
             args.weights = [str(checkpoint.resolve(w)) for w in args.weights]
     except ValueError as exc:
@@ -410,7 +473,7 @@ def main(argv: list[str] | None = None) -> int:
         command_predict(args)
         return 0
     if args.command == 'export':
-        model, _ = checkpoint.load(args.weights)
+        model, _ = checkpoint.load(args.weights, kind='detector')
         size = args.imgsz or model.config.image_size
         output = Path(args.output) if args.output else onnx_beside(args.weights, args.int8)
         try:
@@ -432,6 +495,18 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.command == 'val':
         command_val(args)
+        return 0
+    if args.command == 'base-train':
+        fields = BaseTrainOptions.__dataclass_fields__
+        options = BaseTrainOptions(**{k: v for k, v in vars(args).items() if k in fields})
+        try:
+            history = train_base_net(options)
+        except ValueError as exc:
+            parser.error(str(exc))
+        print(json.dumps(min(history, key=lambda row: row['val_median_px'])))
+        return 0
+    if args.command == 'base-val':
+        command_base_val(args)
         return 0
     if args.command == 'info':
         if args.imgsz % 32:

@@ -24,6 +24,7 @@ from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.stereo import OAK_D_SR
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
+from weed_detector.base_refiner import BaseRefiner
 from weed_detector.export import inference_backend, open_onnx_beside
 from weed_detector.inference import detect, draw, takes_any_shape
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
@@ -48,6 +49,11 @@ PARAMETERS = [
               maximum=1.0),
     Parameter('iou_threshold', 0.45, 'IoU above which NMS suppresses a same-class box.', minimum=0.0, maximum=1.0),
     Parameter('max_detections', 100, 'Most detections per image.', minimum=1, maximum=1000),
+    Parameter('base_refiner', 'auto', "Base refiner (BaseNet) that estimates each weed's base again from a crop of "
+              'its box: a checkpoint (weed-detector base-train) or shipped name (sim-base); auto = the shipped one '
+              "that goes with the shipped WEIGHTS (sim: sim-base; none for others); '' or none = the detector's "
+              'keypoint.',
+              read_only=True),
     Parameter('publish_annotated', False, 'Also publish detections/image with the boxes drawn.', read_only=True),
 ]
 
@@ -60,7 +66,7 @@ class DetectorNode(Node):
         weights = self.params['weights']
         try:
             weights = str(checkpoint.resolve(weights))
-            self.model, self.metadata = checkpoint.load(weights, self.params['device'])
+            self.model, self.metadata = checkpoint.load(weights, self.params['device'], kind='detector')
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load weights '{weights}': {exc}") from None
         self.image_size = self.params['image_size'] or self.model.config.image_size
@@ -76,12 +82,14 @@ class DetectorNode(Node):
         if self.forward is self.model and self._device() == 'cpu':
             self.model.to(memory_format=torch.channels_last)   # the letterbox's layout; faster CPU convolutions
         self.class_names = self.model.config.class_names
+        self.refiner, refiner_path = self._refiner(weights)
         # One pass before the first frame, at the camera's aspect (a rectangular input has its own shape):
         # lazy initialisation would otherwise delay the first frame by a second or more.
         detect(self.forward, np.zeros((OAK_D_SR.height, OAK_D_SR.width, 3), np.uint8), self.image_size,
                device=self._device(), rect=self.params['rect'])
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({weights})')
+        self.diagnostics.set_value('base refiner', refiner_path)
         self.publisher = self.create_publisher(WeedDetectionArray, 'detections', publisher_qos(),
                                                qos_overriding_options=overridable())
         self.annotated = (self.create_publisher(Image, 'detections/image', publisher_qos(depth=2))
@@ -92,7 +100,19 @@ class DetectorNode(Node):
         self.get_logger().info(f'{self.model.config.variant} on {self.backend}{" int8" * self.params["int8"]}/'
                                f'{self._device()} (backend {self.params["backend"]}), input {self.image_size}'
                                f'{" rect" * (self.params["rect"] and takes_any_shape(self.forward))}, '
-                               f'classes {", ".join(self.class_names)}')
+                               f'classes {", ".join(self.class_names)}, base refiner {refiner_path}')
+
+    def _refiner(self, weights: str) -> tuple[BaseRefiner | None, str]:
+        name = self.params['base_refiner']
+        try:
+            chosen = checkpoint.refiner_for(weights, name)
+            if not chosen:
+                return None, 'none'
+            chosen = str(checkpoint.resolve(chosen))
+            model, _ = checkpoint.load(chosen, kind='base refiner')
+        except (OSError, ValueError, RuntimeError) as exc:
+            raise StartupError(f"cannot load base_refiner '{name}': {exc}") from None
+        return BaseRefiner(model, skip_classes=tuple(k for k, n in enumerate(self.class_names) if n == 'crop')), chosen
 
     def _device(self) -> str:
         return 'cpu' if self.backend == 'onnxruntime' else self.params['device']
@@ -112,6 +132,8 @@ class DetectorNode(Node):
                       iou_threshold=self.get_parameter('iou_threshold').value,
                       max_detections=self.get_parameter('max_detections').value,
                       device=self._device(), rect=self.params['rect'])
+        if self.refiner is not None:
+            kept = self.refiner.refine(rgb, kept)
         # The stage's own compute time, without the message and its publishing (the graph's transport).
         elapsed_ms = (time.perf_counter() - started) * 1000
         out = WeedDetectionArray(header=ros_header(msg.header), image_width=msg.width, image_height=msg.height)

@@ -21,3 +21,16 @@ def test_true_boxes_and_bases_aim_near_the_base_and_never_at_a_crop(tmp_path, ca
     assert keypoint['aim_methods'].get('keypoint', 0) >= 0.8 * keypoint['found']
     assert (tmp_path / 'aim_errors.png').stat().st_size > 10_000 and '| 0.3 m | keypoint |' in (
         tmp_path / 'report.md').read_text()
+
+
+def test_the_base_refiner_brings_the_detectors_aim_closer_to_the_base(tmp_path, capsys):
+    # The shipped detector on the same fresh scenes, with its base refiner (the node's default) and without.
+    medians = {}
+    for refiner in ('auto', 'none'):
+        assert main(['--seed', '11', '--scenes', '3', '--heights', '0.5', '--scale', '0.5', '--base-refiner', refiner,
+                     '--output', str(tmp_path / refiner), '--json']) == 0
+        at = json.loads(capsys.readouterr().out.strip().splitlines()[-1])['heights']['0.5']
+        assert at['found'] >= 0.6 * at['weeds']
+        medians[refiner] = at['median_mm']
+    assert medians['auto'] < 0.8 * medians['none'], medians
+    assert 'base refiner auto' in (tmp_path / 'auto' / 'report.md').read_text()

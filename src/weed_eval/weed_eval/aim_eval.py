@@ -5,11 +5,11 @@
 Per height, SCENES scenes of `weed_sim.scene_seeds.evaluation_scene(SEED, k, ...)` (1280x800,
 straight down; their seeds never reproduce a training scene of `sim yolo`, see that module), each
 run through the perception stages as the nodes run them with their default parameters: the
-detector (`--boxes detector`: the shipped weights or `--weights`; `--boxes truth`: the true
-boxes with the true base as a confident keypoint), SGBM, the adaptive WLS, the localizer (merging,
-crops, keypoint or canopy aim point). Every scene is localised by both aim methods (`canopy`: the
-localizer's aim.use_keypoint off; merging still sees the keypoints), on the refined and on the
-unrefined disparity; `--method` picks the one the JSON line reports.
+detector (`--boxes detector`: the shipped weights or `--weights`, with the node's base refiner,
+`--base-refiner`; `--boxes truth`: the true boxes with the true base as a confident keypoint),
+SGBM, the adaptive WLS, the localizer (merging, crops, keypoint or canopy aim point). Every scene
+is localised by both aim methods (`canopy`: the localizer's aim.use_keypoint off; merging still
+sees the keypoints), on the refined and on the unrefined disparity; `--method` picks the one the JSON line reports.
 
 A target belongs to the true plant whose box it overlaps most (IoU >= 0.3); a weed is found
 when at least one weed target belongs to it, and its aim error is the 3D distance from the
@@ -129,7 +129,7 @@ def judge(result: FrameResult, plants, tally: Tally) -> None:
 
 
 def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'detector', weights: str = '',
-             lighting: str | None = None, scale: float = 1.0, image_size: int = 0,
+             lighting: str | None = None, scale: float = 1.0, image_size: int = 0, base_refiner: str = 'auto',
              progress: bool = True) -> tuple[dict, dict]:
     """The report and the aim errors behind its plot.
 
@@ -142,7 +142,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     from weed_sim.scene_seeds import evaluation_scene
     from weed_sim.sequences import render_sequence
 
-    detector = load_detector(weights, image_size=image_size) if boxes == 'detector' else None
+    detector = (load_detector(weights, image_size=image_size, base_refiner=base_refiner) if boxes == 'detector'
+                else None)
     hand_eye = HandEye.load(default_hand_eye_file())
     base = StereoCamera().scaled(scale)
     renderer = StereoRenderer(base)
@@ -166,6 +167,7 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     steps.close()
     report = {'seed': seed, 'scenes': scenes, 'boxes': boxes,
               'weights': detector.path if detector is not None else 'ground truth',
+              'base_refiner': base_refiner if detector is not None else 'none',
               'lighting': lighting or 'cycled', 'resolution': f'{base.stereo.width}x{base.stereo.height}',
               'results': {f'{h:g}': {m: {d: tallies[h][m][d].summary() for d in DISPARITIES} for m in METHODS}
                           for h in heights}}
@@ -186,7 +188,8 @@ def headline(report: dict, method: str, disparity: str = 'refined') -> dict:
 
 def markdown(report: dict) -> str:
     lines = [f"# aim-eval: seed {report['seed']}, {report['scenes']} scenes per height, boxes from "
-             f"{report['boxes']} ({report['weights']}), {report['resolution']}, lighting {report['lighting']}", '',
+             f"{report['boxes']} ({report['weights']}, base refiner {report.get('base_refiner', 'none')}), "
+             f"{report['resolution']}, lighting {report['lighting']}", '',
              '| height | method | disparity | weeds | found | median (mm) | mean (mm) | p95 (mm) | <= 3 mm | <= 5 mm '
              '| <= 10 mm | depth bias (mm) | targets per weed | crops | crop detections | crop targets |',
              '| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: '
@@ -245,6 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--method', choices=METHODS, default='keypoint', help='aim method of the JSON line')
     parser.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
     parser.add_argument('--imgsz', type=int, default=0, help="detector input size (default: the checkpoint's)")
+    parser.add_argument('--base-refiner', default='auto',
+                        help="the detector node's base_refiner: auto (the shipped one for the shipped detector), "
+                             'none, or a checkpoint')
     parser.add_argument('--light', choices=['sunny', 'overcast', 'rainy', 'night'], default=None,
                         help='one lighting for every scene (default: the four in turn)')
     parser.add_argument('--scale', type=float, default=1.0, help='resolution factor (1 = 1280x800)')
@@ -254,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.scenes < 1 or any(not 0.1 <= h <= 2.0 for h in args.heights):
         parser.error('--scenes must be >= 1 and every height within 0.1..2 m')
     report, errors = evaluate(args.seed, args.scenes, args.heights, boxes=args.boxes, weights=args.weights,
-                              lighting=args.light, scale=args.scale, image_size=args.imgsz)
+                              lighting=args.light, scale=args.scale, image_size=args.imgsz,
+                              base_refiner=args.base_refiner)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / 'metrics.json').write_text(json.dumps(report, indent=1))
     (args.output / 'report.md').write_text(markdown(report))

@@ -75,6 +75,7 @@ class TrialOptions:
     # and bases), to tell what the detector costs from what the rest of the loop does.
     detector: str = 'model'
     weights: str = ''
+    base_refiner: str = 'auto'   # the detector node's base_refiner
     hold_s: float = 3.0
     laser_position: tuple[float, float, float] = (0.06, 0.0, 0.0)
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
@@ -120,8 +121,10 @@ def trial_graph(options: TrialOptions, output: Path) -> GraphConfig:
         'tf_publisher': {'hand_eye_file': hand_eye_file},     # the TF tree from the same calibration
         'laser_driver': {'predict': options.predict},
     }
-    if options.weights and options.detector == 'model':
-        overrides[DETECTOR] = {'weights': options.weights}
+    if options.detector == 'model':
+        overrides[DETECTOR] = {'base_refiner': options.base_refiner}
+        if options.weights:
+            overrides[DETECTOR]['weights'] = options.weights
     for name, parameters in options.overrides.items():
         overrides.setdefault(name, {}).update(parameters)
     graph = pipeline_graph(PipelineOptions(output=output, camera=camera, backend=options.backend, lossless=False,
@@ -310,6 +313,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument('--detector', choices=DETECTORS, default='model',
                    help="'truth': the simulator's true boxes and bases instead of the detector node")
     p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
+    p.add_argument('--base-refiner', default='auto',
+                   help="the detector node's base_refiner: auto (the shipped one for the shipped detector), none, "
+                        'or a checkpoint')
     p.add_argument('--kill-radius', type=float, default=field_judge.JudgeSettings.kill_radius_m, metavar='M',
                    help='a weed is killed by a dose within this distance of its base (m)')
     p.add_argument('--output', type=Path, required=True)
@@ -323,7 +329,7 @@ def main(argv: list[str] | None = None) -> int:
                            weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
                            height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,
                            switch_after_s=args.switch_after, predict=not args.no_predict, detector=args.detector,
-                           weights=args.weights)
+                           weights=args.weights, base_refiner=args.base_refiner)
     settings = field_judge.JudgeSettings(kill_radius_m=args.kill_radius)
     print(f'field-trial: seed {args.seed}, {args.speed * 1000:g} mm/s, {args.duration:g} s; the nodes log to '
           f'{args.output / "graph.log"}', flush=True)

@@ -30,19 +30,33 @@ class LoadedDetector:
                 for x0, y0, x1, y1, s, c, bx, by, bc in self.detect(rgb).tolist()]
 
 
-def load_detector(weights: str = '', confidence: float = 0.25, image_size: int = 0) -> LoadedDetector:
-    """The checkpoint `weights` (default: the one weed_detector ships) at the node's confidence threshold.
+def load_detector(weights: str = '', confidence: float = 0.25, image_size: int = 0,
+                  base_refiner: str = 'auto') -> LoadedDetector:
+    """The checkpoint `weights` (default: the one weed_detector ships) as the node runs it.
 
-    image_size: the square network input (0: the checkpoint's), as the node's image_size parameter.
+    With the node's confidence threshold, its rectangular letterbox and its `base_refiner`
+    parameter (auto, none or a checkpoint).
+
+    image_size: the network input's long side (0: the checkpoint's), as the node's image_size parameter.
     """
     from weed_detector import checkpoint
+    from weed_detector.base_refiner import BaseRefiner
     from weed_detector.inference import detect
 
     path = str(checkpoint.resolve(weights))
-    model, _ = checkpoint.load(path)
+    model, _ = checkpoint.load(path, kind='detector')
     size = image_size or model.config.image_size
-    return LoadedDetector(lambda rgb: detect(model, rgb, size, confidence=confidence).numpy(),
-                          tuple(model.config.class_names), path)
+    refiner_path = checkpoint.refiner_for(path, base_refiner)
+    refiner = None
+    if refiner_path:
+        skip = tuple(k for k, name in enumerate(model.config.class_names) if name == 'crop')
+        refiner = BaseRefiner(checkpoint.load(refiner_path, kind='base refiner')[0], skip)
+
+    def run(rgb: np.ndarray) -> np.ndarray:
+        rows = detect(model, rgb, size, confidence=confidence, rect=True)
+        return (rows if refiner is None else refiner.refine(rgb, rows)).numpy()
+
+    return LoadedDetector(run, tuple(model.config.class_names), path)
 
 
 def sgbm_for(stereo: RectifiedStereo, min_depth_m: float = 0.2) -> DisparityEstimator:

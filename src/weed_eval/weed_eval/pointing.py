@@ -150,7 +150,8 @@ def plot_errors(results: list[WeedResult], path: Path) -> None:
 
 
 def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS, first_seed: int = 8201,
-        policy: str = '', weights: str = '', duration_s: float | None = None) -> list[WeedResult]:
+        policy: str = '', weights: str = '', base_refiner: str = 'auto',
+        duration_s: float | None = None) -> list[WeedResult]:
     """Run the plan's field trials into output/<condition>[-nopredict]-<seed>; returns every weed's result.
 
     duration_s: every trial's bed time instead of the plan's (a switching weed is then placed halfway).
@@ -167,7 +168,7 @@ def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS,
             name = f"{condition.name}{'' if condition.predict else '-nopredict'}-{seed}"
             options = TrialOptions(seed=seed, speed_m_s=condition.speed_m_s, duration_s=condition.duration_s,
                                    scale=scale, switch_after_s=condition.switch_after_s, predict=condition.predict,
-                                   weights=weights, overrides=overrides)
+                                   weights=weights, base_refiner=base_refiner, overrides=overrides)
             print(f'laser-verify: {name}', flush=True)
             results.extend(weed_results(condition, seed, run_trial(options, output / name)))
     return results
@@ -186,12 +187,15 @@ def main(argv: list[str] | None = None) -> int:
                    help="bed time of every trial (default: each condition's own; switching places its weed halfway)")
     p.add_argument('--policy', choices=POLICIES, default='', help="the driver's target choice (default: its own)")
     p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
+    p.add_argument('--base-refiner', default='auto',
+                   help="the detector node's base_refiner: auto (the shipped one for the shipped detector), none, "
+                        'or a checkpoint')
     p.add_argument('--output', type=Path, default=Path('runs/pointing'))
     args = p.parse_args(argv)
     args.output.mkdir(parents=True, exist_ok=True)
     results = run(args.trials, args.output, scale=args.scale, conditions=args.conditions,
                   first_seed=args.first_seed, policy=args.policy, weights=args.weights,
-                  duration_s=args.duration)
+                  base_refiner=args.base_refiner, duration_s=args.duration)
     rows = summary(results)
     print('\n' + format_table(rows))
     seeds = list(range(args.first_seed, args.first_seed + args.trials))

@@ -1,0 +1,86 @@
+"""The base refiner: each detection's base keypoint estimated again, by BaseNet, from a crop around its box.
+
+The detector sees the whole frame at its input size (at 320, one input pixel is four of a
+1280x800 frame), so its keypoint is coarse where the plant is large. The refiner looks at every
+detected plant at one crop size, whatever the plant's size in the image: a square of
+`context` times the box's longer side, centred on the box, resampled from the full-resolution
+image (area interpolation) to `input_size`. Detections of the classes it skips (crops: never
+aimed at) keep the detector's keypoint.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import torch
+
+from weed_detector.models import BaseNet
+
+CROP_FILL = 114           # grey outside the image, as the detector's letterbox
+MIN_BOX_SIDE_PX = 4.0     # a degenerate box still gets a crop of this side (times the context)
+
+
+def crop_window(box, context: float) -> tuple[int, int, int]:
+    """The integer square (x0, y0, side) of the crop of `box` (x_min, y_min, x_max, y_max) in image pixels."""
+    x_min, y_min, x_max, y_max = (float(v) for v in box)
+    side = max(int(math.ceil(context * max(x_max - x_min, y_max - y_min, MIN_BOX_SIDE_PX))), 2)
+    x0 = int(math.floor((x_min + x_max) / 2 - side / 2))
+    y0 = int(math.floor((y_min + y_max) / 2 - side / 2))
+    return x0, y0, side
+
+
+def crop(rgb: np.ndarray, window: tuple[int, int, int], size: int) -> np.ndarray:
+    """The square `window` of an HxWx3 image resampled to size x size (grey where it leaves the image)."""
+    x0, y0, side = window
+    height, width = rgb.shape[:2]
+    left, top = max(x0, 0), max(y0, 0)
+    right, bottom = min(x0 + side, width), min(y0 + side, height)
+    if right <= left or bottom <= top:
+        return np.full((size, size, 3), CROP_FILL, np.uint8)
+    inside = rgb[top:bottom, left:right]
+    square = cv2.copyMakeBorder(np.ascontiguousarray(inside), top - y0, y0 + side - bottom, left - x0,
+                                x0 + side - right, cv2.BORDER_CONSTANT, value=(CROP_FILL,) * 3)
+    interpolation = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
+    return cv2.resize(square, (size, size), interpolation=interpolation)
+
+
+def to_tensor(crops: np.ndarray) -> torch.Tensor:
+    """(N, S, S, 3) uint8 -> (N, 3, S, S) float in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+class BaseRefiner:
+    """Detection rows (weed_detector.inference) in, the same rows with BaseNet's base and confidence out."""
+
+    def __init__(self, model: BaseNet, skip_classes: tuple[int, ...] = ()) -> None:
+        self.model = model.eval()
+        self.skip_classes = tuple(skip_classes)
+
+    @property
+    def input_size(self) -> int:
+        return self.model.config.input_size
+
+    def bases(self, rgb: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 2) base pixels and (K,) confidences in [0, 1] for (K, 4) boxes of an RGB image."""
+        if not len(boxes):
+            return np.zeros((0, 2)), np.zeros(0)
+        config = self.model.config
+        windows = [crop_window(box, config.context) for box in boxes]
+        crops = np.stack([crop(rgb, window, config.input_size) for window in windows])
+        with torch.inference_mode():
+            base, _, confidence = self.model(to_tensor(crops))
+        origin = np.array([(x0, y0) for x0, y0, _ in windows], np.float64)
+        sides = np.array([side for _, _, side in windows], np.float64)[:, None]
+        return origin + base.double().numpy() * sides, torch.sigmoid(confidence).double().numpy()
+
+    def refine(self, rgb: np.ndarray, rows: torch.Tensor) -> torch.Tensor:
+        """(K, 9) detections with columns 6-8 (base x, y, confidence) from BaseNet, except for skipped classes."""
+        chosen = [i for i, class_id in enumerate(rows[:, 5].tolist()) if int(class_id) not in self.skip_classes]
+        if not chosen:
+            return rows
+        bases, confidences = self.bases(rgb, rows[chosen, :4].double().numpy())
+        out = rows.clone()
+        out[chosen, 6:8] = torch.from_numpy(bases).to(out.dtype)
+        out[chosen, 8] = torch.from_numpy(confidences).to(out.dtype)
+        return out

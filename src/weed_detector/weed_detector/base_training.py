@@ -1,0 +1,333 @@
+"""Training and measuring BaseNet (the base refiner) on a YOLO pose data set (`sim yolo`'s).
+
+Every labelled weed (keypoint visibility 1 or 2, base inside the image; crops skipped: they are
+never aimed at) is cut once into a patch of PATCH_CONTEXT times its box's longer side at
+PATCH_SIZE pixels. A training sample is that patch seen through a detector-like box (the true
+box moved and resized at random), turned by one of the eight right-angle rotations and flips and
+a small angle, in another light: the crop the refiner gets at run time, from a box the detector
+got a little wrong. Validation uses the same cut with a fixed jitter and no turning; the
+measure that matters, the base error on the detector's own boxes, is `detector_base_errors`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+import time
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from weed_detector import checkpoint
+from weed_detector.base_refiner import BaseRefiner, crop, CROP_FILL, crop_window, to_tensor
+from weed_detector.data import IMAGE_SUFFIXES, label_path, read_data_yaml, read_labels
+from weed_detector.models import BaseNet, BaseNetConfig
+
+PATCH_CONTEXT = 2.0   # a patch holds twice the box's longer side: room for any jittered, turned crop
+PATCH_SIZE = 128
+SKIPPED_CLASSES = ('crop',)
+
+
+@dataclass(frozen=True)
+class BoxJitter:
+    """How far a detector's box is from the true one: centre shift and size change, in box sizes."""
+
+    centre_sigma: float = 0.07
+    log_size_sigma: float = 0.12
+    max_shift: float = 0.25
+
+
+@dataclass(frozen=True)
+class Photometric:
+    """Light and optics changes of a training crop."""
+
+    gain: tuple[float, float] = (0.7, 1.3)
+    channel_gain: float = 0.08       # each colour channel's gain in 1 +- this
+    blur_probability: float = 0.3
+    blur_sigma: tuple[float, float] = (0.3, 1.2)
+    noise_probability: float = 0.3
+    noise_sigma: float = 4.0         # grey levels
+    small_rotation_deg: float = 10.0
+
+
+@dataclass
+class PlantPatches:
+    """Patches of labelled weeds and, in patch pixels, their true boxes and bases."""
+
+    patches: np.ndarray              # (N, P, P, 3) uint8
+    boxes: np.ndarray                # (N, 4) x_min, y_min, x_max, y_max
+    bases: np.ndarray                # (N, 2)
+    classes: np.ndarray              # (N,) class ids of the data set
+    image_px_per_patch_px: np.ndarray  # (N,) image pixels per patch pixel
+    class_names: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return len(self.patches)
+
+    @classmethod
+    def from_dataset(cls, data_yaml: str | Path, split: str, progress: bool = True) -> PlantPatches:
+        _, splits, class_names, _, _ = read_data_yaml(data_yaml)
+        if split not in splits:
+            raise ValueError(f'{data_yaml}: no {split} split')
+        images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        skipped = {k for k, name in enumerate(class_names) if name in SKIPPED_CLASSES}
+        patches, boxes, bases, classes, scales = [], [], [], [], []
+        for image in tqdm(images, desc=f'{split} patches', unit='image', disable=not progress):
+            rows = read_labels(label_path(image), len(class_names))
+            rows = rows[(rows[:, 7] >= 1) & ~np.isin(rows[:, 0], list(skipped))]
+            if not len(rows):
+                continue
+            bgr = cv2.imread(str(image))
+            height, width = bgr.shape[:2]
+            rgb = bgr[..., ::-1]
+            for class_id, cx, cy, w, h, kx, ky, _ in rows.tolist():
+                box = np.array([(cx - w / 2) * width, (cy - h / 2) * height, (cx + w / 2) * width,
+                                (cy + h / 2) * height])
+                x0, y0, side = crop_window(box, PATCH_CONTEXT)
+                per_px = PATCH_SIZE / side
+                patches.append(crop(rgb, (x0, y0, side), PATCH_SIZE))
+                boxes.append((box - [x0, y0, x0, y0]) * per_px)
+                bases.append((np.array([kx * width, ky * height]) - [x0, y0]) * per_px)
+                classes.append(int(class_id))
+                scales.append(1.0 / per_px)
+        if not patches:
+            raise ValueError(f'{data_yaml}: no labelled weed bases in the {split} split')
+        return cls(np.stack(patches), np.array(boxes), np.array(bases), np.array(classes, np.int64),
+                   np.array(scales), class_names)
+
+
+def jittered_box(box: np.ndarray, rng: np.random.Generator, jitter: BoxJitter) -> np.ndarray:
+    """A detector-like box near the true `box`: centre moved and sides rescaled at random."""
+    centre, size = (box[:2] + box[2:]) / 2, np.maximum(box[2:] - box[:2], 1.0)
+    centre = centre + np.clip(rng.normal(0, jitter.centre_sigma, 2), -jitter.max_shift, jitter.max_shift) * size
+    size = size * np.exp(rng.normal(0, jitter.log_size_sigma, 2))
+    return np.concatenate([centre - size / 2, centre + size / 2])
+
+
+def crop_matrix(box: np.ndarray, config: BaseNetConfig, angle_deg: float = 0.0, flip: bool = False
+                ) -> tuple[np.ndarray, float]:
+    """The 2x3 map from patch pixels to the refiner's crop of `box`, and the crop's side in patch pixels.
+
+    The crop is turned by `angle_deg` about its centre and, with `flip`, mirrored.
+    """
+    centre = (box[:2] + box[2:]) / 2
+    side = config.context * max(float((box[2:] - box[:2]).max()), 1.0)
+    theta = math.radians(angle_deg)
+    linear = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    linear = (linear @ np.diag([-1.0, 1.0]) if flip else linear) * (config.input_size / side)
+    offset = config.input_size / 2 - linear @ centre
+    return np.hstack([linear, offset[:, None]]), side
+
+
+def photometric_change(crop_rgb: np.ndarray, rng: np.random.Generator, photometric: Photometric) -> np.ndarray:
+    image = crop_rgb.astype(np.float32)
+    if rng.random() < photometric.blur_probability:
+        image = cv2.GaussianBlur(image, (0, 0), float(rng.uniform(*photometric.blur_sigma)))
+    gains = rng.uniform(*photometric.gain) * (1 + rng.uniform(-1, 1, 3) * photometric.channel_gain)
+    image = image * gains.astype(np.float32)
+    if rng.random() < photometric.noise_probability:
+        image = image + rng.normal(0, photometric.noise_sigma, image.shape).astype(np.float32)
+    return np.clip(image, 0, 255).astype(np.uint8)
+
+
+def samples(plants: PlantPatches, indices: np.ndarray, config: BaseNetConfig, rng: np.random.Generator,
+            augment: bool = True, jitter: BoxJitter = BoxJitter(), photometric: Photometric = Photometric()
+            ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    """Crops (B, 3, S, S) of jittered boxes, true bases in crop sides (B, 2), crop sides in image pixels (B,).
+
+    `augment`: also turned, mirrored and relit (training); without, only the box jitter (validation).
+    """
+    size = config.input_size
+    crops, targets, sides = [], [], []
+    for i in indices:
+        box = jittered_box(plants.boxes[i], rng, jitter)
+        angle = rng.integers(4) * 90.0 + rng.uniform(-1, 1) * photometric.small_rotation_deg if augment else 0.0
+        matrix, side = crop_matrix(box, config, angle, augment and bool(rng.integers(2)))
+        image = cv2.warpAffine(plants.patches[i], matrix, (size, size), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=(CROP_FILL,) * 3)
+        crops.append(photometric_change(image, rng, photometric) if augment else image)
+        targets.append(matrix[:, :2] @ plants.bases[i] + matrix[:, 2])
+        sides.append(side * plants.image_px_per_patch_px[i])
+    return to_tensor(np.stack(crops)), torch.tensor(np.array(targets) / size, dtype=torch.float32), np.array(sides)
+
+
+def base_loss(model: BaseNet, crops: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, dict[str, float]]:
+    """The training loss and its parts.
+
+    L1 on the soft-argmax base (in crop sides, x10), cross-entropy of the heatmap against a one-cell
+    Gaussian at the true base, and the confidence head's BCE on whether the base fell within its radius.
+    """
+    base, logits, confidence = model(crops)
+    cells = model.cell_centres
+    sigma = 1.0 / model.config.heatmap_size
+    gauss_x = torch.exp(-(cells[None, :] - targets[:, :1]) ** 2 / (2 * sigma ** 2))
+    gauss_y = torch.exp(-(cells[None, :] - targets[:, 1:]) ** 2 / (2 * sigma ** 2))
+    target_map = (gauss_y[:, :, None] * gauss_x[:, None, :]).flatten(1)
+    target_map = target_map / target_map.sum(1, keepdim=True).clamp_min(1e-12)
+    heatmap_ce = -(target_map * logits.flatten(1).log_softmax(1)).sum(1).mean()
+    error = (base - targets).norm(dim=1)
+    within = (error.detach() < model.config.confident_within).float()
+    location = (base - targets).abs().sum(1).mean() * 10
+    confidence_bce = F.binary_cross_entropy_with_logits(confidence, within)
+    total = location + 0.1 * heatmap_ce + 0.1 * confidence_bce
+    return total, {'location': location.item(), 'heatmap': heatmap_ce.item(), 'confidence': confidence_bce.item()}
+
+
+@dataclass
+class BaseTrainOptions:
+    data: str
+    output: str
+    epochs: int = 40
+    batch: int = 64
+    input_size: int = 64
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    seed: int = 0
+    threads: int = 2
+    jitter: BoxJitter = field(default_factory=BoxJitter)
+    photometric: Photometric = field(default_factory=Photometric)
+
+
+def validation_errors(model: BaseNet, plants: PlantPatches, batch: int = 256, seed: int = 1) -> np.ndarray:
+    """(N,) base errors in image pixels on patches, boxes jittered with a fixed seed (epochs compare)."""
+    rng = np.random.default_rng(seed)
+    errors = []
+    model.eval()
+    with torch.inference_mode():
+        for start in range(0, len(plants), batch):
+            crops, targets, sides = samples(plants, np.arange(start, min(start + batch, len(plants))), model.config,
+                                            rng, augment=False)
+            base, _, _ = model(crops)
+            errors.append((base - targets).norm(dim=1).numpy() * sides)
+    return np.concatenate(errors)
+
+
+def train_base_net(options: BaseTrainOptions, progress: bool = True) -> list[dict]:
+    """Train on the train split and return the history of epochs.
+
+    After every epoch the validation base error; the best epoch's weights are written to
+    `options.output` (fp16, with the data's scene seeds and the validation figures).
+    """
+    torch.set_num_threads(options.threads)
+    torch.manual_seed(options.seed)
+    rng = np.random.default_rng(options.seed)
+    _, _, class_names, source, spec = read_data_yaml(options.data)
+    train_set = PlantPatches.from_dataset(options.data, 'train', progress)
+    val_set = PlantPatches.from_dataset(options.data, 'val', progress)
+    model = BaseNet(BaseNetConfig(input_size=options.input_size))
+    optimizer = torch.optim.AdamW(model.parameters(), lr=options.lr, weight_decay=options.weight_decay)
+    batches = math.ceil(len(train_set) / options.batch)
+    schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=options.lr, total_steps=options.epochs * batches,
+                                                   pct_start=0.1)
+    history, best = [], math.inf
+    started = time.monotonic()
+    for epoch in range(options.epochs):
+        model.train()
+        order = rng.permutation(len(train_set))
+        losses = []
+        for k in tqdm(range(batches), desc=f'epoch {epoch + 1}/{options.epochs}', unit='batch', leave=False,
+                      disable=not progress):
+            crops, targets, _ = samples(train_set, order[k * options.batch:(k + 1) * options.batch], model.config,
+                                        rng, jitter=options.jitter, photometric=options.photometric)
+            loss, _ = base_loss(model, crops, targets)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            losses.append(loss.item())
+        errors = validation_errors(model, val_set)
+        row = {'epoch': epoch + 1, 'loss': float(np.mean(losses)), 'val_median_px': float(np.median(errors)),
+               'val_p90_px': float(np.percentile(errors, 90)), 'minutes': (time.monotonic() - started) / 60}
+        history.append(row)
+        if progress:
+            tqdm.write(f"epoch {row['epoch']}: loss {row['loss']:.3f}, validation base error median "
+                       f"{row['val_median_px']:.2f} px, p90 {row['val_p90_px']:.2f} px (image pixels)")
+        if row['val_median_px'] < best:
+            best = row['val_median_px']
+            Path(options.output).parent.mkdir(parents=True, exist_ok=True)
+            checkpoint.save(model, options.output, data=str(options.data), source=source,
+                            scene_seeds=spec.get('scene_seeds'), class_names=list(class_names),
+                            train_plants=len(train_set), val_plants=len(val_set), epochs=options.epochs,
+                            best_epoch=row['epoch'], val_median_px=row['val_median_px'], val_p90_px=row['val_p90_px'],
+                            minutes=row['minutes'])
+    return history
+
+
+def detector_base_errors(detect, refiner: BaseRefiner, data_yaml: str | Path, split: str = 'val',
+                         progress: bool = True) -> dict:
+    """The base error of every labelled weed found by the detector (IoU >= 0.5, any class).
+
+    Of the box centre, the detector's keypoint and the refined keypoint, in image pixels and in box
+    sizes (the square root of the true box's area).
+
+    `detect`: rgb -> (K, 9) detection rows (weed_detector.inference.detect with its settings).
+    """
+    from weed_detector.box_losses import iou
+
+    _, splits, class_names, _, _ = read_data_yaml(data_yaml)
+    images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    skipped = {k for k, name in enumerate(class_names) if name in SKIPPED_CLASSES}
+    records = []   # class, box size, errors (centre, detector, refined) in px, refined confidence
+    timing = []    # per image with detections: refining seconds, detections
+    labelled = 0
+    for image in tqdm(images, desc=f'{split} bases', unit='image', disable=not progress):
+        rows = read_labels(label_path(image), len(class_names))
+        rows = rows[(rows[:, 7] >= 1) & ~np.isin(rows[:, 0], list(skipped))]
+        if not len(rows):
+            continue
+        labelled += len(rows)
+        rgb = np.ascontiguousarray(cv2.imread(str(image))[..., ::-1])
+        height, width = rgb.shape[:2]
+        found = detect(rgb)
+        if not len(found):
+            continue
+        started = time.perf_counter()
+        refined = refiner.refine(rgb, found)
+        timing.append((time.perf_counter() - started, len(found)))
+        for class_id, cx, cy, w, h, kx, ky, _ in rows.tolist():
+            box = torch.tensor([(cx - w / 2) * width, (cy - h / 2) * height, (cx + w / 2) * width,
+                                (cy + h / 2) * height])
+            overlaps = iou(box[None], found[:, :4])
+            best = int(overlaps.argmax())
+            if overlaps[best] < 0.5:
+                continue
+            base = np.array([kx * width, ky * height])
+            x0, y0, x1, y1 = found[best, :4].tolist()
+            centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
+            estimates = (centre, found[best, 6:8].numpy(), refined[best, 6:8].numpy())
+            errors = [float(np.linalg.norm(p - base)) for p in estimates]
+            records.append((int(class_id), math.sqrt(w * width * h * height), *errors, float(refined[best, 8])))
+    result = summarise_base_errors(records, class_names, labelled)
+    if timing:
+        seconds, count = np.array(timing).sum(0)
+        result['refine_ms_per_image'] = float(seconds / len(timing) * 1000)
+        result['refine_ms_per_detection'] = float(seconds / max(count, 1) * 1000)
+    return result
+
+
+ESTIMATES = ('box_centre', 'detector', 'refined')
+
+
+def summarise_base_errors(records: list[tuple], class_names: tuple[str, ...], labelled: int) -> dict:
+    """Median and 90th percentile per estimate, overall and per class, in px and in box sizes."""
+    def summary(rows: list[tuple]) -> dict:
+        if not rows:
+            return {'bases': 0}
+        table = np.array([r[:5] for r in rows], np.float64)
+        out = {'bases': len(rows)}
+        for k, name in enumerate(ESTIMATES):
+            px, relative = table[:, 2 + k], table[:, 2 + k] / np.maximum(table[:, 1], 1.0)
+            out[name] = {'median_px': float(np.median(px)), 'p90_px': float(np.percentile(px, 90)),
+                         'median_relative': float(np.median(relative)),
+                         'p90_relative': float(np.percentile(relative, 90))}
+        return out
+
+    result = {'labelled_bases': labelled, 'all': summary(records), 'per_class': {}}
+    for k, name in enumerate(class_names):
+        rows = [r for r in records if r[0] == k]
+        if rows:
+            result['per_class'][name] = summary(rows)
+    return result
