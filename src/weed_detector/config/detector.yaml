@@ -25,5 +25,8 @@ detector:
     # (weed-detector base-train) or shipped name (sim-base); auto = the shipped one that goes with the
     # shipped weights (sim: sim-base, none for others); '' or none = the detector's own keypoint.
     base_refiner: auto
+    # Quarter turns of each crop whose bases the refiner averages (1, 2 or 4): more is closer to the
+    # base and costs one forward pass per turn.
+    base_refiner_turns: 4
     # Also publish detections/image with the boxes drawn.
     publish_annotated: false

@@ -36,11 +36,13 @@ def test_a_crop_window_is_a_context_square_around_the_box():
     assert side == 60 and (x0 + side / 2, y0 + side / 2) == (120, 60)
 
 
-def test_the_refiner_maps_the_crop_back_to_image_pixels_inside_and_at_the_border():
+@pytest.mark.parametrize('turns', [1, 2, 4])
+def test_the_refiner_maps_the_crop_back_to_image_pixels_inside_and_at_the_border(turns):
+    # Turned crops too: each turned crop's answer is turned back before the bases are averaged.
     points = [(121.0, 64.0), (3.0, 197.0)]   # the second box reaches over the image's corner
     image = dot_image(points)
     rows = torch.tensor([[100, 40, 140, 80, 0.9, 0, 0, 0, 0], [0, 180, 20, 200, 0.8, 1, 0, 0, 0]], dtype=torch.float32)
-    refined = BaseRefiner(BrightestPixel(BaseNetConfig(input_size=64))).refine(image, rows)
+    refined = BaseRefiner(BrightestPixel(BaseNetConfig(input_size=64)), turns=turns).refine(image, rows)
     for row, (x, y) in zip(refined.tolist(), points):
         # edge coordinates: pixel (x, y) spans x..x+1; a crop pixel here is under one image pixel
         assert abs(row[6] - (x + 0.5)) <= 0.6 and abs(row[7] - (y + 0.5)) <= 0.6
@@ -55,6 +57,11 @@ def test_skipped_classes_keep_the_detectors_keypoint():
     assert refined[0].tolist() == rows[0].tolist()
     assert refined[1, 6:8].tolist() == pytest.approx([45.5, 55.5], abs=0.7)
     assert BaseRefiner(BaseNet(BaseNetConfig(input_size=32))).refine(dot_image([]), rows[:0]).shape == (0, 9)
+
+
+def test_turns_other_than_one_two_or_four_are_refused():
+    with pytest.raises(ValueError, match='turns must be one of'):
+        BaseRefiner(BaseNet(BaseNetConfig(input_size=32)), turns=3)
 
 
 def test_a_crop_outside_the_image_is_grey():

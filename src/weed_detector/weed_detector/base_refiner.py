@@ -5,7 +5,9 @@ The detector sees the whole frame at its input size (at 320, one input pixel is 
 detected plant at one crop size, whatever the plant's size in the image: a square of
 `context` times the box's longer side, centred on the box, resampled from the full-resolution
 image (area interpolation) to `input_size`. Detections of the classes it skips (crops: never
-aimed at) keep the detector's keypoint.
+aimed at) keep the detector's keypoint. With `turns` 4 (the default), each crop is also seen turned
+by 90, 180 and 270 degrees (BaseNet trained on all eight turns and flips) and the four bases, turned
+back, are averaged: a test-time augmentation that costs four forward passes per crop instead of one.
 """
 from __future__ import annotations
 
@@ -19,6 +21,8 @@ from weed_detector.models import BaseNet
 
 CROP_FILL = 114           # grey outside the image, as the detector's letterbox
 MIN_BOX_SIDE_PX = 4.0     # a degenerate box still gets a crop of this side (times the context)
+TURNS = (1, 2, 4)         # quarter turns averaged per crop: none, 0 and 90 degrees, all four
+DEFAULT_TURNS = 4
 
 
 def crop_window(box, context: float) -> tuple[int, int, int]:
@@ -53,9 +57,12 @@ def to_tensor(crops: np.ndarray) -> torch.Tensor:
 class BaseRefiner:
     """Detection rows (weed_detector.inference) in, the same rows with BaseNet's base and confidence out."""
 
-    def __init__(self, model: BaseNet, skip_classes: tuple[int, ...] = ()) -> None:
+    def __init__(self, model: BaseNet, skip_classes: tuple[int, ...] = (), turns: int = DEFAULT_TURNS) -> None:
+        if turns not in TURNS:
+            raise ValueError(f'turns must be one of {TURNS}, got {turns!r}')
         self.model = model.eval()
         self.skip_classes = tuple(skip_classes)
+        self.turns = turns
 
     @property
     def input_size(self) -> int:
@@ -68,11 +75,24 @@ class BaseRefiner:
         config = self.model.config
         windows = [crop_window(box, config.context) for box in boxes]
         crops = np.stack([crop(rgb, window, config.input_size) for window in windows])
-        with torch.inference_mode():
-            base, _, confidence = self.model(to_tensor(crops))
+        base, confidence = self._turned_forward(to_tensor(crops))
         origin = np.array([(x0, y0) for x0, y0, _ in windows], np.float64)
         sides = np.array([side for _, _, side in windows], np.float64)[:, None]
         return origin + base.double().numpy() * sides, torch.sigmoid(confidence).double().numpy()
+
+    def _turned_forward(self, crops: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Bases (N, 2) in crop sides and confidence logits (N,), averaged over `turns` quarter turns."""
+        count = len(crops)
+        with torch.inference_mode():
+            turned = torch.cat([torch.rot90(crops, k, (2, 3)) for k in range(self.turns)])
+            bases, _, confidences = self.model(turned)
+        estimates = []
+        for k in range(self.turns):
+            base = bases[k * count:(k + 1) * count]
+            for _ in range(k):   # rot90 moved crop point (x, y) to (y, 1 - x): undo one quarter turn
+                base = torch.stack([1 - base[:, 1], base[:, 0]], 1)
+            estimates.append(base)
+        return torch.stack(estimates).mean(0), confidences.view(self.turns, count).mean(0)
 
     def refine(self, rgb: np.ndarray, rows: torch.Tensor) -> torch.Tensor:
         """(K, 9) detections with columns 6-8 (base x, y, confidence) from BaseNet, except for skipped classes."""

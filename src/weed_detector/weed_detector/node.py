@@ -24,7 +24,7 @@ from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.stereo import OAK_D_SR
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
-from weed_detector.base_refiner import BaseRefiner
+from weed_detector.base_refiner import BaseRefiner, DEFAULT_TURNS, TURNS
 from weed_detector.export import inference_backend, open_onnx_beside
 from weed_detector.inference import detect, draw, takes_any_shape
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
@@ -53,6 +53,9 @@ PARAMETERS = [
               'its box: a checkpoint (weed-detector base-train) or shipped name (sim-base); auto = the shipped one '
               "that goes with the shipped WEIGHTS (sim: sim-base; none for others); '' or none = the detector's "
               'keypoint.',
+              read_only=True),
+    Parameter('base_refiner_turns', DEFAULT_TURNS, 'Quarter turns of each crop whose bases the refiner averages '
+              '(1, 2 or 4): more is closer to the base and costs one forward pass per turn.', choices=list(TURNS),
               read_only=True),
     Parameter('publish_annotated', False, 'Also publish detections/image with the boxes drawn.', read_only=True),
 ]
@@ -112,7 +115,8 @@ class DetectorNode(Node):
             model, _ = checkpoint.load(chosen, kind='base refiner')
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load base_refiner '{name}': {exc}") from None
-        return BaseRefiner(model, skip_classes=tuple(k for k, n in enumerate(self.class_names) if n == 'crop')), chosen
+        skip = tuple(k for k, n in enumerate(self.class_names) if n == 'crop')
+        return BaseRefiner(model, skip, self.params['base_refiner_turns']), chosen
 
     def _device(self) -> str:
         return 'cpu' if self.backend == 'onnxruntime' else self.params['device']
