@@ -4,6 +4,8 @@ The field trials themselves run in test_field_trial.py; here the table is checke
 """
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,18 @@ def test_rows_keep_prediction_apart_and_print_beside_the_paper():
     assert [(r['prediction'], r['success_%']) for r in rows] == [(False, 0.0), (True, 100.0)]
     table = format_table(rows)
     assert '93.3 %' in table and '| conveyor | no | 1 (1) | 0.0 | 45.0 |' in table
+
+
+def test_a_trial_whose_graph_failed_is_left_out_of_the_table_and_fails_the_command(tmp_path, monkeypatch, capsys):
+    from weed_eval import field_trial, pointing
+
+    def run_trial(options, output):
+        if options.seed == 8202:
+            raise field_trial.TrialFailed('the graph stopped with status 1: a node failed')
+        return verdict(weed(1, miss_mm=3.0, response_ms=500.0))
+
+    monkeypatch.setattr(field_trial, 'run_trial', run_trial)
+    assert pointing.main(['--trials', '2', '--conditions', 'static', '--output', str(tmp_path)]) == 1
+    assert 'static-8202: the graph stopped with status 1' in capsys.readouterr().err
+    report = json.loads((tmp_path / 'trials.json').read_text())
+    assert [w['seed'] for w in report['weeds']] == [8201] and len(report['failed_trials']) == 1

@@ -265,6 +265,10 @@ def _fmt(value: float | None, digits: int = 1) -> str:
     return '-' if value is None else f'{value:.{digits}f}'
 
 
+class TrialFailed(RuntimeError):
+    """A trial whose graph did not run to its end; its report covers what ran until then."""
+
+
 def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
               settings: field_judge.JudgeSettings = field_judge.JudgeSettings()) -> field_judge.Verdict:
     """Run one trial into `output`; returns the judge's verdict (its summary is the JSON line's object)."""
@@ -292,6 +296,9 @@ def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
         'killed_by_kill_radius_mm': kills, 'camera_rate_hz': camera_rate(recording), 'topics': recording['topics'],
         'machine': machine,
         'verdict': verdict.as_dict()}, indent=2, default=str))
+    if status != 0:   # judged and written (what ran is kept), but not a trial to quote
+        raise TrialFailed(f'the graph stopped with status {status} ({summary["duration_s"]:.1f} s of '
+                          f'{options.duration_s:g} s filmed): a node failed, see {output / "graph.log"}')
     return verdict
 
 

@@ -151,14 +151,16 @@ def plot_errors(results: list[WeedResult], path: Path) -> None:
 
 def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS, first_seed: int = 8201,
         policy: str = '', weights: str = '', base_refiner: str = 'auto',
-        duration_s: float | None = None) -> list[WeedResult]:
-    """Run the plan's field trials into output/<condition>[-nopredict]-<seed>; returns every weed's result.
+        duration_s: float | None = None) -> tuple[list[WeedResult], list[str]]:
+    """Run the plan's field trials into output/<condition>[-nopredict]-<seed>.
 
+    Returns every weed's result and the trials whose graph failed (name: why; their weeds are left out).
     duration_s: every trial's bed time instead of the plan's (a switching weed is then placed halfway).
     """
-    from weed_eval.field_trial import run_trial, TrialOptions
+    from weed_eval.field_trial import run_trial, TrialFailed, TrialOptions
 
     results: list[WeedResult] = []
+    failed: list[str] = []
     overrides = {'laser_driver': {'policy': policy}} if policy else {}
     for condition in (c for c in PLAN if c.name in conditions):
         if duration_s is not None:
@@ -170,8 +172,12 @@ def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS,
                                    scale=scale, switch_after_s=condition.switch_after_s, predict=condition.predict,
                                    weights=weights, base_refiner=base_refiner, overrides=overrides)
             print(f'laser-verify: {name}', flush=True)
-            results.extend(weed_results(condition, seed, run_trial(options, output / name)))
-    return results
+            try:
+                results.extend(weed_results(condition, seed, run_trial(options, output / name)))
+            except TrialFailed as exc:   # the table is not taken from a trial cut short
+                failed.append(f'{name}: {exc}')
+                print(f'laser-verify: {name} failed: {exc}', file=sys.stderr, flush=True)
+    return results, failed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,19 +199,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--output', type=Path, default=Path('runs/pointing'))
     args = p.parse_args(argv)
     args.output.mkdir(parents=True, exist_ok=True)
-    results = run(args.trials, args.output, scale=args.scale, conditions=args.conditions,
-                  first_seed=args.first_seed, policy=args.policy, weights=args.weights,
-                  base_refiner=args.base_refiner, duration_s=args.duration)
+    results, failed = run(args.trials, args.output, scale=args.scale, conditions=args.conditions,
+                          first_seed=args.first_seed, policy=args.policy, weights=args.weights,
+                          base_refiner=args.base_refiner, duration_s=args.duration)
     rows = summary(results)
     print('\n' + format_table(rows))
     seeds = list(range(args.first_seed, args.first_seed + args.trials))
     (args.output / 'trials.json').write_text(json.dumps(
-        {'summary': rows, 'weeds': [asdict(r) for r in results],
+        {'summary': rows, 'weeds': [asdict(r) for r in results], 'failed_trials': failed,
          'options': {k: str(v) for k, v in vars(args).items()}}, indent=2))
     (args.output / 'table12.md').write_text(table_markdown(rows, args.scale, seeds))
     plot_errors(results, args.output / 'pointing_errors.png')
     print(f"\nwrote {args.output / 'trials.json'}, {args.output / 'table12.md'} and "
           f"{args.output / 'pointing_errors.png'}")
+    if failed:
+        print(f'laser-verify: {len(failed)} trial(s) failed and are not in the table:\n  ' + '\n  '.join(failed),
+              file=sys.stderr)
+        return 1
     return 0
 
 

@@ -61,6 +61,21 @@ def test_beam_blocked_by_nothing_misses(renderer):
     assert beam_hit(LaserUnit(), 0.0, 1.5, CAMERA, render.left) is None  # aimed out of the view
 
 
+@pytest.mark.parametrize('past_last_centre', [0.45, 0.49, 0.55])
+def test_a_beam_meeting_the_surface_at_the_images_edge_is_found(renderer, past_last_centre):
+    # Aimed at the last column's outer half (its edge is 0.5 px past its centre) and just beyond: the
+    # bisection's points may project past the last column, and read the edge pixel's depth.
+    spec = board_sequence(4, CAMERA, 0.3, frames=1)
+    render = renderer.render(spec.scene)
+    stereo = CAMERA.stereo
+    u, v = stereo.width - 1 + past_last_centre, stereo.height / 2   # pixel-centre coordinates
+    depth = float(render.left.depth[int(v), stereo.width - 1])
+    point = np.array([(u - stereo.cx) * depth / stereo.fx, (v - stereo.cy) * depth / stereo.fy, depth])
+    laser = LaserUnit()
+    hit = beam_hit(laser, *laser.angles_towards(point), CAMERA, render.left)
+    assert hit is not None and np.linalg.norm(hit - point) < 0.003
+
+
 def test_bag_has_images_camera_info_and_truth_and_plays(tmp_path, renderer, env):
     spec = static_sequence(21, CAMERA.scaled(0.5), 0.3, frames=2)   # four weeds and a crop seedling
     frames = list(render_sequence(spec))

@@ -64,7 +64,9 @@ def beam_hit(laser: LaserUnit, pan: float, tilt: float, camera: StereoCamera, le
         middle = (low + high) / 2
         point = laser.position_camera + middle * direction
         u, v = camera.stereo.project(point)
-        depth = left.depth[int(round(v)), int(round(u))]
+        # A point between the last in front and the first behind may project just past the image's edge.
+        depth = left.depth[min(max(int(round(v)), 0), camera.stereo.height - 1),
+                           min(max(int(round(u)), 0), camera.stereo.width - 1)]
         low, high = (low, middle) if point[2] >= depth > 0 else (middle, high)
     return laser.position_camera + high * direction
 
