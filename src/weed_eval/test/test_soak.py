@@ -24,7 +24,9 @@ SOAK_TIMEOUT_S = 420.0
 # Memory: the robust (Theil-Sen) growth rate of each process's RSS over the second half of the soak. In
 # the first minute every process settles (allocator arenas, DDS buffers, the recorder's MCAP index), which
 # over a 60 s soak a rate of the whole run would count as growth; a leak keeps its rate after that. A node
-# keeping each admitted 320x200 frame would grow by about 0.19 MB x 4 frames/s = 45 MB/min.
+# keeping each admitted 320x200 frame would grow by about 0.19 MB x 4 frames/s = 45 MB/min. The rate is
+# the smaller of the two quarters' (`sustained_slope`): one late allocation (a 2.6 MB step of the frame
+# gate at 48 s, once) lifts one quarter's level only, where a leak grows through both.
 MAX_TREND_MB_PER_MIN = 5.0
 # The instrument, not a pipeline node: an MCAP writer keeps its chunk and message indexes in memory until
 # the bag is closed, so the recorder grows with the recording by design; only MAX_GROWTH_MB bounds it.
@@ -32,6 +34,20 @@ RECORDER = 'bag_recorder'
 # Whatever the machine does, no process may end the soak this much above its start.
 MAX_GROWTH_MB = 120.0
 GATE_LIMIT = next(spec.default for spec in GATE_PARAMETERS if spec.name == 'max_in_flight')   # the robot's
+
+
+def sustained_slope(samples: list[tuple[float, float]]) -> float:
+    """The smaller Theil-Sen slope of the samples' two halves: growth that goes on through the window."""
+    half = len(samples) // 2
+    return min(theil_sen_slope(samples[:half]), theil_sen_slope(samples[half:]))
+
+
+def test_a_single_step_is_not_a_trend_but_steady_growth_is():
+    times = [30.0 + 2 * k for k in range(16)]
+    step = [(t, 132_000 + (2_600 if t >= 48 else 0)) for t in times]
+    leak = [(t, 132_000 + 100 * (t - 30)) for t in times]   # 5.9 MB/min
+    assert sustained_slope(step) == 0.0
+    assert 60 * sustained_slope(leak) / 1024 > MAX_TREND_MB_PER_MIN
 
 
 @pytest.mark.parametrize('rate', [5])
@@ -65,7 +81,7 @@ def test_soak_keeps_memory_flat_queues_bounded_and_the_recording_whole(env, tmp_
         assert row['samples'] >= SOAK_S // SAMPLE_PERIOD_S - 2, row
         settled = [(t, kb) for t, kb in report['rss_samples'][row['node']] if t >= SOAK_S / 2]
         if row['node'] != RECORDER:
-            assert 60 * theil_sen_slope(settled) / 1024 <= MAX_TREND_MB_PER_MIN, (row, settled)
+            assert 60 * sustained_slope(settled) / 1024 <= MAX_TREND_MB_PER_MIN, (row, settled)
         assert (row['end_kb'] - row['start_kb']) / 1024 <= MAX_GROWTH_MB, row
 
     # Nothing lost by the recorder: each pipeline topic holds as many messages as its publisher counted,
