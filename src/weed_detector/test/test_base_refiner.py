@@ -1,6 +1,8 @@
 """The base refiner: crop geometry both ways, which detections it changes, and that BaseNet learns a base."""
 from __future__ import annotations
 
+import json
+
 import cv2
 import numpy as np
 import pytest
@@ -134,3 +136,16 @@ def test_basenet_learns_the_base_better_than_the_box_centre(plant_set, tmp_path)
     result = detector_base_errors(lambda rgb: true_boxes[rgb.tobytes()], BaseRefiner(model), plant_set, progress=False)
     assert result['all']['bases'] == result['labelled_bases'] == 24
     assert result['all']['refined']['median_px'] < 0.6 * result['all']['box_centre']['median_px'], result['all']
+
+
+def test_base_val_reports_the_three_estimates_as_json(plant_set, tmp_path, capsys):
+    from weed_detector.cli import main
+
+    weights = tmp_path / 'base.pt'
+    checkpoint.save(BaseNet(BaseNetConfig(input_size=32)), weights, source='untrained (test)')
+    assert main(['base-val', '--weights', str(weights), '--data', str(plant_set), '--json']) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report['labelled_bases'] == 24 and report['trained_on'] == 'untrained (test)'
+    assert report['all']['bases'] == 0 or set(report['all']) >= {'box_centre', 'detector', 'refined'}
+    with pytest.raises(SystemExit, match='is a base refiner checkpoint, not a detector'):
+        main(['base-val', '--weights', str(weights), '--detector', str(weights), '--data', str(plant_set)])

@@ -125,13 +125,13 @@ def test_shipped_weights_are_chosen_by_short_name(env):
 
 
 def test_the_shipped_detector_brings_its_base_refiner_and_a_wrong_checkpoint_is_a_clear_start_error(env):
+    # The start-up line names the refiner chosen (the clean stop is the tests' above).
     default = start_detector(env, 'sim', 'torch')
-    default.wait_for_line('mcs-yolov8 on torch/cpu', timeout=60)
-    assert default.stop() == 0, default.output
-    assert 'base refiner ' in default.output and checkpoint.SHIPPED_WEIGHTS['sim-base'] in default.output
+    default.wait_for_line(f"base refiner {checkpoint.shipped_weights('sim-base')}", timeout=60)
+    default.stop()
     off = start_detector(env, 'sim', 'torch', '-p', 'base_refiner:=none')
-    off.wait_for_line('mcs-yolov8 on torch/cpu', timeout=60)
-    assert off.stop() == 0 and 'base refiner none' in off.output
+    off.wait_for_line('base refiner none', timeout=60)
+    off.stop()
     for weights, refiner, message in (
             ('sim', 'sim', 'mcs_yolov8_sim.pt is a detector checkpoint, not a base refiner'),
             ('sim-base', 'auto', 'base_net_sim.pt is a base refiner checkpoint, not a detector')):

@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 import torch
 
+from weed_common.classes import is_crop
 from weed_detector.models import BaseNet
 
 CROP_FILL = 114           # grey outside the image, as the detector's letterbox
@@ -47,6 +48,11 @@ def crop(rgb: np.ndarray, window: tuple[int, int, int], size: int) -> np.ndarray
                                 x0 + side - right, cv2.BORDER_CONSTANT, value=(CROP_FILL,) * 3)
     interpolation = cv2.INTER_AREA if side > size else cv2.INTER_LINEAR
     return cv2.resize(square, (size, size), interpolation=interpolation)
+
+
+def crop_class_ids(class_names) -> tuple[int, ...]:
+    """The ids of a detector's crop classes (weed_common.classes): the refiner leaves their keypoint."""
+    return tuple(k for k, name in enumerate(class_names) if is_crop(name))
 
 
 def to_tensor(crops: np.ndarray) -> torch.Tensor:

@@ -22,13 +22,12 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from weed_detector import checkpoint
-from weed_detector.base_refiner import BaseRefiner, crop, CROP_FILL, crop_window, to_tensor
+from weed_detector.base_refiner import BaseRefiner, crop, crop_class_ids, CROP_FILL, crop_window, to_tensor
 from weed_detector.data import IMAGE_SUFFIXES, label_path, read_data_yaml, read_labels
 from weed_detector.models import BaseNet, BaseNetConfig
 
 PATCH_CONTEXT = 2.0   # a patch holds twice the box's longer side: room for any jittered, turned crop
 PATCH_SIZE = 128
-SKIPPED_CLASSES = ('crop',)
 
 
 @dataclass(frozen=True)
@@ -73,7 +72,7 @@ class PlantPatches:
         if split not in splits:
             raise ValueError(f'{data_yaml}: no {split} split')
         images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        skipped = {k for k, name in enumerate(class_names) if name in SKIPPED_CLASSES}
+        skipped = crop_class_ids(class_names)
         patches, boxes, bases, classes, scales = [], [], [], [], []
         for image in tqdm(images, desc=f'{split} patches', unit='image', disable=not progress):
             rows = read_labels(label_path(image), len(class_names))
@@ -269,7 +268,7 @@ def detector_base_errors(detect, refiner: BaseRefiner, data_yaml: str | Path, sp
 
     _, splits, class_names, _, _ = read_data_yaml(data_yaml)
     images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    skipped = {k for k, name in enumerate(class_names) if name in SKIPPED_CLASSES}
+    skipped = crop_class_ids(class_names)
     records = []   # class, box size, errors (centre, detector, refined) in px, refined confidence
     timing = []    # per image with detections: refining seconds, detections
     labelled = 0

@@ -35,7 +35,7 @@ import torch
 
 from weed_detector import checkpoint
 from weed_detector.ablation import run_ablation, VARIANT_NAMES
-from weed_detector.base_refiner import BaseRefiner
+from weed_detector.base_refiner import BaseRefiner, crop_class_ids
 from weed_detector.base_training import BaseTrainOptions, detector_base_errors, ESTIMATES, train_base_net
 from weed_detector.complexity import gflops, parameter_count
 from weed_detector.data import DatasetError, holdout_split, IMAGE_SUFFIXES, YoloDataset
@@ -165,7 +165,7 @@ def command_base_val(args: argparse.Namespace) -> None:
     except ValueError as exc:
         raise SystemExit(f'weed-detector base-val: {exc}') from None
     size = args.imgsz or detector.config.image_size
-    skip = tuple(k for k, name in enumerate(detector.config.class_names) if name == 'crop')
+    skip = crop_class_ids(detector.config.class_names)
     result = detector_base_errors(lambda rgb: detect(detector, rgb, size, confidence=args.conf, rect=True),
                                   BaseRefiner(refiner_model, skip), args.data, args.split)
     result.update(weights=args.weights, detector=args.detector, data=args.data, split=args.split,

@@ -24,7 +24,7 @@ from weed_common.qos import overridable, publisher_qos, sensor_qos
 from weed_common.stereo import OAK_D_SR
 from weed_common.sync import stamp_ns
 from weed_detector import checkpoint
-from weed_detector.base_refiner import BaseRefiner, DEFAULT_TURNS, TURNS
+from weed_detector.base_refiner import BaseRefiner, crop_class_ids, DEFAULT_TURNS, TURNS
 from weed_detector.export import inference_backend, open_onnx_beside
 from weed_detector.inference import detect, draw, takes_any_shape
 from weed_msgs.msg import WeedDetection, WeedDetectionArray
@@ -115,8 +115,7 @@ class DetectorNode(Node):
             model, _ = checkpoint.load(chosen, kind='base refiner')
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load base_refiner '{name}': {exc}") from None
-        skip = tuple(k for k, n in enumerate(self.class_names) if n == 'crop')
-        return BaseRefiner(model, skip, self.params['base_refiner_turns']), chosen
+        return BaseRefiner(model, crop_class_ids(self.class_names), self.params['base_refiner_turns']), chosen
 
     def _device(self) -> str:
         return 'cpu' if self.backend == 'onnxruntime' else self.params['device']

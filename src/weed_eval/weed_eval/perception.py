@@ -40,7 +40,7 @@ def load_detector(weights: str = '', confidence: float = 0.25, image_size: int =
     image_size: the network input's long side (0: the checkpoint's), as the node's image_size parameter.
     """
     from weed_detector import checkpoint
-    from weed_detector.base_refiner import BaseRefiner
+    from weed_detector.base_refiner import BaseRefiner, crop_class_ids
     from weed_detector.inference import detect
 
     path = str(checkpoint.resolve(weights))
@@ -49,8 +49,8 @@ def load_detector(weights: str = '', confidence: float = 0.25, image_size: int =
     refiner_path = checkpoint.refiner_for(path, base_refiner)
     refiner = None
     if refiner_path:
-        skip = tuple(k for k, name in enumerate(model.config.class_names) if name == 'crop')
-        refiner = BaseRefiner(checkpoint.load(refiner_path, kind='base refiner')[0], skip)
+        refiner = BaseRefiner(checkpoint.load(refiner_path, kind='base refiner')[0],
+                              crop_class_ids(model.config.class_names))
 
     def run(rgb: np.ndarray) -> np.ndarray:
         rows = detect(model, rgb, size, confidence=confidence, rect=True)
