@@ -61,7 +61,6 @@ class PlantPatches:
     bases: np.ndarray                # (N, 2)
     classes: np.ndarray              # (N,) class ids of the data set
     image_px_per_patch_px: np.ndarray  # (N,) image pixels per patch pixel
-    class_names: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.patches)
@@ -95,7 +94,7 @@ class PlantPatches:
         if not patches:
             raise ValueError(f'{data_yaml}: no labelled weed bases in the {split} split')
         return cls(np.stack(patches), np.array(boxes), np.array(bases), np.array(classes, np.int64),
-                   np.array(scales), class_names)
+                   np.array(scales))
 
 
 def jittered_box(box: np.ndarray, rng: np.random.Generator, jitter: BoxJitter) -> np.ndarray:
@@ -269,7 +268,7 @@ def detector_base_errors(detect, refiner: BaseRefiner, data_yaml: str | Path, sp
     _, splits, class_names, _, _ = read_data_yaml(data_yaml)
     images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
     skipped = crop_class_ids(class_names)
-    records = []   # class, box size, errors (centre, detector, refined) in px, refined confidence
+    records = []   # class, box size, errors (centre, detector, refined) in px
     timing = []    # per image with detections: refining seconds, detections
     labelled = 0
     for image in tqdm(images, desc=f'{split} bases', unit='image', disable=not progress):
@@ -298,7 +297,7 @@ def detector_base_errors(detect, refiner: BaseRefiner, data_yaml: str | Path, sp
             centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2])
             estimates = (centre, found[best, 6:8].numpy(), refined[best, 6:8].numpy())
             errors = [float(np.linalg.norm(p - base)) for p in estimates]
-            records.append((int(class_id), math.sqrt(w * width * h * height), *errors, float(refined[best, 8])))
+            records.append((int(class_id), math.sqrt(w * width * h * height), *errors))
     result = summarise_base_errors(records, class_names, labelled)
     if timing:
         seconds, count = np.array(timing).sum(0)
@@ -315,7 +314,7 @@ def summarise_base_errors(records: list[tuple], class_names: tuple[str, ...], la
     def summary(rows: list[tuple]) -> dict:
         if not rows:
             return {'bases': 0}
-        table = np.array([r[:5] for r in rows], np.float64)
+        table = np.array(rows, np.float64)
         out = {'bases': len(rows)}
         for k, name in enumerate(ESTIMATES):
             px, relative = table[:, 2 + k], table[:, 2 + k] / np.maximum(table[:, 1], 1.0)

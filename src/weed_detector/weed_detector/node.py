@@ -88,8 +88,10 @@ class DetectorNode(Node):
         self.refiner, refiner_path = self._refiner(weights)
         # One pass before the first frame, at the camera's aspect (a rectangular input has its own shape):
         # lazy initialisation would otherwise delay the first frame by a second or more.
-        detect(self.forward, np.zeros((OAK_D_SR.height, OAK_D_SR.width, 3), np.uint8), self.image_size,
-               device=self._device(), rect=self.params['rect'])
+        blank = np.zeros((OAK_D_SR.height, OAK_D_SR.width, 3), np.uint8)
+        detect(self.forward, blank, self.image_size, device=self._device(), rect=self.params['rect'])
+        if self.refiner is not None:
+            self.refiner.bases(blank, np.array([[0.0, 0.0, 64.0, 64.0]]))
         self.diagnostics = NodeDiagnostics(self)
         self.diagnostics.set_value('model', f'{self.model.config.variant} ({weights})')
         self.diagnostics.set_value('base refiner', refiner_path)
