@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from weed_bringup.frame_gate import PARAMETERS as FRAME_GATE_PARAMETERS
 from weed_bringup.pipeline import pipeline_graph, PipelineOptions
 from weed_graph.config import load_graph
 
@@ -102,6 +103,15 @@ def test_a_replay_gate_passes_every_frame_losslessly_the_robots_one_frame_at_a_t
         robot = gate_parameters(pipeline_graph(options).node('frame_gate'))
         # The node's default (frame_gate.yaml): one frame at a time, sensor-data QoS.
         assert 'max_in_flight' not in robot and 'qos_overrides' not in robot
+
+
+def test_with_raft_stereo_the_gate_waits_longer_for_a_frame_before_letting_it_go(tmp_path):
+    # A stage slower than the gate's release timeouts would have its waiting input replaced: frames lost.
+    defaults = {p.name: p.default for p in FRAME_GATE_PARAMETERS}
+    sgbm, raft = ({**defaults, **gate_parameters(pipeline_graph(PipelineOptions(
+        output=tmp_path, bag=None, lossless=False, backend=backend)).node('frame_gate'))} for backend in ('sgbm', 'raft'))
+    assert raft['first_stages_release_after_s'] >= 6 * sgbm['first_stages_release_after_s']
+    assert raft['release_after_s'] >= 2 * raft['first_stages_release_after_s']
 
 
 def test_view_adds_the_live_view_and_the_bridge_on_the_pipelines_clock_without_holding_the_gate(tmp_path):

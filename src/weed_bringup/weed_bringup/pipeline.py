@@ -28,6 +28,14 @@ LASER_SIMULATOR = 'laser_device'
 LASER_DRIVER = 'laser_driver'
 FRAME_GATE = 'frame_gate'
 BACKENDS = ('sgbm', 'raft')
+# The frame gate's release timeouts per disparity backend. Each must outlast the disparity stage's
+# slowest pass on a busy CPU, or the gate lets the next frame in while the stage still works, and the
+# stage (which keeps only its newest input) drops the one that waited: RAFT-Stereo's CPU pass takes
+# several times the gate's defaults, which are meant for SGBM.
+GATE_RELEASE_BY_BACKEND: dict[str, dict[str, float]] = {
+    'sgbm': {},
+    'raft': {'first_stages_release_after_s': 60.0, 'release_after_s': 120.0},
+}
 # The camera node's outputs go to the frame gate, which forwards admitted captures to /stereo/...
 # (the bag player gets the same remaps in the graph file).
 # The main job's bag, relative to the workspace root.
@@ -118,6 +126,7 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
         for node in graph.nodes:
             node.parameter_files = [f for f in node.parameter_files if f.name != 'lossless.yaml']
     graph.node('disparity').parameters['backend'] = options.backend
+    graph.node(FRAME_GATE).parameters.update(GATE_RELEASE_BY_BACKEND[options.backend])
     if options.detector_weights:
         graph.node('detector').parameters['weights'] = options.detector_weights
     for name, parameters in options.overrides.items():

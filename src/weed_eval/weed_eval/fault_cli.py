@@ -62,7 +62,7 @@ BACK_TIMEOUT_S = 120.0         # the fault's back criterion (a restarted detecto
 QUIET_S = 3.0                  # the laser must stay silent this long, unasked, once the graph is back
 UNPLUGGED_S = 2.0              # the cable stays out this long (four of the unit's heartbeat timeouts)
 FIRE_TIMEOUT_S = 30.0          # the laser's first shot once asked
-DRAIN_S = {'sgbm': 5.0, 'raft': 12.0}   # after pausing: the frame inside comes out, the last statuses go out
+DRAIN_S = {'sgbm': 5.0, 'raft': 30.0}   # after pausing: the frame inside comes out, the last statuses go out
 
 
 class Observer:
