@@ -114,7 +114,7 @@ def test_training_samples_put_the_base_where_the_target_says(plant_set):
 
 def test_basenet_learns_the_base_better_than_the_box_centre(plant_set, tmp_path):
     output = tmp_path / 'base.pt'
-    history = train_base_net(BaseTrainOptions(data=str(plant_set), output=str(output), epochs=60, batch=16,
+    history = train_base_net(BaseTrainOptions(data=[str(plant_set)], output=str(output), epochs=60, batch=16,
                                               input_size=32, lr=3e-3, threads=1), progress=False)
     model, metadata = checkpoint.load(output)
     assert isinstance(model, BaseNet) and metadata['source'] == 'test plants' and metadata['train_plants'] == 72
@@ -149,3 +149,36 @@ def test_base_val_reports_the_three_estimates_as_json(plant_set, tmp_path, capsy
     assert report['all']['bases'] == 0 or set(report['all']) >= {'box_centre', 'detector', 'refined'}
     with pytest.raises(SystemExit, match='is a base refiner checkpoint, not a detector'):
         main(['base-val', '--weights', str(weights), '--detector', str(weights), '--data', str(plant_set)])
+
+
+def test_a_detectors_boxes_are_kept_as_proposals_and_validation_crops_use_them(plant_set):
+    def labelled_boxes(rgb_shape, label_file):
+        rows = np.loadtxt(label_file, ndmin=2)
+        height, width = rgb_shape[:2]
+        return np.stack([(rows[:, 1] - rows[:, 3] / 2) * width, (rows[:, 2] - rows[:, 4] / 2) * height,
+                         (rows[:, 1] + rows[:, 3] / 2) * width, (rows[:, 2] + rows[:, 4] / 2) * height], 1)
+
+    by_image = {}   # a detector whose boxes sit 6 px right of the true ones, and that sees nothing in every other image
+    for k, image in enumerate(sorted((plant_set.parent / 'images' / 'val').iterdir())):
+        rgb = np.ascontiguousarray(cv2.imread(str(image))[..., ::-1])
+        boxes = labelled_boxes(rgb.shape, plant_set.parent / 'labels' / 'val' / f'{image.stem}.txt') + [6, 0, 6, 0]
+        boxes = boxes if k % 2 == 0 else boxes[:0]
+        rows = np.hstack([boxes, np.ones((len(boxes), 1)), np.zeros((len(boxes), 4))])
+        by_image[rgb.tobytes()] = torch.tensor(rows, dtype=torch.float32)
+    plants = PlantPatches.from_dataset(plant_set, 'val', progress=False, detect=lambda rgb: by_image[rgb.tobytes()])
+    assert plants.proposed.tolist() == ([True] * 3 + [False] * 3) * 4
+    shift = (plants.proposals - plants.boxes)[plants.proposed] * plants.image_px_per_patch_px[plants.proposed, None]
+    assert np.allclose(shift, [6, 0, 6, 0], atol=1e-3)
+    both = PlantPatches.joined([plants, PlantPatches.from_dataset(plant_set, 'val', progress=False)])
+    assert len(both) == 48 and both.proposed.sum() == 12
+
+    config = BaseNetConfig(input_size=32)
+    proposed = np.flatnonzero(plants.proposed)
+    _, targets, sides = samples(plants, proposed, config, np.random.default_rng(0), augment=False)
+    # Without augmenting, a proposed weed's crop is the detector box's crop: the base where that crop puts it.
+    for k, i in enumerate(proposed):
+        box = plants.proposals[i]
+        side = config.context * (box[2:] - box[:2]).max()
+        expected = (plants.bases[i] - ((box[:2] + box[2:]) / 2 - side / 2)) / side
+        assert targets[k].numpy() == pytest.approx(expected, abs=1e-4)
+        assert sides[k] == pytest.approx(side * plants.image_px_per_patch_px[i])

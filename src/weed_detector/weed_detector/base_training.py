@@ -1,15 +1,20 @@
-"""Training and measuring BaseNet (the base refiner) on a YOLO pose data set (`sim yolo`'s).
+"""Training and measuring BaseNet (the base refiner) on YOLO pose data sets (`sim yolo`'s).
 
 Every labelled weed (keypoint visibility 1 or 2, base inside the image; crops skipped: they are
 never aimed at) is cut once into a patch of PATCH_CONTEXT times its box's longer side at
-PATCH_SIZE pixels. A training sample is that patch seen through a detector-like box (the true
-box moved and resized at random), turned by one of the eight right-angle rotations and flips and
-a small angle, in another light: the crop the refiner gets at run time, from a box the detector
-got a little wrong. Validation uses the same cut with a fixed jitter and no turning; the
-measure that matters, the base error on the detector's own boxes, is `detector_base_errors`.
+PATCH_SIZE pixels. A training sample is that patch seen through a detector-like box, turned by
+one of the eight right-angle rotations and flips and a small angle, in another light: the crop the
+refiner gets at run time. The box is either the true one moved and resized at random, or, where
+training runs a detector over the images first (`proposals`), the box that detector gave the
+weed, the second stage trained on the first stage's own boxes as two-stage detectors are: a
+detector's errors (a box over part of a plant, or over two) are not a Gaussian jitter. Validation
+uses the detector's box where there is one and otherwise the true box with a fixed jitter, no
+turning; the measure that matters, the base error on the detector's own boxes of scenes it never
+saw, is `detector_base_errors`.
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -26,17 +31,18 @@ from weed_detector.base_refiner import BaseRefiner, crop, crop_class_ids, CROP_F
 from weed_detector.data import IMAGE_SUFFIXES, label_path, read_data_yaml, read_labels
 from weed_detector.models import BaseNet, BaseNetConfig
 
-PATCH_CONTEXT = 2.0   # a patch holds twice the box's longer side: room for any jittered, turned crop
-PATCH_SIZE = 128
+PATCH_CONTEXT = 2.5   # a patch holds 2.5 times the box's longer side: room for a jittered or proposed, turned crop
+PATCH_SIZE = 160
+PROPOSAL_MIN_IOU = 0.3   # a detection is a weed's proposal if it overlaps the weed's true box at least this much
 
 
 @dataclass(frozen=True)
 class BoxJitter:
     """How far a detector's box is from the true one: centre shift and size change, in box sizes."""
 
-    centre_sigma: float = 0.07
-    log_size_sigma: float = 0.12
-    max_shift: float = 0.25
+    centre_sigma: float = 0.09
+    log_size_sigma: float = 0.17
+    max_shift: float = 0.35
 
 
 @dataclass(frozen=True)
@@ -61,18 +67,23 @@ class PlantPatches:
     bases: np.ndarray                # (N, 2)
     classes: np.ndarray              # (N,) class ids of the data set
     image_px_per_patch_px: np.ndarray  # (N,) image pixels per patch pixel
+    proposals: np.ndarray            # (N, 4) the detector's box of the weed; NaN: none (or no detector ran)
 
     def __len__(self) -> int:
         return len(self.patches)
 
     @classmethod
-    def from_dataset(cls, data_yaml: str | Path, split: str, progress: bool = True) -> PlantPatches:
+    def from_dataset(cls, data_yaml: str | Path, split: str, progress: bool = True,
+                     detect: Callable[[np.ndarray], torch.Tensor] | None = None) -> PlantPatches:
+        """The split's weeds; with `detect` (rgb -> (K, 9) detection rows) each weed's best-overlapping detection too."""
+        from weed_detector.box_losses import iou
+
         _, splits, class_names, _, _ = read_data_yaml(data_yaml)
         if split not in splits:
             raise ValueError(f'{data_yaml}: no {split} split')
         images = sorted(p for p in splits[split].iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         skipped = crop_class_ids(class_names)
-        patches, boxes, bases, classes, scales = [], [], [], [], []
+        patches, boxes, bases, classes, scales, proposals = [], [], [], [], [], []
         for image in tqdm(images, desc=f'{split} patches', unit='image', disable=not progress):
             rows = read_labels(label_path(image), len(class_names))
             rows = rows[(rows[:, 7] >= 1) & ~np.isin(rows[:, 0], list(skipped))]
@@ -80,7 +91,8 @@ class PlantPatches:
                 continue
             bgr = cv2.imread(str(image))
             height, width = bgr.shape[:2]
-            rgb = bgr[..., ::-1]
+            rgb = np.ascontiguousarray(bgr[..., ::-1])
+            found = detect(rgb)[:, :4] if detect is not None else torch.zeros(0, 4)
             for class_id, cx, cy, w, h, kx, ky, _ in rows.tolist():
                 box = np.array([(cx - w / 2) * width, (cy - h / 2) * height, (cx + w / 2) * width,
                                 (cy + h / 2) * height])
@@ -91,10 +103,25 @@ class PlantPatches:
                 bases.append((np.array([kx * width, ky * height]) - [x0, y0]) * per_px)
                 classes.append(int(class_id))
                 scales.append(1.0 / per_px)
+                overlaps = iou(torch.tensor(box, dtype=torch.float32)[None], found) if len(found) else torch.zeros(1)
+                best = int(overlaps.argmax())
+                proposals.append((found[best].numpy().astype(np.float64) - [x0, y0, x0, y0]) * per_px
+                                 if len(found) and overlaps[best] >= PROPOSAL_MIN_IOU else np.full(4, np.nan))
         if not patches:
             raise ValueError(f'{data_yaml}: no labelled weed bases in the {split} split')
         return cls(np.stack(patches), np.array(boxes), np.array(bases), np.array(classes, np.int64),
-                   np.array(scales))
+                   np.array(scales), np.array(proposals))
+
+    @classmethod
+    def joined(cls, parts: Sequence[PlantPatches]) -> PlantPatches:
+        """The weeds of several data sets as one set (their class ids must mean the same)."""
+        return cls(*(np.concatenate([getattr(p, name) for p in parts]) for name in
+                     ('patches', 'boxes', 'bases', 'classes', 'image_px_per_patch_px', 'proposals')))
+
+    @property
+    def proposed(self) -> np.ndarray:
+        """(N,) bool: the weeds the detector boxed."""
+        return np.isfinite(self.proposals).all(1)
 
 
 def jittered_box(box: np.ndarray, rng: np.random.Generator, jitter: BoxJitter) -> np.ndarray:
@@ -132,16 +159,20 @@ def photometric_change(crop_rgb: np.ndarray, rng: np.random.Generator, photometr
 
 
 def samples(plants: PlantPatches, indices: np.ndarray, config: BaseNetConfig, rng: np.random.Generator,
-            augment: bool = True, jitter: BoxJitter = BoxJitter(), photometric: Photometric = Photometric()
-            ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
-    """Crops (B, 3, S, S) of jittered boxes, true bases in crop sides (B, 2), crop sides in image pixels (B,).
+            augment: bool = True, jitter: BoxJitter = BoxJitter(), photometric: Photometric = Photometric(),
+            proposal_share: float = 0.5) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    """Crops (B, 3, S, S) of detector-like boxes, true bases in crop sides (B, 2), crop sides in image pixels (B,).
 
-    `augment`: also turned, mirrored and relit (training); without, only the box jitter (validation).
+    The box: a weed's detector box (where it has one) with probability `proposal_share` when
+    `augment`, always without; otherwise its true box jittered. `augment`: also turned, mirrored and
+    relit (training); without, no turning and no light change (validation).
     """
     size = config.input_size
     crops, targets, sides = [], [], []
+    proposed = plants.proposed
     for i in indices:
-        box = jittered_box(plants.boxes[i], rng, jitter)
+        use_proposal = proposed[i] and (not augment or rng.random() < proposal_share)
+        box = plants.proposals[i] if use_proposal else jittered_box(plants.boxes[i], rng, jitter)
         angle = rng.integers(4) * 90.0 + rng.uniform(-1, 1) * photometric.small_rotation_deg if augment else 0.0
         matrix, side = crop_matrix(box, config, angle, augment and bool(rng.integers(2)))
         image = cv2.warpAffine(plants.patches[i], matrix, (size, size), flags=cv2.INTER_LINEAR,
@@ -176,11 +207,14 @@ def base_loss(model: BaseNet, crops: torch.Tensor, targets: torch.Tensor) -> tup
 
 @dataclass
 class BaseTrainOptions:
-    data: str
+    data: Sequence[str]               # data.yaml files, their train splits trained on and val splits validated on
     output: str
+    proposals: str = ''               # a detector (shipped name or file) whose boxes are trained on too; '' none
+    proposal_share: float = 0.5
     epochs: int = 40
     batch: int = 64
     input_size: int = 64
+    context: float = BaseNetConfig.context
     lr: float = 2e-3
     weight_decay: float = 1e-4
     seed: int = 0
@@ -203,6 +237,16 @@ def validation_errors(model: BaseNet, plants: PlantPatches, batch: int = 256, se
     return np.concatenate(errors)
 
 
+def proposal_detector(weights: str, threads: int) -> Callable[[np.ndarray], torch.Tensor]:
+    """rgb -> (K, 9) detection rows of a detector as the node runs it (rectangular letterbox, score 0.25)."""
+    from weed_detector.inference import detect
+
+    torch.set_num_threads(threads)
+    model, _ = checkpoint.load(weights, kind='detector')
+    model.eval()
+    return lambda rgb: detect(model, rgb, model.config.image_size, rect=True)
+
+
 def train_base_net(options: BaseTrainOptions, progress: bool = True) -> list[dict]:
     """Train on the train split and return the history of epochs.
 
@@ -212,10 +256,14 @@ def train_base_net(options: BaseTrainOptions, progress: bool = True) -> list[dic
     torch.set_num_threads(options.threads)
     torch.manual_seed(options.seed)
     rng = np.random.default_rng(options.seed)
-    _, _, class_names, source, spec = read_data_yaml(options.data)
-    train_set = PlantPatches.from_dataset(options.data, 'train', progress)
-    val_set = PlantPatches.from_dataset(options.data, 'val', progress)
-    model = BaseNet(BaseNetConfig(input_size=options.input_size))
+    described = [read_data_yaml(data) for data in options.data]
+    class_names = described[0][2]
+    if any(names != class_names for _, _, names, _, _ in described):
+        raise ValueError(f'the data sets {", ".join(options.data)} name different classes')
+    detect = proposal_detector(options.proposals, options.threads) if options.proposals else None
+    train_set, val_set = (PlantPatches.joined([PlantPatches.from_dataset(data, split, progress, detect)
+                                               for data in options.data]) for split in ('train', 'val'))
+    model = BaseNet(BaseNetConfig(input_size=options.input_size, context=options.context))
     optimizer = torch.optim.AdamW(model.parameters(), lr=options.lr, weight_decay=options.weight_decay)
     batches = math.ceil(len(train_set) / options.batch)
     schedule = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=options.lr, total_steps=options.epochs * batches,
@@ -229,7 +277,8 @@ def train_base_net(options: BaseTrainOptions, progress: bool = True) -> list[dic
         for k in tqdm(range(batches), desc=f'epoch {epoch + 1}/{options.epochs}', unit='batch', leave=False,
                       disable=not progress):
             crops, targets, _ = samples(train_set, order[k * options.batch:(k + 1) * options.batch], model.config,
-                                        rng, jitter=options.jitter, photometric=options.photometric)
+                                        rng, jitter=options.jitter, photometric=options.photometric,
+                                        proposal_share=options.proposal_share)
             loss, _ = base_loss(model, crops, targets)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -246,9 +295,13 @@ def train_base_net(options: BaseTrainOptions, progress: bool = True) -> list[dic
         if row['val_median_px'] < best:
             best = row['val_median_px']
             Path(options.output).parent.mkdir(parents=True, exist_ok=True)
-            checkpoint.save(model, options.output, data=str(options.data), source=source,
-                            scene_seeds=spec.get('scene_seeds'), class_names=list(class_names),
-                            train_plants=len(train_set), val_plants=len(val_set), epochs=options.epochs,
+            checkpoint.save(model, options.output, data=[str(d) for d in options.data],
+                            source='; '.join(sorted({source for _, _, _, source, _ in described})),
+                            scene_seeds=[spec.get('scene_seeds') for _, _, _, _, spec in described],
+                            class_names=list(class_names), proposals=options.proposals,
+                            train_plants=len(train_set), val_plants=len(val_set),
+                            train_proposed=int(train_set.proposed.sum()), val_proposed=int(val_set.proposed.sum()),
+                            epochs=options.epochs,
                             best_epoch=row['epoch'], val_median_px=row['val_median_px'], val_p90_px=row['val_p90_px'],
                             minutes=row['minutes'])
     return history

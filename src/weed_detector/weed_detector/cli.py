@@ -9,7 +9,7 @@ Its commands:
     torchrun --nproc_per_node 4 -m weed_detector.cli train --data data.yaml --device cuda   (DDP)
     weed-detector val --weights best.pt --data data.yaml [--json]   COCO metrics, latency, memory, plots
     weed-detector predict --weights best.pt --source images/ [--output runs/predict] [--backend onnxruntime [--int8]]
-    weed-detector base-train --data data.yaml --output base.pt [--epochs 40]   the base refiner (BaseNet)
+    weed-detector base-train --data data.yaml [more.yaml] --output base.pt [--proposals sim]   the base refiner
     weed-detector base-val --weights base.pt --data data.yaml [--detector sim]   base error on the detector's boxes:
                                    box centre, the detector's keypoint, the refiner's
     weed-detector export --weights best.pt [--output best.onnx] [--int8 --data data.yaml]   (int8: best.int8.onnx)
@@ -316,14 +316,23 @@ def main(argv: list[str] | None = None) -> int:
     validation.add_argument('--runs', type=int, default=100, help='timed batch-1 runs (0: no latency, no memory)')
     validation.add_argument('--output', default='runs/val', help='folder for metrics.json and the PNGs')
     validation.add_argument('--json', action='store_true', help='print the report as one JSON object')
-    base_defaults = BaseTrainOptions(data='', output='')
+    base_defaults = BaseTrainOptions(data=[], output='')
     base_training = commands.add_parser('base-train', help="train the base refiner (BaseNet) on a pose data set's "
                                                            'weeds (sim yolo); the best validation epoch is kept')
-    base_training.add_argument('--data', required=True, help='data.yaml with train and val splits and base keypoints')
+    base_training.add_argument('--data', required=True, nargs='+',
+                               help='data.yaml files with train and val splits and base keypoints')
     base_training.add_argument('--output', required=True, help='checkpoint file to write (.pt)')
+    base_training.add_argument('--proposals', default='', help='a detector (' + WEIGHTS_HELP + ') run over the '
+                               "images first: its boxes of the weeds are trained on beside the jittered true ones "
+                               '(default: none)')
+    base_training.add_argument('--proposal-share', dest='proposal_share', type=float,
+                               default=base_defaults.proposal_share,
+                               help="share of a proposed weed's samples cut from the detector's box "
+                                    f'(default {base_defaults.proposal_share})')
     for name, field, kind, help_text in (('epochs', 'epochs', int, 'epochs'),
                                          ('batch', 'batch', int, 'crops per batch'),
                                          ('imgsz', 'input_size', int, 'crop side (multiple of 16)'),
+                                         ('context', 'context', float, "crop side over the box's longer side"),
                                          ('lr', 'lr', float, 'peak learning rate (one-cycle AdamW)'),
                                          ('seed', 'seed', int, 'random seed'),
                                          ('threads', 'threads', int, 'CPU threads')):

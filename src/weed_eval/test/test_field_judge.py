@@ -7,8 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from weed_eval.field_judge import (BedPlant, DEAD_WEED, judge, JudgeSettings, plants_from_truth, Shot, shots_from_beam,
-                                   SOIL, TRIAL_END, TrialGeometry)
+from laser_driver.controller import Target, TargetFrame
+from weed_eval.field_judge import (BedPlant, DEAD_WEED, IN_CROP_ZONE, judge, JudgeSettings, missed_because,
+                                   NEVER_A_TARGET, NOT_SHOT, plants_from_truth, SeenTargets, Shot, SHOT_NOT_KILLED,
+                                   shots_from_beam, SOIL, TRIAL_END, TrialGeometry)
 from weed_eval.field_map import plot_bed_map
 from weed_sim.camera import StereoCamera
 
@@ -149,7 +151,7 @@ def test_summary_has_the_headline_keys_first():
                              'weeds_per_min', 'latency_median_ms', 'weeds_seen', 'weeds_near_crops',
                              'killed_share', 'crops_hit',
                              'first_shot_hits_share', 'first_shot_mean_mm', 'first_shot_max_mm',
-                             'response_median_ms', 'duration_s']
+                             'response_median_ms', 'duration_s', 'missed_because']
     assert summary['mean_miss_mm'] is None and summary['duration_s'] == 10.0
 
 
@@ -159,6 +161,34 @@ def test_a_weed_inside_a_crops_no_fire_zone_is_not_reachable_but_counted_apart()
     verdict = judge([crop, inside, outside], [], MOVING, SPAN)
     assert [(w.near_crop, w.reachable) for w in verdict.weeds] == [(True, False), (False, True)]
     assert verdict.summary()['weeds_near_crops'] == 1 and verdict.summary()['weeds'] == 1
+
+
+def test_each_weed_not_killed_says_why_from_what_the_driver_got():
+    weeds = [plant(k, x, y) for k, (x, y) in enumerate([(-0.06, 0.02), (-0.02, -0.04), (0.02, 0.03), (0.06, -0.02),
+                                                         (0.0, 0.06)])]
+    shot_off, never, under_crop, not_shot, killed = weeds
+    shots = [aimed(STATIC, shot_off, S, offset_world=(0.008, 0.0, 0.0)), aimed(STATIC, killed, 2 * S)]
+    verdict = judge(weeds, shots, STATIC, SPAN)
+
+    def target(track_id: int, laser_position, radius: float = 0.0) -> Target:
+        return Target(track_id, 0.9, np.asarray(laser_position, float), np.zeros(3), radius=radius)
+
+    def aim(weed: BedPlant) -> np.ndarray:   # the localizer's aim point: 3 mm off the base
+        return STATIC.base_at(weed, S // 2) + np.array([0.003, 0.0, 0.0])
+
+    # In the laser frame the crop the frame reports lies 10 mm from the target under it (a 30 mm radius):
+    # inside its footprint; the other target is half a metre from it.
+    frame = TargetFrame(S // 2, (target(1, [0.0, 0.0, 0.3]), target(2, [0.5, 0.0, 0.3])),
+                        crops=(target(9, [0.01, 0.0, 0.3], radius=0.03),))
+    seen = [SeenTargets(frame, (aim(under_crop), aim(not_shot)))]
+    assert missed_because(verdict, STATIC, seen) == {0: SHOT_NOT_KILLED, 1: NEVER_A_TARGET, 2: IN_CROP_ZONE,
+                                                     3: NOT_SHOT}
+    judged = judge(weeds, shots, STATIC, SPAN, seen=seen)
+    assert [w.missed_because for w in judged.weeds] == [SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_SHOT, '']
+    assert judged.summary()['missed_because'] == {SHOT_NOT_KILLED: 1, NEVER_A_TARGET: 1, IN_CROP_ZONE: 1, NOT_SHOT: 1}
+    # A target 60 mm from a weed's base (beyond the serve radius) is not that weed's.
+    far = [SeenTargets(frame, (aim(under_crop) + np.array([0.06, 0.0, 0.0]), aim(not_shot)))]
+    assert missed_because(verdict, STATIC, far)[2] == NEVER_A_TARGET
 
 
 def test_the_bed_map_writes_a_png(tmp_path):

@@ -11,8 +11,10 @@ SGBM, the adaptive WLS, the localizer (merging, crops, keypoint or canopy aim po
 is localised by both aim methods (`canopy`: the localizer's aim.use_keypoint off; merging still
 sees the keypoints), on the refined and on the unrefined disparity; `--method` picks the one the JSON line reports.
 
-A target belongs to the true plant whose box it overlaps most (IoU >= 0.3); a weed is found
-when at least one weed target belongs to it, and its aim error is the 3D distance from the
+A target belongs to the true plant whose box it overlaps most (IoU >= 0.3). The weeds counted
+are those whose base lies in the frame: a plant whose base is outside the image (its leaves reach
+in over the border) has no aim point in this frame, and is counted apart (`base_outside`; the
+robot sees it whole in another frame). A weed is found when at least one weed target belongs to it, and its aim error is the 3D distance from the
 highest-scoring such target's aim point to its true base. A crop target is a weed target that
 belongs to a crop (must be 0: the laser would be pointed at a crop). The depth bias is the mean
 signed error of the aim points' z (positive: too far from the camera).
@@ -49,7 +51,8 @@ WITHIN_MM = (3, 5, 10)
 class Tally:
     """One height, aim method and disparity: what the localizer made of the plants."""
 
-    weeds: int = 0
+    weeds: int = 0              # weeds whose base lies in the frame
+    base_outside: int = 0       # weeds in view whose base lies outside the frame: not counted in `weeds`
     found: int = 0
     errors_m: list[float] = field(default_factory=list)
     z_errors_m: list[float] = field(default_factory=list)
@@ -63,7 +66,7 @@ class Tally:
     def summary(self) -> dict:
         errors = np.asarray(self.errors_m) * 1000
         z = np.asarray(self.z_errors_m) * 1000
-        stats = {'weeds': self.weeds, 'found': self.found,
+        stats = {'weeds': self.weeds, 'base_outside': self.base_outside, 'found': self.found,
                  'found_share': round(self.found / self.weeds, 4) if self.weeds else None,
                  'median_mm': _round(np.median(errors)) if errors.size else None,
                  'mean_mm': _round(errors.mean()) if errors.size else None,
@@ -93,11 +96,13 @@ def truth_detections(frame, width: int, height: int) -> list[Detection]:
     return found
 
 
-def judge(result: FrameResult, plants, tally: Tally) -> None:
-    """Match one frame's targets and crops to the true plants and count into `tally`."""
-    weeds = [p for p in plants if p.is_weed]
+def judge(result: FrameResult, plants, tally: Tally, width: int, height: int) -> None:
+    """Match one frame (`width` x `height` pixels)'s targets and crops to the true plants and count into `tally`."""
+    in_view = [p for p in plants if p.is_weed]
+    weeds = [p for p in in_view if p.base_in_image(width, height)]
     tally.weeds += len(weeds)
-    tally.crops += len(plants) - len(weeds)
+    tally.base_outside += len(in_view) - len(weeds)
+    tally.crops += len(plants) - len(in_view)
 
     def owner(box):
         overlaps = [(box_iou(box, p.box), k) for k, p in enumerate(plants)]
@@ -162,7 +167,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
                 for method in METHODS:
                     localizer = Localizer(hand_eye, DepthOptions(use_keypoint=method == 'keypoint'))
                     result = localizer.process(frame.stamp_ns, disparity, camera.stereo, detections, frame.left)
-                    judge(result, frame.truth.plants, tallies[height][method][name])
+                    judge(result, frame.truth.plants, tallies[height][method][name], camera.stereo.width,
+                          camera.stereo.height)
             steps.update()
     steps.close()
     report = {'seed': seed, 'scenes': scenes, 'boxes': boxes,
@@ -177,7 +183,7 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
 
 def headline(report: dict, method: str, disparity: str = 'refined') -> dict:
     """The JSON line: per height the chosen method's figures, and the crop targets over every run."""
-    keys = ('weeds', 'found', 'median_mm', 'mean_mm', 'p95_mm', 'within_3mm', 'within_5mm', 'within_10mm',
+    keys = ('weeds', 'base_outside', 'found', 'median_mm', 'mean_mm', 'p95_mm', 'within_3mm', 'within_5mm', 'within_10mm',
             'depth_bias_mm', 'crops', 'crop_detections', 'crop_targets', 'targets_per_weed')
     heights = {h: {k: per[method][disparity][k] for k in keys} for h, per in report['results'].items()}
     crop_targets = sum(per[m][d]['crop_targets'] for per in report['results'].values()
@@ -190,16 +196,16 @@ def markdown(report: dict) -> str:
     lines = [f"# aim-eval: seed {report['seed']}, {report['scenes']} scenes per height, boxes from "
              f"{report['boxes']} ({report['weights']}, base refiner {report.get('base_refiner', 'none')}), "
              f"{report['resolution']}, lighting {report['lighting']}", '',
-             '| height | method | disparity | weeds | found | median (mm) | mean (mm) | p95 (mm) | <= 3 mm | <= 5 mm '
+             '| height | method | disparity | weeds | base outside | found | median (mm) | mean (mm) | p95 (mm) | <= 3 mm | <= 5 mm '
              '| <= 10 mm | depth bias (mm) | targets per weed | crops | crop detections | crop targets |',
              '| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: '
-             '| ---: |']
+             '| ---: | ---: |']
     for height, per in report['results'].items():
         for method in METHODS:
             for disparity in DISPARITIES:
                 s = per[method][disparity]
                 lines.append(
-                    f"| {height} m | {method} | {disparity} | {s['weeds']} | {s['found']} | {_text(s['median_mm'])} "
+                    f"| {height} m | {method} | {disparity} | {s['weeds']} | {s['base_outside']} | {s['found']} | {_text(s['median_mm'])} "
                     f"| {_text(s['mean_mm'])} | {_text(s['p95_mm'])} | {_share(s['within_3mm'])} "
                     f"| {_share(s['within_5mm'])} | {_share(s['within_10mm'])} | {_text(s['depth_bias_mm'])} "
                     f"| {_text(s['targets_per_weed'])} | {s['crops']} | {s['crop_detections']} | {s['crop_targets']} |")

@@ -35,18 +35,24 @@ Method:
   the beam came on to the beam coming on.
 - Table 12's view, per weed: the miss of the first shot that served it (a hit within `hit_radius_m`,
   the paper's criterion) and the response from its first truth frame to that shot's beam coming on.
+- Why a reachable weed was not killed (`missed_because`), the first of these that holds: it was shot
+  but not dosed enough; no target of any frame had its aim point within `serve_radius_m` of the
+  weed's base with this weed the nearest ('never a target': the detector or the localizer); every
+  frame's target of it lay within the driver's `crop_margin_m` of a crop that frame reported (the
+  driver's own clearance rule, `crop_clearance_m`: the laser may not fire there); otherwise the driver
+  had a target it could shoot and did not.
 """
 from __future__ import annotations
 
 from bisect import bisect_right
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 import math
 import statistics
 
 import numpy as np
 
-from laser_driver.controller import DEFAULTS
+from laser_driver.controller import crop_clearance_m, DEFAULTS, TargetFrame
 from laser_driver.simulator import DeviceLimits
 from weed_sim.camera import StereoCamera
 from weed_sim.laser import LaserUnit
@@ -55,6 +61,10 @@ DEVICE_LIMITS = DeviceLimits()
 HIT_RADIUS_M = 0.02       # the paper's Table 12: a hit is within 20 mm of the target
 TRIAL_END = 'trial end'   # the reason of a shot still on when the trial ended
 SOIL, DEAD_WEED = 'soil', 'dead weed'
+# Why a reachable weed was not killed (see the module docstring), in the order they are tested.
+SHOT_NOT_KILLED, NEVER_A_TARGET = 'shot, not killed', 'never a target'
+IN_CROP_ZONE, NOT_SHOT = "a target inside a crop's no-fire zone", 'a target, not shot'
+MISSED_BECAUSE = (SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_SHOT)
 # A moving base's reach (image, angle limits) is scanned at this period and each change located to
 # the settings' step by bisection: the bed carries a plant across an edge of the view or of the
 # limits a few times at most, never in and out again within this time.
@@ -176,6 +186,7 @@ class PlantVerdict:
     first_shot_hit: bool | None = None
     response_ms: float | None = None  # first seen to its first shot's beam on
     hit_by: tuple[int, ...] = ()      # crops: indices of the shots that hit it
+    missed_because: str = ''          # reachable weeds not killed: one of MISSED_BECAUSE ('' if the driver's view is unknown)
 
     @property
     def killed(self) -> bool:
@@ -245,7 +256,43 @@ class Verdict:
             'first_shot_max_mm': max(first_miss) if first_miss else None,
             'response_median_ms': _median([w.response_ms for w in first]),
             'duration_s': duration_s,
+            'missed_because': {cause: sum(w.missed_because == cause for w in reachable) for cause in MISSED_BECAUSE},
         }
+
+
+@dataclass(frozen=True)
+class SeenTargets:
+    """One target frame as the driver got it (laser frame), with each target's aim point in the camera frame."""
+
+    frame: TargetFrame
+    targets_camera: tuple[np.ndarray, ...]   # one per frame.targets, the left optical frame (m)
+
+
+def missed_because(verdict: Verdict, geometry: TrialGeometry, seen: Sequence[SeenTargets],
+                   crop_margin_m: float = DEFAULTS.crop_margin_m, dwell_s: float = DEFAULTS.dwell_s
+                   ) -> dict[int, str]:
+    """Per reachable weed that was not killed (by instance), why not: one of MISSED_BECAUSE (module docstring)."""
+    weeds = [w.plant for w in verdict.weeds]
+    causes = {}
+    for fate in verdict.weeds:
+        if not fate.reachable or fate.killed:
+            continue
+        if fate.first_shot is not None:
+            causes[fate.plant.instance] = SHOT_NOT_KILLED
+            continue
+        cleared = []   # per frame that had a target of this weed: whether the driver's crop rule let it fire
+        for view in seen:
+            stamp = view.frame.stamp_ns
+            bases = {w.instance: geometry.base_at(w, stamp) for w in weeds if w.first_seen_ns <= stamp}
+            for target, aim in zip(view.frame.targets, view.targets_camera):
+                nearest = min(bases, key=lambda i: float(np.linalg.norm(bases[i] - aim)), default=None)
+                if (nearest == fate.plant.instance
+                        and np.linalg.norm(bases[nearest] - aim) <= verdict.settings.serve_radius_m):
+                    clearance, _ = crop_clearance_m(target.position, view.frame.crops, stamp, stamp,
+                                                    stamp + round(dwell_s * 1e9))
+                    cleared.append(clearance >= crop_margin_m)
+        causes[fate.plant.instance] = NEVER_A_TARGET if not cleared else NOT_SHOT if any(cleared) else IN_CROP_ZONE
+    return causes
 
 
 def plants_from_truth(frames: Iterable[tuple[int, Iterable[tuple]]]) -> list[BedPlant]:
@@ -283,11 +330,13 @@ def shots_from_beam(events: Iterable[tuple[int, bool, float, float, str]], end_n
 
 
 def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeometry, span: tuple[int, int],
-          target_frames: Sequence[tuple[int, int]] = (), settings: JudgeSettings = JudgeSettings()) -> Verdict:
+          target_frames: Sequence[tuple[int, int]] = (), settings: JudgeSettings = JudgeSettings(),
+          seen: Sequence[SeenTargets] | None = None) -> Verdict:
     """The verdict on a trial (the module's method).
 
     span: (start_ns, end_ns) of the trial; target_frames: (capture_ns, received_ns) of each of the
-    localizer's target frames, for the shots' latency.
+    localizer's target frames, for the shots' latency; seen: the target frames as the driver got
+    them, for why a weed was missed (without, `missed_because` stays '').
     """
     shots = sorted(shots, key=lambda shot: shot.on_ns)
     weeds = [p for p in plants if p.is_weed]
@@ -348,7 +397,11 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
                      'response_ms': (shots[index].on_ns - plant.first_seen_ns) / 1e6}
         verdicts.append(PlantVerdict(plant, **reach, dose_s=dose[plant.instance],
                                      killed_at_ns=killed_at.get(plant.instance), **first))
-    return Verdict(verdicts, shot_verdicts, (int(span[0]), int(span[1])), settings)
+    verdict = Verdict(verdicts, shot_verdicts, (int(span[0]), int(span[1])), settings)
+    if seen is None:
+        return verdict
+    causes = missed_because(verdict, geometry, seen, settings.crop_margin_m)
+    return replace(verdict, plants=[replace(p, missed_because=causes.get(p.plant.instance, '')) for p in verdicts])
 
 
 def _base_distance(geometry: TrialGeometry, plant: BedPlant, other: BedPlant) -> float:

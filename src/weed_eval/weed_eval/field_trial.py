@@ -160,9 +160,14 @@ def run_graph(graph: GraphConfig, options: TrialOptions, log_path: Path, progres
 
 
 def read_recording(bag_path: Path) -> dict[str, Any]:
-    """What the judge needs from the recorded bag: the truth frames, the beam events, the target frames."""
+    """What the judge needs from the recorded bag: the truth frames, the beam events, the target frames.
+
+    'target_frames': (capture, receipt) times of each target array; 'seen': each as the driver got it
+    (field_judge.SeenTargets).
+    """
     from rclpy.serialization import deserialize_message
 
+    from laser_driver.node import target_frame
     from weed_msgs.msg import LaserBeam, LaserState, WeedTargetArray
 
     recorded = BagReader(bag_path)
@@ -184,9 +189,13 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
         truth.append((stamp_ns(array.header), plants))
     beam = [(stamp_ns(m.header), m.on, float(m.pan), float(m.tilt), m.reason)
             for _, m in messages(BEAM_TOPIC, LaserBeam)]
-    targets = [(stamp_ns(array.header), received) for received, array in messages(TARGETS_TOPIC, WeedTargetArray)]
+    arrays = messages(TARGETS_TOPIC, WeedTargetArray)
+    targets = [(stamp_ns(array.header), received) for received, array in arrays]
+    seen = [field_judge.SeenTargets(target_frame(array), tuple(np.array([t.position_camera.x, t.position_camera.y,
+                                                                          t.position_camera.z]) for t in array.targets))
+            for _, array in arrays]
     armed = any(state.armed for _, state in messages(STATE_TOPIC, LaserState))
-    return {'truth': truth, 'beam': beam, 'target_frames': targets, 'armed': armed,
+    return {'truth': truth, 'beam': beam, 'target_frames': targets, 'seen': seen, 'armed': armed,
             'topics': {name: info.message_count for name, info in sorted(recorded.topics.items())}}
 
 
@@ -199,7 +208,7 @@ def judge_recording(recording: dict[str, Any], options: TrialOptions,
     geometry = trial_geometry(options)
     plants = field_judge.plants_from_truth(recording['truth'])
     shots = field_judge.shots_from_beam(recording['beam'], span[1])
-    return field_judge.judge(plants, shots, geometry, span, recording['target_frames'], settings)
+    return field_judge.judge(plants, shots, geometry, span, recording['target_frames'], settings, recording['seen'])
 
 
 def trial_geometry(options: TrialOptions) -> field_judge.TrialGeometry:
@@ -256,6 +265,11 @@ def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: d
         f"{summary['weeds_near_crops']} weeds were, which the laser may not shoot).", '',
         'Killed with other kill radii: ' + ', '.join(f'{count} at {radius:g} mm' for radius, count in kills.items())
         + f" (of {summary['weeds']}).", '',
+        'Reachable weeds not killed, why: ' + (', '.join(f'{count} {cause}' for cause, count
+                                                         in summary['missed_because'].items() if count) or 'none')
+        + " (a target: an aim point of the localizer's within "
+        f"{settings.serve_radius_m * 1000:g} mm of the base; a crop's no-fire zone: the driver's clearance rule "
+        "against the crops of the target's own frame).", '',
         '![bed map](map.png)', '',
     ]
     return '\n'.join(lines)
@@ -272,6 +286,8 @@ class TrialFailed(RuntimeError):
 def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
               settings: field_judge.JudgeSettings = field_judge.JudgeSettings()) -> field_judge.Verdict:
     """Run one trial into `output`; returns the judge's verdict (its summary is the JSON line's object)."""
+    if (output / 'bag').exists():   # the recorder would refuse it only once the graph runs
+        raise RuntimeError(f'{output / "bag"} exists: choose a new --output, or remove it')
     output.mkdir(parents=True, exist_ok=True)
     graph = trial_graph(options, output)
     began = time.monotonic()

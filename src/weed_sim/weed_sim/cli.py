@@ -4,7 +4,7 @@ Its commands:
 
     sim bags [--out bags] [--large [--seed S] [--frames N] [--only NAME ...]]
                                         the bundled test bags (or the full-size set)
-    sim yolo --scenes N --out DIR       a YOLO detection dataset (split by scene)
+    sim yolo --scenes N --out DIR [--first-scene K]   a YOLO detection dataset (split by scene)
     sim stereo --scenes N --out DIR     a stereo training set (left, right, disparity)
     sim contact-sheet --out FILE.png    one plant per class under each lighting
     sim bench [--frames N]              stereo frames per second at 1280x800
@@ -82,7 +82,8 @@ def command_bags(args: argparse.Namespace) -> None:
 def command_dataset(args: argparse.Namespace) -> None:
     camera = StereoCamera().scaled(args.scale)
     renderer = StereoRenderer(camera)
-    for index in tqdm(range(args.scenes), desc=f'{args.command} set', unit='scene'):
+    indices = range(args.first_scene, args.first_scene + args.scenes)
+    for index in tqdm(indices, desc=f'{args.command} set', unit='scene'):
         spec = dataset_scene(index, camera)
         for frame in render_sequence(spec, renderer=renderer):
             if args.command == 'yolo':
@@ -90,7 +91,7 @@ def command_dataset(args: argparse.Namespace) -> None:
             else:
                 export.write_stereo_frame(args.out, index, frame)
     if args.command == 'yolo':
-        export.write_yolo_yaml(args.out, DATASET_DESCRIPTION, dataset_seeds(args.scenes))
+        export.write_yolo_yaml(args.out, DATASET_DESCRIPTION, dataset_seeds(args.scenes, args.first_scene))
     print(f'wrote {args.scenes} scenes to {args.out}')
 
 
@@ -163,6 +164,9 @@ def main(argv: list[str] | None = None) -> int:
         dataset.add_argument('--scenes', type=int, required=True)
         dataset.add_argument('--out', type=Path, required=True)
         dataset.add_argument('--scale', type=float, default=0.5, help='resolution factor (1 = 1280x800)')
+        dataset.add_argument('--first-scene', type=int, default=0,
+                             help='index of the first scene (scene seeds from 10000 + this): a set that shares no '
+                                  'scene with one of the scenes before it')
     sheet = commands.add_parser('contact-sheet', help='one plant per class under each lighting condition')
     sheet.add_argument('--out', type=Path, default=Path('output/contact_sheet.png'))
     bench = commands.add_parser('bench', help='measure stereo frames per second at 1280x800')

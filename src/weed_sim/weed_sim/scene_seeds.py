@@ -23,9 +23,9 @@ EVALUATION_TAG = 0x41494D   # 'AIM'
 LARGE_BAGS_TAG = 0x424147   # 'BAG'
 
 
-def dataset_seeds(scenes: int) -> list[int]:
-    """The first and last scene seed of a data set of `scenes` scenes."""
-    return [DATASET_SEED_BASE, DATASET_SEED_BASE + scenes - 1]
+def dataset_seeds(scenes: int, first_scene: int = 0) -> list[int]:
+    """The first and last scene seed of a data set of `scenes` scenes from scene index `first_scene`."""
+    return [DATASET_SEED_BASE + first_scene, DATASET_SEED_BASE + first_scene + scenes - 1]
 
 
 def large_bag_seed(base: int, seed: int | None) -> int | list[int]:
