@@ -109,7 +109,8 @@ def test_with_raft_stereo_the_gate_waits_longer_for_a_frame_before_letting_it_go
     # A stage slower than the gate's release timeouts would have its waiting input replaced: frames lost.
     defaults = {p.name: p.default for p in FRAME_GATE_PARAMETERS}
     sgbm, raft = ({**defaults, **gate_parameters(pipeline_graph(PipelineOptions(
-        output=tmp_path, bag=None, lossless=False, backend=backend)).node('frame_gate'))} for backend in ('sgbm', 'raft'))
+        output=tmp_path, bag=None, lossless=False, backend=backend)).node('frame_gate'))}
+        for backend in ('sgbm', 'raft'))
     assert raft['first_stages_release_after_s'] >= 6 * sgbm['first_stages_release_after_s']
     assert raft['release_after_s'] >= 2 * raft['first_stages_release_after_s']
 

@@ -75,7 +75,7 @@ class PlantPatches:
     @classmethod
     def from_dataset(cls, data_yaml: str | Path, split: str, progress: bool = True,
                      detect: Callable[[np.ndarray], torch.Tensor] | None = None) -> PlantPatches:
-        """The split's weeds; with `detect` (rgb -> (K, 9) detection rows) each weed's best-overlapping detection too."""
+        """The split's weeds; with `detect` (rgb -> (K, 9) detection rows) each weed's best-overlapping detection."""
         from weed_detector.box_losses import iou
 
         _, splits, class_names, _, _ = read_data_yaml(data_yaml)
@@ -238,7 +238,7 @@ def validation_errors(model: BaseNet, plants: PlantPatches, batch: int = 256, se
 
 
 def proposal_detector(weights: str, threads: int) -> Callable[[np.ndarray], torch.Tensor]:
-    """rgb -> (K, 9) detection rows of a detector as the node runs it (rectangular letterbox, score 0.25)."""
+    """A detector as the node runs it (rectangular letterbox, score 0.25): rgb -> (K, 9) detection rows."""
     from weed_detector.inference import detect
 
     torch.set_num_threads(threads)

@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                                help='data.yaml files with train and val splits and base keypoints')
     base_training.add_argument('--output', required=True, help='checkpoint file to write (.pt)')
     base_training.add_argument('--proposals', default='', help='a detector (' + WEIGHTS_HELP + ') run over the '
-                               "images first: its boxes of the weeds are trained on beside the jittered true ones "
+                               'images first: its boxes of the weeds are trained on beside the jittered true ones '
                                '(default: none)')
     base_training.add_argument('--proposal-share', dest='proposal_share', type=float,
                                default=base_defaults.proposal_share,

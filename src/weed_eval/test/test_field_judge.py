@@ -164,8 +164,8 @@ def test_a_weed_inside_a_crops_no_fire_zone_is_not_reachable_but_counted_apart()
 
 
 def test_each_weed_not_killed_says_why_from_what_the_driver_got():
-    weeds = [plant(k, x, y) for k, (x, y) in enumerate([(-0.06, 0.02), (-0.02, -0.04), (0.02, 0.03), (0.06, -0.02),
-                                                         (0.0, 0.06)])]
+    places = [(-0.06, 0.02), (-0.02, -0.04), (0.02, 0.03), (0.06, -0.02), (0.0, 0.06)]
+    weeds = [plant(k, x, y) for k, (x, y) in enumerate(places)]
     shot_off, never, under_crop, not_shot, killed = weeds
     shots = [aimed(STATIC, shot_off, S, offset_world=(0.008, 0.0, 0.0)), aimed(STATIC, killed, 2 * S)]
     verdict = judge(weeds, shots, STATIC, SPAN)

@@ -32,9 +32,14 @@ def test_a_short_trial_on_a_moving_bed_kills_weeds_and_hits_no_crop(env, tmp_pat
     assert summary['crop_hits'] == 0, summary
     # Most shots land on a base; a weed cut by the image's border has its base outside it and is aimed at
     # its visible part's centre, which may miss.
-    misses = [shot['miss_mm'] for shot in json.loads((tmp_path / 'trial.json').read_text())['verdict']['shots']]
+    record = json.loads((tmp_path / 'trial.json').read_text())
+    misses = [shot['miss_mm'] for shot in record['verdict']['shots']]
     assert summary['shots'] >= summary['killed'] and sum(m is not None and m < 5.0 for m in misses) >= 0.6 * len(misses)
     assert 0 < summary['latency_median_ms'] < 5000, summary
+    # Every reachable weed left alive says why; the driver's own count of shots (its last status, up to a
+    # second old) agrees with the device's beam reports.
+    assert sum(summary['missed_because'].values()) == summary['weeds'] - summary['killed'], summary
+    assert 0 <= summary['shots'] - record['driver_counts']['shots fired'] <= 2, record['driver_counts']
     # The bag holds what the judge read: the truth of every capture, the device's own beam reports in
     # on/off pairs with the angles, and the localizer's targets.
     recorded = BagReader(tmp_path / 'bag')

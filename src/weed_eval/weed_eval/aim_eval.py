@@ -14,7 +14,8 @@ sees the keypoints), on the refined and on the unrefined disparity; `--method` p
 A target belongs to the true plant whose box it overlaps most (IoU >= 0.3). The weeds counted
 are those whose base lies in the frame: a plant whose base is outside the image (its leaves reach
 in over the border) has no aim point in this frame, and is counted apart (`base_outside`; the
-robot sees it whole in another frame). A weed is found when at least one weed target belongs to it, and its aim error is the 3D distance from the
+robot sees it whole in another frame). A weed is found when at least one weed target belongs to
+it, and its aim error is the 3D distance from the
 highest-scoring such target's aim point to its true base. A crop target is a weed target that
 belongs to a crop (must be 0: the laser would be pointed at a crop). The depth bias is the mean
 signed error of the aim points' z (positive: too far from the camera).
@@ -39,7 +40,7 @@ from localizer.hand_eye import HandEye
 from localizer.localize import Detection, FrameResult, Localizer
 from localizer.target_depth import DepthOptions
 from weed_common.stereo import box_iou
-from weed_eval.perception import load_detector, refined, sgbm_for
+from weed_eval.perception import load_detector, NODE_CONFIDENCE, refined, sgbm_for
 
 METHODS = ('keypoint', 'canopy')
 DISPARITIES = ('refined', 'unrefined')
@@ -135,7 +136,7 @@ def judge(result: FrameResult, plants, tally: Tally, width: int, height: int) ->
 
 def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'detector', weights: str = '',
              lighting: str | None = None, scale: float = 1.0, image_size: int = 0, base_refiner: str = 'auto',
-             progress: bool = True) -> tuple[dict, dict]:
+             confidence: float = NODE_CONFIDENCE, progress: bool = True) -> tuple[dict, dict]:
     """The report and the aim errors behind its plot.
 
     The report: per height, aim method and disparity a `summary`, and the run's description; the
@@ -147,8 +148,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     from weed_sim.scene_seeds import evaluation_scene
     from weed_sim.sequences import render_sequence
 
-    detector = (load_detector(weights, image_size=image_size, base_refiner=base_refiner) if boxes == 'detector'
-                else None)
+    detector = (load_detector(weights, confidence, image_size=image_size, base_refiner=base_refiner)
+                if boxes == 'detector' else None)
     hand_eye = HandEye.load(default_hand_eye_file())
     base = StereoCamera().scaled(scale)
     renderer = StereoRenderer(base)
@@ -174,6 +175,7 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     report = {'seed': seed, 'scenes': scenes, 'boxes': boxes,
               'weights': detector.path if detector is not None else 'ground truth',
               'base_refiner': base_refiner if detector is not None else 'none',
+              'confidence_threshold': confidence if detector is not None else None,
               'lighting': lighting or 'cycled', 'resolution': f'{base.stereo.width}x{base.stereo.height}',
               'results': {f'{h:g}': {m: {d: tallies[h][m][d].summary() for d in DISPARITIES} for m in METHODS}
                           for h in heights}}
@@ -183,7 +185,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
 
 def headline(report: dict, method: str, disparity: str = 'refined') -> dict:
     """The JSON line: per height the chosen method's figures, and the crop targets over every run."""
-    keys = ('weeds', 'base_outside', 'found', 'median_mm', 'mean_mm', 'p95_mm', 'within_3mm', 'within_5mm', 'within_10mm',
+    keys = ('weeds', 'base_outside', 'found', 'median_mm', 'mean_mm', 'p95_mm', 'within_3mm', 'within_5mm',
+            'within_10mm',
             'depth_bias_mm', 'crops', 'crop_detections', 'crop_targets', 'targets_per_weed')
     heights = {h: {k: per[method][disparity][k] for k in keys} for h, per in report['results'].items()}
     crop_targets = sum(per[m][d]['crop_targets'] for per in report['results'].values()
@@ -196,7 +199,8 @@ def markdown(report: dict) -> str:
     lines = [f"# aim-eval: seed {report['seed']}, {report['scenes']} scenes per height, boxes from "
              f"{report['boxes']} ({report['weights']}, base refiner {report.get('base_refiner', 'none')}), "
              f"{report['resolution']}, lighting {report['lighting']}", '',
-             '| height | method | disparity | weeds | base outside | found | median (mm) | mean (mm) | p95 (mm) | <= 3 mm | <= 5 mm '
+             '| height | method | disparity | weeds | base outside | found | median (mm) | mean (mm) | p95 (mm) '
+             '| <= 3 mm | <= 5 mm '
              '| <= 10 mm | depth bias (mm) | targets per weed | crops | crop detections | crop targets |',
              '| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: '
              '| ---: | ---: |']
@@ -205,7 +209,8 @@ def markdown(report: dict) -> str:
             for disparity in DISPARITIES:
                 s = per[method][disparity]
                 lines.append(
-                    f"| {height} m | {method} | {disparity} | {s['weeds']} | {s['base_outside']} | {s['found']} | {_text(s['median_mm'])} "
+                    f"| {height} m | {method} | {disparity} | {s['weeds']} | {s['base_outside']} | {s['found']} "
+                    f"| {_text(s['median_mm'])} "
                     f"| {_text(s['mean_mm'])} | {_text(s['p95_mm'])} | {_share(s['within_3mm'])} "
                     f"| {_share(s['within_5mm'])} | {_share(s['within_10mm'])} | {_text(s['depth_bias_mm'])} "
                     f"| {_text(s['targets_per_weed'])} | {s['crops']} | {s['crop_detections']} | {s['crop_targets']} |")
@@ -254,6 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--method', choices=METHODS, default='keypoint', help='aim method of the JSON line')
     parser.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
     parser.add_argument('--imgsz', type=int, default=0, help="detector input size (default: the checkpoint's)")
+    parser.add_argument('--conf', type=float, default=NODE_CONFIDENCE,
+                        help=f"the detector node's confidence_threshold (default {NODE_CONFIDENCE}, the node's)")
     parser.add_argument('--base-refiner', default='auto',
                         help="the detector node's base_refiner: auto (the shipped one for the shipped detector), "
                              'none, or a checkpoint')
@@ -267,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--scenes must be >= 1 and every height within 0.1..2 m')
     report, errors = evaluate(args.seed, args.scenes, args.heights, boxes=args.boxes, weights=args.weights,
                               lighting=args.light, scale=args.scale, image_size=args.imgsz,
-                              base_refiner=args.base_refiner)
+                              base_refiner=args.base_refiner, confidence=args.conf)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / 'metrics.json').write_text(json.dumps(report, indent=1))
     (args.output / 'report.md').write_text(markdown(report))

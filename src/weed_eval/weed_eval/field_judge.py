@@ -186,7 +186,7 @@ class PlantVerdict:
     first_shot_hit: bool | None = None
     response_ms: float | None = None  # first seen to its first shot's beam on
     hit_by: tuple[int, ...] = ()      # crops: indices of the shots that hit it
-    missed_because: str = ''          # reachable weeds not killed: one of MISSED_BECAUSE ('' if the driver's view is unknown)
+    missed_because: str = ''          # reachable weeds not killed: one of MISSED_BECAUSE ('': not judged)
 
     @property
     def killed(self) -> bool:

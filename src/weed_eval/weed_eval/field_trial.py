@@ -31,12 +31,14 @@ from tqdm import tqdm
 
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import BACKENDS, CameraSource, LASER_SIMULATOR, pipeline_graph, PipelineOptions
+from weed_bringup.pipeline import (BACKENDS, CameraSource, LASER_DRIVER, LASER_SIMULATOR, pipeline_graph,
+                                   PipelineOptions)
 from weed_common.ament import find_executable
 from weed_common.testing import reserved_domain_id
 from weed_eval import field_judge
 from weed_eval.field_map import plot_bed_map
 from weed_eval.machine import cpu_model, load_average
+from weed_eval.recorded_run import last_status_values
 from weed_graph.config import GraphConfig, GraphConfigError
 from weed_graph.supervisor import GraphRunner
 
@@ -163,7 +165,7 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
     """What the judge needs from the recorded bag: the truth frames, the beam events, the target frames.
 
     'target_frames': (capture, receipt) times of each target array; 'seen': each as the driver got it
-    (field_judge.SeenTargets).
+    (field_judge.SeenTargets); 'driver_counts': the counters of the driver's last /diagnostics status.
     """
     from rclpy.serialization import deserialize_message
 
@@ -191,11 +193,13 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
             for _, m in messages(BEAM_TOPIC, LaserBeam)]
     arrays = messages(TARGETS_TOPIC, WeedTargetArray)
     targets = [(stamp_ns(array.header), received) for received, array in arrays]
-    seen = [field_judge.SeenTargets(target_frame(array), tuple(np.array([t.position_camera.x, t.position_camera.y,
-                                                                          t.position_camera.z]) for t in array.targets))
-            for _, array in arrays]
+    seen = [field_judge.SeenTargets(target_frame(array), tuple(
+        np.array([t.position_camera.x, t.position_camera.y, t.position_camera.z]) for t in array.targets))
+        for _, array in arrays]
     armed = any(state.armed for _, state in messages(STATE_TOPIC, LaserState))
+    driver = next((values for name, values in last_status_values(recorded).items() if name.endswith(LASER_DRIVER)), {})
     return {'truth': truth, 'beam': beam, 'target_frames': targets, 'seen': seen, 'armed': armed,
+            'driver_counts': {key: int(value) for key, value in driver.items() if value.isdigit()},
             'topics': {name: info.message_count for name, info in sorted(recorded.topics.items())}}
 
 
@@ -270,6 +274,9 @@ def report_markdown(options: TrialOptions, summary: dict[str, Any], recording: d
         + " (a target: an aim point of the localizer's within "
         f"{settings.serve_radius_m * 1000:g} mm of the base; a crop's no-fire zone: the driver's clearance rule "
         "against the crops of the target's own frame).", '',
+        "The driver's own counts (its last /diagnostics): "
+        + (', '.join(f'{key} {value}' for key, value in sorted(recording['driver_counts'].items())) or 'none recorded')
+        + '.', '',
         '![bed map](map.png)', '',
     ]
     return '\n'.join(lines)
@@ -310,6 +317,7 @@ def run_trial(options: TrialOptions, output: Path, *, progress: bool = True,
         'summary': summary, 'options': asdict(options),
         'settings': asdict(settings), 'graph_status': status, 'wall_s': wall_s,
         'killed_by_kill_radius_mm': kills, 'camera_rate_hz': camera_rate(recording), 'topics': recording['topics'],
+        'driver_counts': recording['driver_counts'],
         'machine': machine,
         'verdict': verdict.as_dict()}, indent=2, default=str))
     if status != 0:   # judged and written (what ran is kept), but not a trial to quote

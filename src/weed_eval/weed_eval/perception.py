@@ -30,7 +30,11 @@ class LoadedDetector:
                 for x0, y0, x1, y1, s, c, bx, by, bc in self.detect(rgb).tolist()]
 
 
-def load_detector(weights: str = '', confidence: float = 0.25, image_size: int = 0,
+# The detector node's confidence_threshold default (weed_detector/config/detector.yaml).
+NODE_CONFIDENCE = 0.25
+
+
+def load_detector(weights: str = '', confidence: float = NODE_CONFIDENCE, image_size: int = 0,
                   base_refiner: str = 'auto') -> LoadedDetector:
     """The checkpoint `weights` (default: the one weed_detector ships) as the node runs it.
 

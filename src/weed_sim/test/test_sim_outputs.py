@@ -124,7 +124,8 @@ def yolo_set(tmp_path_factory):
 
 def test_a_set_from_a_later_first_scene_holds_those_scenes_and_says_so(tmp_path, yolo_set):
     sim_main(['yolo', '--scenes', '2', '--first-scene', '4', '--out', str(tmp_path), '--scale', '0.25'])
-    assert yaml.safe_load((tmp_path / 'data.yaml').read_text())['scene_seeds'] == dataset_seeds(2, 4) == [10_004, 10_005]
+    seeds = yaml.safe_load((tmp_path / 'data.yaml').read_text())['scene_seeds']
+    assert seeds == dataset_seeds(2, 4) == [10_004, 10_005]
     later = sorted(p.relative_to(tmp_path) for p in (tmp_path / 'labels').rglob('*.txt'))
     assert [p.name for p in later] == ['scene00004_f00.txt', 'scene00005_f00.txt']
     for path in later:   # the same scenes as the set from scene 0 rendered
