@@ -39,8 +39,9 @@ Method:
   but not dosed enough; no target of any frame had its aim point within `serve_radius_m` of the
   weed's base with this weed the nearest ('never a target': the detector or the localizer); every
   frame's target of it lay within the driver's `crop_margin_m` of a crop that frame reported (the
-  driver's own clearance rule, `crop_clearance_m`: the laser may not fire there); otherwise the driver
-  had a target it could shoot and did not.
+  driver's own clearance rule, `crop_clearance_m`: the laser may not fire there); no one track id held
+  it in `min_sightings` consecutive target frames (the driver shoots a track only then: the tracker
+  lost it between frames); otherwise the driver had a target it could shoot and did not.
 """
 from __future__ import annotations
 
@@ -64,7 +65,8 @@ SOIL, DEAD_WEED = 'soil', 'dead weed'
 # Why a reachable weed was not killed (see the module docstring), in the order they are tested.
 SHOT_NOT_KILLED, NEVER_A_TARGET = 'shot, not killed', 'never a target'
 IN_CROP_ZONE, NOT_SHOT = "a target inside a crop's no-fire zone", 'a target, not shot'
-MISSED_BECAUSE = (SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_SHOT)
+NOT_TRACKED = 'a target, never one track for long enough'
+MISSED_BECAUSE = (SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_TRACKED, NOT_SHOT)
 # A moving base's reach (image, angle limits) is scanned at this period and each change located to
 # the settings' step by bisection: the bed carries a plant across an edge of the view or of the
 # limits a few times at most, never in and out again within this time.
@@ -269,9 +271,12 @@ class SeenTargets:
 
 
 def missed_because(verdict: Verdict, geometry: TrialGeometry, seen: Sequence[SeenTargets],
-                   crop_margin_m: float = DEFAULTS.crop_margin_m, dwell_s: float = DEFAULTS.dwell_s
-                   ) -> dict[int, str]:
-    """Per reachable weed that was not killed (by instance), why not: one of MISSED_BECAUSE (module docstring)."""
+                   crop_margin_m: float = DEFAULTS.crop_margin_m, dwell_s: float = DEFAULTS.dwell_s,
+                   min_sightings: int = DEFAULTS.min_sightings) -> dict[int, str]:
+    """Per reachable weed that was not killed (by instance), why not: one of MISSED_BECAUSE (module docstring).
+
+    `seen` in the order the driver got the frames.
+    """
     weeds = [w.plant for w in verdict.weeds]
     causes = {}
     for fate in verdict.weeds:
@@ -281,9 +286,11 @@ def missed_because(verdict: Verdict, geometry: TrialGeometry, seen: Sequence[See
             causes[fate.plant.instance] = SHOT_NOT_KILLED
             continue
         cleared = []   # per frame that had a target of this weed: whether the driver's crop rule let it fire
+        track_ids = []   # per frame: the track id of this weed's target, None without one
         for view in seen:
             stamp = view.frame.stamp_ns
             bases = {w.instance: geometry.base_at(w, stamp) for w in weeds if w.first_seen_ns <= stamp}
+            track_id = None
             for target, aim in zip(view.frame.targets, view.targets_camera):
                 nearest = min(bases, key=lambda i: float(np.linalg.norm(bases[i] - aim)), default=None)
                 if (nearest == fate.plant.instance
@@ -291,8 +298,26 @@ def missed_because(verdict: Verdict, geometry: TrialGeometry, seen: Sequence[See
                     clearance, _ = crop_clearance_m(target.position, view.frame.crops, stamp, stamp,
                                                     stamp + round(dwell_s * 1e9))
                     cleared.append(clearance >= crop_margin_m)
-        causes[fate.plant.instance] = NEVER_A_TARGET if not cleared else NOT_SHOT if any(cleared) else IN_CROP_ZONE
+                    track_id = target.track_id
+            track_ids.append(track_id)
+        if not cleared:
+            causes[fate.plant.instance] = NEVER_A_TARGET
+        elif not any(cleared):
+            causes[fate.plant.instance] = IN_CROP_ZONE
+        elif _longest_run(track_ids) < min_sightings:
+            causes[fate.plant.instance] = NOT_TRACKED
+        else:
+            causes[fate.plant.instance] = NOT_SHOT
     return causes
+
+
+def _longest_run(values: Sequence[int | None]) -> int:
+    """The most consecutive equal values that are not None."""
+    longest, run, previous = 0, 0, None
+    for value in values:
+        run = run + 1 if value is not None and value == previous else int(value is not None)
+        longest, previous = max(longest, run), value
+    return longest
 
 
 def plants_from_truth(frames: Iterable[tuple[int, Iterable[tuple]]]) -> list[BedPlant]:
