@@ -21,6 +21,7 @@ from weed_common.qos import publisher_qos
 
 # Per-frame compute times kept per stage: enough for a stable median, a few seconds at camera rate.
 DURATION_WINDOW = 200
+COUNTER_SUFFIX = ' total'   # a counter's key in the status: its name, then this
 
 
 class NodeDiagnostics:
@@ -97,7 +98,7 @@ class NodeDiagnostics:
             else:
                 status.level = DiagnosticStatus.OK
                 status.message = 'ok'
-            values = [KeyValue(key=f'{k} total', value=str(v)) for k, v in sorted(self._totals.items())]
+            values = [KeyValue(key=f'{k}{COUNTER_SUFFIX}', value=str(v)) for k, v in sorted(self._totals.items())]
             values += [
                 KeyValue(key=f'{k} rate (1/s)', value=f'{self._period_counts[k] / elapsed:.2f}')
                 for k in sorted(self._totals)

@@ -40,9 +40,9 @@ PROPOSAL_MIN_IOU = 0.3   # a detection is a weed's proposal if it overlaps the w
 class BoxJitter:
     """How far a detector's box is from the true one: centre shift and size change, in box sizes."""
 
-    centre_sigma: float = 0.09
-    log_size_sigma: float = 0.17
-    max_shift: float = 0.35
+    centre_sigma: float = 0.07
+    log_size_sigma: float = 0.12
+    max_shift: float = 0.25
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from weed_bag.reader import BagReader
 from weed_bringup.pipeline import (BACKENDS, CameraSource, LASER_DRIVER, LASER_SIMULATOR, pipeline_graph,
                                    PipelineOptions)
 from weed_common.ament import find_executable
+from weed_common.diagnostics import COUNTER_SUFFIX
 from weed_common.testing import reserved_domain_id
 from weed_eval import field_judge
 from weed_eval.field_map import plot_bed_map
@@ -199,7 +200,8 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
     armed = any(state.armed for _, state in messages(STATE_TOPIC, LaserState))
     driver = next((values for name, values in last_status_values(recorded).items() if name.endswith(LASER_DRIVER)), {})
     return {'truth': truth, 'beam': beam, 'target_frames': targets, 'seen': seen, 'armed': armed,
-            'driver_counts': {key: int(value) for key, value in driver.items() if value.isdigit()},
+            'driver_counts': {key.removesuffix(COUNTER_SUFFIX): int(value) for key, value in driver.items()
+                              if key.endswith(COUNTER_SUFFIX)},
             'topics': {name: info.message_count for name, info in sorted(recorded.topics.items())}}
 
 
@@ -349,18 +351,35 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         'or a checkpoint')
     p.add_argument('--kill-radius', type=float, default=field_judge.JudgeSettings.kill_radius_m, metavar='M',
                    help='a weed is killed by a dose within this distance of its base (m)')
+    p.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE', type=node_parameter,
+                   help="a node's parameter for this trial, VALUE read as YAML (e.g. laser_driver.crop_margin_m=0.03); "
+                        'repeatable')
     p.add_argument('--output', type=Path, required=True)
     p.add_argument('--json', action='store_true', help='print the summary as one JSON object on the last line')
     return p.parse_args(argv)
 
 
+def node_parameter(text: str) -> tuple[str, str, Any]:
+    """'NODE.NAME=VALUE' as (node, name, value), the value parsed as YAML."""
+    import yaml
+
+    target, sep, value = text.partition('=')
+    node, dot, name = target.partition('.')
+    if not (sep and dot and node and name):
+        raise argparse.ArgumentTypeError(f'{text!r}: expected NODE.NAME=VALUE')
+    return node, name, yaml.safe_load(value)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    overrides: dict[str, dict[str, Any]] = {}
+    for node, name, value in args.param:
+        overrides.setdefault(node, {})[name] = value
     options = TrialOptions(seed=args.seed, speed_m_s=args.speed, duration_s=args.duration,
                            weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
                            height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,
                            switch_after_s=args.switch_after, predict=not args.no_predict, detector=args.detector,
-                           weights=args.weights, base_refiner=args.base_refiner)
+                           weights=args.weights, base_refiner=args.base_refiner, overrides=overrides)
     settings = field_judge.JudgeSettings(kill_radius_m=args.kill_radius)
     print(f'field-trial: seed {args.seed}, {args.speed * 1000:g} mm/s, {args.duration:g} s; the nodes log to '
           f'{args.output / "graph.log"}', flush=True)

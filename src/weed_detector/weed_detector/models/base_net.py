@@ -23,7 +23,7 @@ class BaseNetConfig:
 
     input_size: int = 64                        # crop side in pixels (a multiple of 16)
     widths: tuple[int, ...] = (16, 32, 64, 96)   # channels at strides 2, 4, 8, 16
-    context: float = 1.5                        # crop side over the box's longer side
+    context: float = 1.3                        # crop side over the box's longer side
     confident_within: float = 0.1               # the confidence head's radius, in crop sides
 
     @property
