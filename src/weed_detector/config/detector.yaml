@@ -17,6 +17,10 @@ detector:
     rect: true
     # Minimum class score of a published detection.
     confidence_threshold: 0.25
+    # A crop's minimum score: a box whose crop score reaches it is published as a crop too, whichever
+    # class scores higher (the plant is then a crop, never a target). Below confidence_threshold it keeps
+    # a crop seen with some doubt clear of the beam, at the cost of weeds next to it.
+    crop_confidence_threshold: 0.25
     # IoU above which NMS suppresses a same-class box.
     iou_threshold: 0.45
     # Most detections per image.

@@ -49,6 +49,21 @@ def test_nms_is_class_aware_and_ordered():
     assert non_max_suppression(decoded, confidence=0.95).shape == (0, 9)
 
 
+def test_a_class_floor_makes_a_doubtful_crop_a_crop_beside_the_weed_it_was_taken_for():
+    # Anchor 0: a weed (class 0) at 0.8 that is also crop-like (class 1) at 0.15; anchor 1: a weed with a
+    # crop score of 0.05; anchor 2: a crop at 0.2 only, under the threshold of every class.
+    boxes = torch.tensor([[0, 0, 10, 10], [40, 40, 50, 50], [80, 80, 90, 90]], dtype=torch.float)
+    scores = torch.tensor([[0.8, 0.15], [0.9, 0.05], [0.0, 0.2]])
+    decoded = torch.cat([boxes, scores], 1).T
+    plain = non_max_suppression(decoded, confidence=0.25)
+    assert plain[:, 5].tolist() == [0.0, 0.0]
+    floored = non_max_suppression(decoded, confidence=0.25, class_floors={1: 0.1})
+    assert [(round(s, 2), int(c)) for s, c in floored[:, 4:6].tolist()] == [(0.9, 0), (0.8, 0), (0.2, 1), (0.15, 1)]
+    assert floored[3, :4].tolist() == [0, 0, 10, 10]      # the weed's box, as a crop too
+    # A floor at or above the threshold changes nothing.
+    assert torch.equal(non_max_suppression(decoded, confidence=0.25, class_floors={1: 0.25}), plain)
+
+
 def test_checkpoint_round_trip(tmp_path):
     torch.manual_seed(0)
     model = Detector(ablation_config('MCS', class_names=('crop', 'weed'), image_size=320)).eval()

@@ -6,6 +6,7 @@ confidence (DETECTION_COLUMNS); a detector without a keypoint head gives the box
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 import time
 
@@ -86,18 +87,32 @@ def with_box_centres(rows: torch.Tensor) -> torch.Tensor:
 
 
 def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_threshold: float = 0.45,
-                        max_detections: int = 300, keypoints: int = 0) -> torch.Tensor:
+                        max_detections: int = 300, keypoints: int = 0,
+                        class_floors: Mapping[int, float] | None = None) -> torch.Tensor:
     """One image's (4 + C + 3 * keypoints, A) network output to (K, DETECTION_COLUMNS) rows, highest score first.
 
     Greedy and class-aware: a box suppresses only lower-scoring boxes of its own class. Only the anchors
     above `confidence` are gathered and each class is suppressed on its own: the IoU matrices stay small.
+    An anchor is a candidate of its best class; with `class_floors` (class id -> score), also of each
+    such class whose score reaches that floor, however another class scores: a crop seen with some
+    doubt still comes out as a crop (beside the weed it may also be taken for), so that it can be kept
+    clear.
     """
     classes_end = len(decoded) - 3 * keypoints
-    scores, classes = decoded[4:classes_end].max(0)
-    candidates = torch.nonzero(scores > confidence).squeeze(1)
-    candidates = candidates[scores[candidates].argsort(descending=True)[: max_detections * 10]]
-    rows = decoded[:, candidates].T
-    boxes, scores, classes = rows[:, :4], scores[candidates], classes[candidates]
+    class_scores = decoded[4:classes_end]
+    scores, classes = class_scores.max(0)
+    anchors = [torch.nonzero(scores > confidence).squeeze(1)]
+    anchor_classes = [classes[anchors[0]]]
+    for class_id, floor in (class_floors or {}).items():
+        also = torch.nonzero((class_scores[class_id] > floor) & ~((classes == class_id) & (scores > confidence)))
+        anchors.append(also.squeeze(1))
+        anchor_classes.append(torch.full((len(also),), class_id, dtype=classes.dtype))
+    anchors, classes = torch.cat(anchors), torch.cat(anchor_classes)
+    scores = class_scores[classes, anchors]
+    order = scores.argsort(descending=True)[: max_detections * 10]
+    anchors, classes, scores = anchors[order], classes[order], scores[order]
+    rows = decoded[:, anchors].T
+    boxes = rows[:, :4]
     kept = np.zeros(len(rows), bool)
     class_ids = classes.numpy()
     for class_id in np.unique(class_ids):
@@ -120,26 +135,30 @@ def non_max_suppression(decoded: torch.Tensor, confidence: float = 0.25, iou_thr
 
 
 def image_detections(output: torch.Tensor | list[torch.Tensor], index: int, confidence: float = 0.25,
-                     iou_threshold: float = 0.45, max_detections: int = 300, keypoints: int = 0) -> torch.Tensor:
+                     iou_threshold: float = 0.45, max_detections: int = 300, keypoints: int = 0,
+                     class_floors: Mapping[int, float] | None = None) -> torch.Tensor:
     """Image `index`'s (K, DETECTION_COLUMNS) rows from a batch's eval-mode output.
 
-    Our detectors' decoded (N, 4 + C + 3 * keypoints, A) output is NMS-ed here; a baseline's per-image
-    detections (`models.baselines`), NMS-ed inside torchvision, are only cut at `confidence`.
+    Our detectors' decoded (N, 4 + C + 3 * keypoints, A) output is NMS-ed here (`class_floors`: see
+    non_max_suppression); a baseline's per-image detections (`models.baselines`), NMS-ed inside
+    torchvision, are only cut at `confidence`.
     """
     if isinstance(output, list):
         rows = output[index].cpu()
         return with_box_centres(rows[rows[:, 4] > confidence][:max_detections])
-    return non_max_suppression(output[index].cpu(), confidence, iou_threshold, max_detections, keypoints)
+    return non_max_suppression(output[index].cpu(), confidence, iou_threshold, max_detections, keypoints,
+                               class_floors)
 
 
 def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.25, iou_threshold: float = 0.45,
            max_detections: int = 300, device: str = 'cpu', rect: bool = False,
-           timings: dict[str, float] | None = None) -> torch.Tensor:
+           timings: dict[str, float] | None = None, class_floors: Mapping[int, float] | None = None) -> torch.Tensor:
     """(K, DETECTION_COLUMNS) detections (box, score, class, base keypoint) in the pixels of an RGB uint8 image.
 
     `forward` is an eval-mode Detector, BaselineDetector or an OnnxDetector. `rect`: the rectangular
     letterbox where `forward` takes it (`takes_any_shape`), else the square one. With `timings`, the
     seconds of the three stages the paper's latency sums are stored there: preprocess, forward, nms.
+    `class_floors`: lower score thresholds of some classes (non_max_suppression).
     """
     started = time.perf_counter()
     tensor, fit = letterbox(rgb, image_size, rect=rect and takes_any_shape(forward))
@@ -150,7 +169,8 @@ def detect(forward, rgb: np.ndarray, image_size: int, *, confidence: float = 0.2
         output = [rows.cpu() for rows in output] if isinstance(output, list) else output.cpu()  # waits for a GPU
     forwarded = time.perf_counter()
     keypoints = keypoint_count(forward)
-    kept = fit.to_image(image_detections(output, 0, confidence, iou_threshold, max_detections, keypoints))
+    kept = fit.to_image(image_detections(output, 0, confidence, iou_threshold, max_detections, keypoints,
+                                         class_floors))
     if not keypoints:   # the centres of the boxes as clipped to the image
         kept = with_box_centres(kept)
     if timings is not None:

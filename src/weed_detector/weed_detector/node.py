@@ -47,6 +47,10 @@ PARAMETERS = [
               'square: less padding to compute.', read_only=True),
     Parameter('confidence_threshold', 0.25, 'Minimum class score of a published detection.', minimum=0.0,
               maximum=1.0),
+    Parameter('crop_confidence_threshold', 0.25, "A crop's minimum score: a box whose crop score reaches it is "
+              'published as a crop too, whichever class scores higher (the localizer then makes the plant a crop, '
+              'never a target). Below confidence_threshold it keeps a crop seen with some doubt clear of the beam, '
+              'at the cost of weeds next to it; at or above, it changes nothing.', minimum=0.0, maximum=1.0),
     Parameter('iou_threshold', 0.45, 'IoU above which NMS suppresses a same-class box.', minimum=0.0, maximum=1.0),
     Parameter('max_detections', 100, 'Most detections per image.', minimum=1, maximum=1000),
     Parameter('base_refiner', 'auto', "Base refiner (BaseNet) that estimates each weed's base again from a crop of "
@@ -136,7 +140,9 @@ class DetectorNode(Node):
                       confidence=self.get_parameter('confidence_threshold').value,
                       iou_threshold=self.get_parameter('iou_threshold').value,
                       max_detections=self.get_parameter('max_detections').value,
-                      device=self._device(), rect=self.params['rect'])
+                      device=self._device(), rect=self.params['rect'],
+                      class_floors=dict.fromkeys(crop_class_ids(self.class_names),
+                                                 self.get_parameter('crop_confidence_threshold').value))
         if self.refiner is not None:
             kept = self.refiner.refine(rgb, kept)
         # The stage's own compute time, without the message and its publishing (the graph's transport).

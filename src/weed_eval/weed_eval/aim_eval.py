@@ -136,7 +136,8 @@ def judge(result: FrameResult, plants, tally: Tally, width: int, height: int) ->
 
 def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'detector', weights: str = '',
              lighting: str | None = None, scale: float = 1.0, image_size: int = 0, base_refiner: str = 'auto',
-             confidence: float = NODE_CONFIDENCE, progress: bool = True) -> tuple[dict, dict]:
+             confidence: float = NODE_CONFIDENCE, crop_confidence: float = NODE_CONFIDENCE,
+             progress: bool = True) -> tuple[dict, dict]:
     """The report and the aim errors behind its plot.
 
     The report: per height, aim method and disparity a `summary`, and the run's description; the
@@ -148,8 +149,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     from weed_sim.scene_seeds import evaluation_scene
     from weed_sim.sequences import render_sequence
 
-    detector = (load_detector(weights, confidence, image_size=image_size, base_refiner=base_refiner)
-                if boxes == 'detector' else None)
+    detector = (load_detector(weights, confidence, image_size=image_size, base_refiner=base_refiner,
+                              crop_confidence=crop_confidence) if boxes == 'detector' else None)
     hand_eye = HandEye.load(default_hand_eye_file())
     base = StereoCamera().scaled(scale)
     renderer = StereoRenderer(base)
@@ -176,6 +177,7 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
               'weights': detector.path if detector is not None else 'ground truth',
               'base_refiner': base_refiner if detector is not None else 'none',
               'confidence_threshold': confidence if detector is not None else None,
+              'crop_confidence_threshold': crop_confidence if detector is not None else None,
               'lighting': lighting or 'cycled', 'resolution': f'{base.stereo.width}x{base.stereo.height}',
               'results': {f'{h:g}': {m: {d: tallies[h][m][d].summary() for d in DISPARITIES} for m in METHODS}
                           for h in heights}}
@@ -261,6 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--imgsz', type=int, default=0, help="detector input size (default: the checkpoint's)")
     parser.add_argument('--conf', type=float, default=NODE_CONFIDENCE,
                         help=f"the detector node's confidence_threshold (default {NODE_CONFIDENCE}, the node's)")
+    parser.add_argument('--crop-conf', type=float, default=NODE_CONFIDENCE,
+                        help=f"the detector node's crop_confidence_threshold (default {NODE_CONFIDENCE}, the node's)")
     parser.add_argument('--base-refiner', default='auto',
                         help="the detector node's base_refiner: auto (the shipped one for the shipped detector), "
                              'none, or a checkpoint')
@@ -274,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error('--scenes must be >= 1 and every height within 0.1..2 m')
     report, errors = evaluate(args.seed, args.scenes, args.heights, boxes=args.boxes, weights=args.weights,
                               lighting=args.light, scale=args.scale, image_size=args.imgsz,
-                              base_refiner=args.base_refiner, confidence=args.conf)
+                              base_refiner=args.base_refiner, confidence=args.conf, crop_confidence=args.crop_conf)
     args.output.mkdir(parents=True, exist_ok=True)
     (args.output / 'metrics.json').write_text(json.dumps(report, indent=1))
     (args.output / 'report.md').write_text(markdown(report))

@@ -30,12 +30,12 @@ class LoadedDetector:
                 for x0, y0, x1, y1, s, c, bx, by, bc in self.detect(rgb).tolist()]
 
 
-# The detector node's confidence_threshold default (weed_detector/config/detector.yaml).
+# The detector node's confidence_threshold and crop_confidence_threshold default (weed_detector/config/detector.yaml).
 NODE_CONFIDENCE = 0.25
 
 
 def load_detector(weights: str = '', confidence: float = NODE_CONFIDENCE, image_size: int = 0,
-                  base_refiner: str = 'auto') -> LoadedDetector:
+                  base_refiner: str = 'auto', crop_confidence: float = NODE_CONFIDENCE) -> LoadedDetector:
     """The checkpoint `weights` (default: the one weed_detector ships) as the node runs it.
 
     With the node's confidence threshold, its rectangular letterbox and its `base_refiner`
@@ -56,8 +56,10 @@ def load_detector(weights: str = '', confidence: float = NODE_CONFIDENCE, image_
         refiner = BaseRefiner(checkpoint.load(refiner_path, kind='base refiner')[0],
                               crop_class_ids(model.config.class_names))
 
+    floors = dict.fromkeys(crop_class_ids(model.config.class_names), crop_confidence)
+
     def run(rgb: np.ndarray) -> np.ndarray:
-        rows = detect(model, rgb, size, confidence=confidence, rect=True)
+        rows = detect(model, rgb, size, confidence=confidence, rect=True, class_floors=floors)
         return (rows if refiner is None else refiner.refine(rgb, rows)).numpy()
 
     return LoadedDetector(run, tuple(model.config.class_names), path)
