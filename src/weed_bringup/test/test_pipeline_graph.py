@@ -1,13 +1,14 @@
 """The pipeline graph adapted to a run: live camera, real laser, backend, QoS, overrides."""
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import pytest
 import yaml
 
 from weed_bringup.frame_gate import PARAMETERS as FRAME_GATE_PARAMETERS
-from weed_bringup.pipeline import pipeline_graph, PipelineOptions
+from weed_bringup.pipeline import node_parameter, overrides_from, pipeline_graph, PipelineOptions
 from weed_graph.config import load_graph
 
 CAMERA_TOPICS = ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')
@@ -66,6 +67,20 @@ def gate_parameters(node) -> dict:
             if section in ('/**', 'frame_gate'):
                 values.update(content['ros__parameters'])
     return {**values, **node.parameters}
+
+
+def test_node_parameters_from_the_command_line_become_overrides(tmp_path):
+    given = [node_parameter('laser_driver.crop_margin_m=0.03'), node_parameter('detector.weights=sesame'),
+             node_parameter('detector.base_refiner=none')]
+    assert given[0] == ('laser_driver', 'crop_margin_m', 0.03)
+    overrides = overrides_from(given, {'detector': {'threads': 1}})
+    assert overrides == {'detector': {'threads': 1, 'weights': 'sesame', 'base_refiner': 'none'},
+                         'laser_driver': {'crop_margin_m': 0.03}}
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path, overrides=overrides))
+    assert graph.node('laser_driver').parameters['crop_margin_m'] == 0.03
+    for bad in ('crop_margin_m=0.03', 'laser_driver.crop_margin_m', '.x=1'):
+        with pytest.raises(argparse.ArgumentTypeError, match='NODE.NAME=VALUE'):
+            node_parameter(bad)
 
 
 def test_the_source_publishes_to_the_frame_gate_which_feeds_the_pipeline(tmp_path):

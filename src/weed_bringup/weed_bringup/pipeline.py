@@ -134,6 +134,31 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
     return graph
 
 
+def node_parameter(text: str) -> tuple[str, str, Any]:
+    """A command line's 'NODE.NAME=VALUE' as (node, name, value), the value parsed as YAML (argparse type).
+
+    The tools that start the pipeline take these as --param, into PipelineOptions.overrides.
+    """
+    import argparse
+
+    import yaml
+
+    target, sep, value = text.partition('=')
+    node, dot, name = target.partition('.')
+    if not (sep and dot and node and name):
+        raise argparse.ArgumentTypeError(f'{text!r}: expected NODE.NAME=VALUE')
+    return node, name, yaml.safe_load(value)
+
+
+def overrides_from(parameters: list[tuple[str, str, Any]],
+                   into: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    """`node_parameter` results as PipelineOptions.overrides, over those already in `into`."""
+    overrides = into if into is not None else {}
+    for node, name, value in parameters:
+        overrides.setdefault(node, {})[name] = value
+    return overrides
+
+
 def camera_node(player: NodeSpec, camera: CameraSource = OAK_D_SR) -> NodeSpec:
     """A camera node in the player's place: it publishes the same topics, to the frame gate.
 

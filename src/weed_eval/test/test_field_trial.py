@@ -7,7 +7,6 @@ What the shipped detector does in the same trials is a command (docs/results.md,
 """
 from __future__ import annotations
 
-import argparse
 import json
 
 import pytest
@@ -16,7 +15,7 @@ from rclpy.serialization import deserialize_message
 from weed_bag.reader import BagReader
 from weed_common.ament import find_executable
 from weed_common.testing import Process
-from weed_eval.field_trial import node_parameter, run_trial, TrialOptions
+from weed_eval.field_trial import run_trial, TrialOptions
 from weed_msgs.msg import LaserBeam, WeedTargetArray
 
 SEED = 5   # a bed with weeds in reach outside the crops' zones
@@ -57,12 +56,7 @@ def test_a_short_trial_on_a_moving_bed_kills_weeds_and_hits_no_crop(env, tmp_pat
     assert (tmp_path / 'map.png').read_bytes()[:4] == b'\x89PNG'
 
 
-def test_a_trial_takes_node_parameters_as_yaml_and_refuses_an_output_with_a_bag(tmp_path):
-    assert node_parameter('laser_driver.crop_margin_m=0.03') == ('laser_driver', 'crop_margin_m', 0.03)
-    assert node_parameter('detector.weights=sesame') == ('detector', 'weights', 'sesame')
-    for bad in ('crop_margin_m=0.03', 'laser_driver.crop_margin_m', '.x=1'):
-        with pytest.raises(argparse.ArgumentTypeError, match='NODE.NAME=VALUE'):
-            node_parameter(bad)
+def test_a_trial_refuses_an_output_with_a_bag(tmp_path):
     (tmp_path / 'bag').mkdir()
     with pytest.raises(RuntimeError, match='bag exists'):
         run_trial(TrialOptions(seed=1), tmp_path)

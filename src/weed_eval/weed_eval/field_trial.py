@@ -31,8 +31,8 @@ from tqdm import tqdm
 
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import (BACKENDS, CameraSource, LASER_DRIVER, LASER_SIMULATOR, pipeline_graph,
-                                   PipelineOptions)
+from weed_bringup.pipeline import (BACKENDS, CameraSource, LASER_DRIVER, LASER_SIMULATOR, node_parameter,
+                                   overrides_from, pipeline_graph, PipelineOptions)
 from weed_common.ament import find_executable
 from weed_common.diagnostics import COUNTER_SUFFIX
 from weed_common.testing import reserved_domain_id
@@ -359,22 +359,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return p.parse_args(argv)
 
 
-def node_parameter(text: str) -> tuple[str, str, Any]:
-    """'NODE.NAME=VALUE' as (node, name, value), the value parsed as YAML."""
-    import yaml
-
-    target, sep, value = text.partition('=')
-    node, dot, name = target.partition('.')
-    if not (sep and dot and node and name):
-        raise argparse.ArgumentTypeError(f'{text!r}: expected NODE.NAME=VALUE')
-    return node, name, yaml.safe_load(value)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    overrides: dict[str, dict[str, Any]] = {}
-    for node, name, value in args.param:
-        overrides.setdefault(node, {})[name] = value
+    overrides = overrides_from(args.param)
     options = TrialOptions(seed=args.seed, speed_m_s=args.speed, duration_s=args.duration,
                            weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
                            height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,

@@ -71,7 +71,7 @@ import yaml
 from stereo_depth.presets import speed_preset
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import BACKENDS, pipeline_graph, PipelineOptions, PLAYER
+from weed_bringup.pipeline import BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER
 from weed_eval.machine import cpu_model, load_average
 from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, frame_rate, LEFT, LEFT_INFO, measure,
                                     record_captures, TARGETS, WLS)
@@ -131,6 +131,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--torch-threads', type=int, default=None,
                         help="torch CPU threads of the detector and of RAFT-Stereo (default: the nodes' own, 2); "
                              'the two run in parallel, so 2 each oversubscribe a 2-core CPU')
+    parser.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE', type=node_parameter,
+                        help="a node's parameter for this run, VALUE read as YAML (e.g. detector.base_refiner=none); "
+                             'repeatable, over the options above')
     parser.add_argument('--drain', type=float, default=10.0,
                         help='seconds the graph keeps running after the last frame (default 10)')
     parser.add_argument('--json', action='store_true', help='print bench.json instead of the table')
@@ -153,6 +156,7 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
         overrides['disparity']['processing_scale'] = args.processing_scale
     if args.torch_threads is not None:
         overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
+    overrides_from(args.param, overrides)
     graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
                                            lossless=False, overrides=overrides))
     # The player's own --hold comes first in its arguments; argparse takes the last one given.
