@@ -89,6 +89,7 @@ class DetectorNode(Node):
         if self.forward is self.model and self._device() == 'cpu':
             self.model.to(memory_format=torch.channels_last)   # the letterbox's layout; faster CPU convolutions
         self.class_names = self.model.config.class_names
+        self.crop_ids = crop_class_ids(self.class_names)
         self.refiner, refiner_path = self._refiner(weights)
         # One pass before the first frame, at the camera's aspect (a rectangular input has its own shape):
         # lazy initialisation would otherwise delay the first frame by a second or more.
@@ -141,7 +142,7 @@ class DetectorNode(Node):
                       iou_threshold=self.get_parameter('iou_threshold').value,
                       max_detections=self.get_parameter('max_detections').value,
                       device=self._device(), rect=self.params['rect'],
-                      class_floors=dict.fromkeys(crop_class_ids(self.class_names),
+                      class_floors=dict.fromkeys(self.crop_ids,
                                                  self.get_parameter('crop_confidence_threshold').value))
         if self.refiner is not None:
             kept = self.refiner.refine(rgb, kept)

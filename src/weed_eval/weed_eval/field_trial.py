@@ -206,7 +206,9 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
 
 
 def judge_recording(recording: dict[str, Any], options: TrialOptions,
-                    settings: field_judge.JudgeSettings = field_judge.JudgeSettings()) -> field_judge.Verdict:
+                    settings: field_judge.JudgeSettings = field_judge.JudgeSettings(),
+                    causes: bool = True) -> field_judge.Verdict:
+    """The judge's verdict on a recording; `causes`: also why each reachable weed lived (the slow part)."""
     if not recording['truth']:
         raise RuntimeError(f'the bag has no {TRUTH_TOPIC}: the simulator camera published no frame')
     stamps = [stamp for stamp, _ in recording['truth']]
@@ -214,7 +216,8 @@ def judge_recording(recording: dict[str, Any], options: TrialOptions,
     geometry = trial_geometry(options)
     plants = field_judge.plants_from_truth(recording['truth'])
     shots = field_judge.shots_from_beam(recording['beam'], span[1])
-    return field_judge.judge(plants, shots, geometry, span, recording['target_frames'], settings, recording['seen'])
+    return field_judge.judge(plants, shots, geometry, span, recording['target_frames'], settings,
+                             recording['seen'] if causes else None)
 
 
 def trial_geometry(options: TrialOptions) -> field_judge.TrialGeometry:
@@ -232,7 +235,8 @@ def camera_rate(recording: dict[str, Any]) -> float | None:
 def kills_by_radius(recording: dict[str, Any], options: TrialOptions,
                     settings: field_judge.JudgeSettings) -> dict[float, int]:
     """Reachable weeds killed under other kill radii (mm): how much the verdict hangs on that one parameter."""
-    return {radius_mm: judge_recording(recording, options, replace(settings, kill_radius_m=radius_mm / 1000))
+    return {radius_mm: judge_recording(recording, options, replace(settings, kill_radius_m=radius_mm / 1000),
+                                       causes=False)
             .summary()['killed'] for radius_mm in KILL_RADII_MM}
 
 
