@@ -26,6 +26,10 @@ laser_driver:
     dwell_s: 0.2
     # Aim a moving target where it will be when the shot starts.
     predict: true
+    # With predict: the beam follows a moving target through the shot (the unit's SWEEP command:
+    # constant axis rates, from where the plant is as the shot starts to where it is as it ends); off,
+    # or on a unit without SWEEP, the beam holds still at the middle of the shot.
+    sweep: true
     # Give up a target whose axes have not settled in this time (s).
     settle_timeout_s: 0.5
     # Target data older than this disarms the laser (s).

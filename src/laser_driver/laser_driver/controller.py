@@ -14,9 +14,15 @@ only turns messages into its inputs and its decisions into device calls:
   `min_shot_spacing_m` of where an earlier shot was aimed (moved on with that target's velocity) counts
   as shot, so a plant whose track breaks up (a crop the detector takes for a weed now and then) is not
   shot again and again;
+- sweeping (`sweep`, for a moving target with `predict`): the axes are aimed where the target will
+  be when the shot starts, and the shot is a SWEEP whose constant axis rates, worked out as it fires,
+  bring the beam to where the target will be when the shot ends, so the beam rides on the plant
+  through the dwell instead of letting the bed carry the plant through the spot. A unit without SWEEP
+  (it refuses the command as unknown) gets fixed shots aimed at the middle of the shot from then on;
 - crops (no-fire zone): a target is skipped, not shot and not marked shot, while its aim point
   lies within `crop_margin_m` of any crop's extent (its radius around its position) at any time
-  of the shot, the crop predicted from its velocity to the shot's start and end (crop_clearance_m);
+  of the shot, the crop predicted from its velocity to the shot's start and end, the beam's point
+  moving with a sweep (crop_clearance_m);
   checked when aiming and again, with the newest crops, just before firing. The crops are those of
   the frames of the last `crop_memory_s`, each predicted from its own frame: a crop the detector
   misses in one frame is still there;
@@ -42,7 +48,7 @@ from __future__ import annotations
 
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 import math
 import time
 from typing import Protocol, TYPE_CHECKING
@@ -50,7 +56,7 @@ from typing import Protocol, TYPE_CHECKING
 import numpy as np
 
 from laser_driver.geometry import GalvoGeometry, OutOfReach, PanTiltGeometry
-from laser_driver.protocol import FaultCode
+from laser_driver.protocol import FaultCode, NakReason
 from laser_driver.targeting import Candidate, choose, POLICIES, predict, shot_middle_ns
 
 if TYPE_CHECKING:
@@ -100,6 +106,7 @@ class ControllerSettings:
     min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
     crop_memory_s: float = 2.0   # a crop seen this long ago (stamp clock) still keeps the beam away
     min_shot_spacing_m: float = 0.015   # a target this close to an earlier shot's aim point counts as shot
+    sweep: bool = True           # a moving target's beam follows it through the shot (SWEEP)
     calibration_pulse_max_s: float = 0.3   # longest beam pulse in calibrating mode
 
     def __post_init__(self) -> None:
@@ -123,19 +130,22 @@ DEFAULTS = ControllerSettings()
 
 
 def crop_clearance_m(point: np.ndarray, crops: Sequence[Target], stamp_ns: int, start_ns: int,
-                     end_ns: int) -> tuple[float, Target | None]:
-    """How close a beam held on `point` comes to the nearest crop's extent during a shot, and that crop.
+                     end_ns: int, point_velocity: np.ndarray | None = None) -> tuple[float, Target | None]:
+    """How close a beam on `point` comes to the nearest crop's extent during a shot, and that crop.
 
-    The crops were seen at `stamp_ns` and move at their velocities (with the bed), so over a shot from
-    `start_ns` to `end_ns` (stamp clock) each crop's position sweeps the segment between its predicted
-    positions then. The clearance is the point's least distance to that segment less the crop's radius
-    (negative: inside the crop's footprint); inf without crops.
+    The crops were seen at `stamp_ns` and move at their velocities (with the bed); the beam's point is
+    at `point` when the shot starts and moves at `point_velocity` (a sweep; None: it holds still). Over
+    a shot from `start_ns` to `end_ns` (stamp clock) each crop's position relative to the beam's point
+    sweeps the segment between its relative positions then. The clearance is `point`'s least distance
+    to that segment less the crop's radius (negative: inside the crop's footprint); inf without crops.
     """
     point = np.asarray(point, float)
+    beam_travel = (np.zeros(3) if point_velocity is None else np.asarray(point_velocity, float)) * (
+        (end_ns - start_ns) / 1e9)
     clearance, nearest = math.inf, None
     for crop in crops:
         start = predict(crop.position, crop.velocity, stamp_ns, start_ns)
-        sweep = predict(crop.position, crop.velocity, stamp_ns, end_ns) - start
+        sweep = predict(crop.position, crop.velocity, stamp_ns, end_ns) - start - beam_travel
         length_sq = float(sweep @ sweep)
         along = 0.0 if length_sq == 0 else min(max(float((point - start) @ sweep) / length_sq, 0.0), 1.0)
         # A negative radius counts as none; a NaN anywhere (unusable crop data) as no clearance at all.
@@ -157,11 +167,15 @@ class Aim:
 
 @dataclass(frozen=True)
 class Fire:
-    """Switch the laser on for `duration_s` at target `track_id`, measured in the frame captured at `stamp_ns`."""
+    """Switch the laser on for `duration_s` at target `track_id`, measured in the frame captured at `stamp_ns`.
+
+    `rates` (pan, tilt; rad/s): the axes move at these while the beam is on (a SWEEP); zero: a FIRE.
+    """
 
     duration_s: float
     track_id: int
     stamp_ns: int
+    rates: tuple[float, float] = (0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -202,6 +216,21 @@ class CalibrationRefused(Exception):
 
 
 Decision = Aim | Fire | MakeSafe | Reconnect | None
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """The target being aimed at.
+
+    Where (laser frame, m), since when (clock ns), when its shot is due to start (stamp clock ns; a
+    moving target aimed ahead, else None) and whether the shot sweeps with it.
+    """
+
+    candidate: Candidate
+    aim_point: np.ndarray
+    aimed_ns: int
+    due_ns: int | None
+    sweeping: bool = False
 
 
 class Report(Protocol):
@@ -267,9 +296,7 @@ class ShotController:
         self._crops: dict[int, tuple[int, Target]] = {}   # crop track id: its newest frame's stamp, the crop then
         # Where the shots since arming were aimed, by track id: (stamp clock ns, aim point, the target's velocity).
         self._shot_points: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
-        # The target aimed at, its aim point (laser frame, m) and since when (clock ns).
-        # ... and, for a moving target aimed ahead, when its shot is due to start (stamp clock ns).
-        self._plan: tuple[Candidate, np.ndarray, int, int | None] | None = None
+        self._plan: _Plan | None = None
         self._skipped_near_crop: set[int] = set()   # track ids counted as skipped near a crop since arming
         self._firing_until_ns = 0
         self._reconnect_delay_s = RECONNECT_FIRST_S
@@ -279,7 +306,7 @@ class ShotController:
     @property
     def aiming_at(self) -> int | None:
         """The track id of the target the axes are being aimed at, if any."""
-        return None if self._plan is None else self._plan[0].track_id
+        return None if self._plan is None else self._plan.candidate.track_id
 
     # --- inputs ----------------------------------------------------------------------------
     def receive(self, frame: TargetFrame) -> None:
@@ -408,13 +435,17 @@ class ShotController:
         self._plan = None
         self._schedule_reconnect()
 
-    def refused(self, decision: Decision, text: str) -> None:
-        """The device refused a request (a NAK) while carrying out `decision`.
+    def refused(self, decision: Decision, text: str, reason: int | None = None) -> None:
+        """The device refused a request (a NAK, `reason` its NakReason) while carrying out `decision`.
 
-        The aim is given up, and a refused shot does not count, so its target is chosen again.
+        The aim is given up, and a refused shot does not count, so its target is chosen again. A sweep
+        refused as an unknown command (a unit without SWEEP) turns sweeping off for good.
         """
         self.report.error('refused', f'the laser unit refused a request: {text}')
         self._plan = None
+        if isinstance(decision, Fire) and any(decision.rates) and reason == NakReason.UNKNOWN_COMMAND:
+            self.settings = replace(self.settings, sweep=False)
+            self.report.set_value('sweep', 'the laser unit has no SWEEP: fixed shots')
         if isinstance(decision, Fire):
             self._shot.discard(decision.track_id)
             self._shot_points.pop(decision.track_id, None)
@@ -481,27 +512,54 @@ class ShotController:
             return self.make_safe('target data stale')
         if self._plan is None:
             return self._aim(status, now)
-        candidate, aim_point, aimed_ns, due_ns = self._plan
+        plan = self._plan
+        candidate = plan.candidate
         if status.moving:
-            if now - aimed_ns > s.settle_timeout_s * 1e9:
+            if now - plan.aimed_ns > s.settle_timeout_s * 1e9:
                 self.report.error('settle timeout', f'target {candidate.track_id}: axes did not settle')
                 self._plan = None
             return None
+        # A moving target was aimed where it will be in the middle (or, sweeping, at the start) of a shot
+        # starting then: the axes may settle sooner than the plan allowed for, and a shot fired early
+        # lands ahead of the plant.
+        now_stamp_ns = self.stamp_clock()
+        if plan.due_ns is not None and now_stamp_ns < plan.due_ns - s.step_period_s * 1e9 / 2:
+            return None
+        rates, beam_velocity = (0.0, 0.0), None
+        if plan.sweeping:
+            try:
+                rates, beam_velocity = self._sweep_rates(candidate, plan.aim_point, (status.pan, status.tilt),
+                                                         now_stamp_ns)
+            except OutOfReach as exc:
+                self.report.count('targets out of reach')
+                self.report.set_value('last out of reach', str(exc))
+                self._plan = None
+                return None
         # Checked again as the shot starts now: newer crops may have come in since the aim, and the
         # settle may have taken longer than the aim assumed.
-        if self._near_crop(candidate.track_id, aim_point, self.stamp_clock()):
+        if self._near_crop(candidate.track_id, plan.aim_point, now_stamp_ns, beam_velocity):
             self._plan = None
-            return None
-        # A moving target was aimed where it will be in the middle of a shot starting then: the axes may
-        # settle sooner than the plan allowed for, and a shot fired early lands ahead of the plant.
-        if due_ns is not None and self.stamp_clock() < due_ns - s.step_period_s * 1e9 / 2:
             return None
         self._firing_until_ns = now + int(s.dwell_s * 1e9)
         self._shot.add(candidate.track_id)
-        self._shot_points[candidate.track_id] = (self.stamp_clock(), np.asarray(aim_point, float),
+        self._shot_points[candidate.track_id] = (now_stamp_ns, np.asarray(plan.aim_point, float),
                                                  np.asarray(candidate.velocity))
         self._plan = None
-        return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns)
+        return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns, rates)
+
+    def _sweep_rates(self, candidate: Candidate, start_point: np.ndarray, pointing: tuple[float, float],
+                     now_stamp_ns: int) -> tuple[tuple[float, float], np.ndarray]:
+        """The axis rates (rad/s) of a sweep fired now, and the beam point's velocity (laser frame, m/s).
+
+        They take the beam from `pointing` (and its point from `start_point`) to where the target is when
+        the shot ends; OutOfReach if that lies beyond the limits.
+        """
+        dwell_s = self.settings.dwell_s
+        end_point = predict(candidate.position, candidate.velocity, candidate.stamp_ns,
+                            now_stamp_ns + int(dwell_s * 1e9))
+        end = self.geometry.angles_for(end_point)
+        rates = ((end[0] - pointing[0]) / dwell_s, (end[1] - pointing[1]) / dwell_s)
+        return rates, (end_point - np.asarray(start_point, float)) / dwell_s
 
     def _aim(self, status: DeviceStatus, now: int) -> Aim | None:
         pointing = (status.pan, status.tilt)
@@ -521,30 +579,36 @@ class ShotController:
                 self.report.count('targets out of reach')
                 self.report.set_value('last out of reach', str(exc))
                 continue
-            if not self._near_crop(target.track_id, aim_point, start_ns):
-                moving = self.settings.predict and np.any(target.velocity)
-                aimable.append((candidate, aim_point, start_ns if moving else None))
-        chosen = choose([candidate for candidate, *_ in aimable], self.settings.policy, pointing)
+            moving = self.settings.predict and bool(np.any(target.velocity))
+            sweeping = moving and self.settings.sweep
+            if not self._near_crop(target.track_id, aim_point, start_ns, target.velocity if sweeping else None):
+                aimable.append(_Plan(candidate, aim_point, now, start_ns if moving else None, sweeping))
+        chosen = choose([plan.candidate for plan in aimable], self.settings.policy, pointing)
         if chosen is None:
             return None
-        aim_point, due_ns = next((point, due) for candidate, point, due in aimable if candidate is chosen)
-        self._plan = (chosen, aim_point, now, due_ns)
+        self._plan = next(plan for plan in aimable if plan.candidate is chosen)
         return Aim(chosen.angles, chosen.track_id)
 
     def _candidate(self, target: Target, stamp_ns: int, now_stamp_ns: int,
                    pointing: tuple[float, float]) -> tuple[Candidate, np.ndarray, int]:
         """The target with the angles of where it will be in the middle of the shot (predicted) or was seen.
 
-        Also that aim point (laser frame, m) and when the shot would start (stamp clock ns).
+        Sweeping, where it will be at the start of the shot, and where it will be at its end must be
+        in reach too. Also that aim point (laser frame, m) and when the shot would start (stamp clock ns).
         """
         s = self.settings
         angles = self.geometry.angles_for(target.position)
         start_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s, 0.0)
         aim_point = np.asarray(target.position, float)
         if s.predict and np.any(target.velocity):
-            middle_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s,
-                                       s.dwell_s)
-            aim_point = predict(target.position, target.velocity, stamp_ns, middle_ns)
+            if s.sweep:
+                aim_point = predict(target.position, target.velocity, stamp_ns, start_ns)
+                self.geometry.angles_for(predict(target.position, target.velocity, stamp_ns,
+                                                 start_ns + int(s.dwell_s * 1e9)))
+            else:
+                middle_ns = shot_middle_ns(now_stamp_ns, pointing, angles, self.slew_rate_rad_s, s.step_period_s,
+                                           s.dwell_s)
+                aim_point = predict(target.position, target.velocity, stamp_ns, middle_ns)
             angles = self.geometry.angles_for(aim_point)
         candidate = Candidate(target.track_id, target.score, target.position, target.velocity, stamp_ns, angles)
         return candidate, aim_point, start_ns
@@ -556,17 +620,20 @@ class ShotController:
         return any(np.linalg.norm(predict(point, velocity, shot_ns, now_ns) - here) < spacing
                    for shot_ns, point, velocity in self._shot_points.values())
 
-    def _near_crop(self, track_id: int, aim_point: np.ndarray, start_ns: int) -> bool:
+    def _near_crop(self, track_id: int, aim_point: np.ndarray, start_ns: int,
+                   beam_velocity: np.ndarray | None = None) -> bool:
         """Whether a shot at `aim_point` starting at `start_ns` (stamp clock) comes within `crop_margin_m` of a crop.
 
-        The crops are those seen in the last `crop_memory_s`, each from its newest frame. A target skipped
-        for it is counted once per track id.
+        `beam_velocity`: a sweep's (the beam point moves from `aim_point` at it). The crops are those seen in
+        the last `crop_memory_s`, each from its newest frame. A target skipped for it is counted once per
+        track id.
         """
         s = self.settings
         clearance, crop = math.inf, None
         for stamp_ns in sorted({seen for seen, _ in self._crops.values()}):
             crops = [c for seen, c in self._crops.values() if seen == stamp_ns]
-            found = crop_clearance_m(aim_point, crops, stamp_ns, start_ns, start_ns + int(s.dwell_s * 1e9))
+            found = crop_clearance_m(aim_point, crops, stamp_ns, start_ns, start_ns + int(s.dwell_s * 1e9),
+                                     beam_velocity)
             if found[0] < clearance or crop is None:
                 clearance, crop = found
         if clearance >= s.crop_margin_m:

@@ -3,7 +3,7 @@
 Each request is one frame with a fresh seq; the client waits for the ACK or NAK carrying
 that seq and ignores replies to earlier requests that arrive late. A request unanswered
 within `timeout_s` is sent again, with the same seq, up to `retries` times, but only if it
-is idempotent (HB, STATUS, STOP, DISARM, AIM): FIRE, ARM and HELLO are sent once, so a
+is idempotent (HB, STATUS, STOP, DISARM, AIM): FIRE, SWEEP, ARM and HELLO are sent once, so a
 lost reply can never make a second shot. After a DeviceTimeout on FIRE the shot's state
 is unknown; send STOP (idempotent) to be sure.
 
@@ -128,6 +128,14 @@ class LinkStats:
     stale_replies: int = 0         # replies to no request in flight (late, or to a damaged seq)
 
 
+def _duration_ms(duration_s: float) -> str:
+    """A shot's duration as FIRE and SWEEP take it: whole milliseconds, 1..65535."""
+    duration_ms = round(duration_s * 1000) if math.isfinite(duration_s) else 0
+    if not 1 <= duration_ms <= 65535:
+        raise ValueError(f'duration_s must be within [0.001, 65.535] s, got {duration_s!r}')
+    return str(duration_ms)
+
+
 def _milliseconds(fields: tuple[str, ...], name: str) -> float:
     """The one field of an ACK that carries a time in ms, in seconds."""
     (text,) = fields
@@ -240,11 +248,20 @@ class LaserDevice:
         The device caps the duration at its max on-time, and refuses (DeviceRefused) unless
         armed, the interlock closed, no e-stop, the axes settled and no shot on. Never re-sent.
         """
-        duration_ms = round(duration_s * 1000) if math.isfinite(duration_s) else 0
-        if not 1 <= duration_ms <= 65535:
-            raise ValueError(f'duration_s must be within [0.001, 65.535] s, got {duration_s!r}')
-        fields = self._request(Command.FIRE, str(duration_ms))
+        fields = self._request(Command.FIRE, _duration_ms(duration_s))
         return self._parse(lambda f: _milliseconds(f, 'granted_ms'), fields, Command.FIRE)
+
+    def sweep(self, duration_s: float, pan_rate: float, tilt_rate: float) -> float:
+        """SWEEP: fire for `duration_s` while the axes move at (pan_rate, tilt_rate) rad/s; the on-time granted (s).
+
+        As FIRE, and also refused (OUT_OF_RANGE) for a rate beyond the slew rate or a sweep that would
+        end beyond the axis limits; a device without SWEEP refuses it as UNKNOWN_COMMAND. Never re-sent.
+        """
+        for name, value in (('pan_rate', pan_rate), ('tilt_rate', tilt_rate)):
+            if not math.isfinite(value):
+                raise ValueError(f'{name} must be a finite rate in rad/s, got {value!r}')
+        fields = self._request(Command.SWEEP, _duration_ms(duration_s), format_real(pan_rate), format_real(tilt_rate))
+        return self._parse(lambda f: _milliseconds(f, 'granted_ms'), fields, Command.SWEEP)
 
     def stop(self) -> None:
         """STOP: laser off now (stays armed)."""

@@ -74,6 +74,9 @@ PARAMETERS = [
     Parameter('dwell_s', DEFAULTS.dwell_s, 'Laser on-time per target (s); the device caps it at its own maximum.',
               minimum=0.001, maximum=10.0),
     Parameter('predict', DEFAULTS.predict, 'Aim a moving target where it will be when the shot starts.'),
+    Parameter('sweep', DEFAULTS.sweep, "With predict: the beam follows a moving target through the shot (the unit's "
+              'SWEEP command: constant axis rates, from where the plant is as the shot starts to where it is as it '
+              'ends); off, or on a unit without SWEEP, the beam holds still at the middle of the shot.'),
     Parameter('settle_timeout_s', DEFAULTS.settle_timeout_s, 'Give up a target whose axes have not settled in this '
               'time (s).', minimum=0.01, maximum=10.0),
     Parameter('stale_after_s', DEFAULTS.stale_after_s, 'Target data older than this disarms the laser (s).',
@@ -288,7 +291,7 @@ class LaserDriverNode(LifecycleNode):
             self.status = None
             self._close()
         except DeviceRefused as exc:
-            self.controller.refused(decision, str(exc))
+            self.controller.refused(decision, str(exc), exc.code)
         except DeviceProtocolError as exc:
             self._make_safe(self.controller.protocol_error(f'the laser unit does not follow the protocol: {exc}'))
 
@@ -297,7 +300,11 @@ class LaserDriverNode(LifecycleNode):
             self.device.aim(*decision.angles)
             self.diagnostics.count('targets aimed')
         elif isinstance(decision, Fire):
-            self.device.fire(decision.duration_s)
+            if any(decision.rates):
+                self.device.sweep(decision.duration_s, *decision.rates)
+                self.diagnostics.count('shots swept')
+            else:
+                self.device.fire(decision.duration_s)
             self.diagnostics.count('shots fired')
             self.diagnostics.latency(decision.stamp_ns)
         elif isinstance(decision, MakeSafe):

@@ -41,6 +41,7 @@ class Command(enum.StrEnum):
     DISARM = 'DISARM'
     AIM = 'AIM'          # <pan_rad> <tilt_rad>
     FIRE = 'FIRE'        # <duration_ms>
+    SWEEP = 'SWEEP'      # <duration_ms> <pan_rate_rad_s> <tilt_rate_rad_s>: fire while the axes move
     STOP = 'STOP'
     ACK = 'ACK'          # <acked_seq> [fields...]
     NAK = 'NAK'          # <refused_seq> <reason> <text>

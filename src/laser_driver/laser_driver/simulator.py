@@ -69,7 +69,9 @@ class LaserEvent:
 
     `pan` and `tilt` are the axes' angles (rad) at the transition. `reason` says why the laser went
     off: 'duration' (the shot ended), 'stop', 'disarm', 'aim' (a new AIM ends the shot), 'watchdog',
-    'interlock', 'estop', 'shutdown'; '' for on.
+    'interlock', 'estop', 'shutdown'; '' for on. `pan_rate` and `tilt_rate` (rad/s, on only): the
+    axes' constant rates while the beam is on (a SWEEP; 0 for a FIRE), so the beam at time t of the
+    shot points at (pan + pan_rate t, tilt + tilt_rate t) until it goes off.
     """
 
     stamp: float
@@ -77,6 +79,8 @@ class LaserEvent:
     pan: float
     tilt: float
     reason: str = ''
+    pan_rate: float = 0.0
+    tilt_rate: float = 0.0
 
 
 class _Refused(Exception):
@@ -110,6 +114,7 @@ class DeviceModel:
         self.estop_pressed = False
         self.laser_log: list[LaserEvent] = []
         self._shot_end = 0.0
+        self._sweep: tuple[float, float, float, float, float] | None = None   # start, pan, tilt, rates
         self._latched = (FaultCode.NONE, '')
         self._last_frame = now
         self._last_tick = now
@@ -118,7 +123,7 @@ class DeviceModel:
         self._handlers: dict[str, tuple[int, Callable[[Frame, float], tuple[str, ...]]]] = {
             Command.HELLO: (1, self._hello), Command.HB: (0, self._nothing), Command.STATUS: (0, self._status),
             Command.ARM: (0, self._arm), Command.DISARM: (0, self._disarm), Command.AIM: (2, self._aim),
-            Command.FIRE: (1, self._fire), Command.STOP: (0, self._stop),
+            Command.FIRE: (1, self._fire), Command.SWEEP: (3, self._sweep_fire), Command.STOP: (0, self._stop),
         }
 
     # --- frames in ---------------------------------------------------------------------------
@@ -152,6 +157,13 @@ class DeviceModel:
         """Advance to `now`; returns spontaneous FAULT frames."""
         step = self.limits.slew_rate_rad_s * max(0.0, now - self._last_tick)
         self._last_tick = now
+        if self._sweep is not None:
+            # From the start, not step by step: the angles stay what the rates say, whatever the ticks.
+            start, pan, tilt, pan_rate, tilt_rate = self._sweep
+            elapsed = now - start
+            self.pan = _clamp(pan + pan_rate * elapsed, self.limits.pan_limits)
+            self.tilt = _clamp(tilt + tilt_rate * elapsed, self.limits.tilt_limits)
+            self.target = (self.pan, self.tilt)
         self.pan = _approach(self.pan, self.target[0], step)
         self.tilt = _approach(self.tilt, self.target[1], step)
         if self.laser_on and now >= self._shot_end:
@@ -221,13 +233,40 @@ class DeviceModel:
         for name, value, (low, high) in (('pan', pan, self.limits.pan_limits), ('tilt', tilt, self.limits.tilt_limits)):
             if not low <= value <= high:
                 raise _Refused(NakReason.OUT_OF_RANGE, f'{name} {value:.4f} rad outside {low:.4f}..{high:.4f}')
-        self._laser_off(now, 'aim')    # the beam never sweeps: a new aim ends the shot
+        self._laser_off(now, 'aim')    # a new aim ends the shot: the beam moves only as a SWEEP moves it
         self.target = (pan, tilt)
         travel = max(abs(pan - self.pan), abs(tilt - self.tilt))
         return (str(math.ceil(travel / self.limits.slew_rate_rad_s * 1000)),)
 
     def _fire(self, frame: Frame, now: float) -> tuple[str, ...]:
+        granted_ms = self._granted_ms(frame)
+        self._require_can_fire()
+        self._beam_on(now, granted_ms)
+        return (str(granted_ms),)
+
+    def _sweep_fire(self, frame: Frame, now: float) -> tuple[str, ...]:
+        granted_ms = self._granted_ms(frame)
+        rates = parse_real(frame.args[1], 'pan_rate'), parse_real(frame.args[2], 'tilt_rate')
+        lim = self.limits
+        for name, rate, start, (low, high) in (('pan', rates[0], self.target[0], lim.pan_limits),
+                                               ('tilt', rates[1], self.target[1], lim.tilt_limits)):
+            if abs(rate) > lim.slew_rate_rad_s:
+                raise _Refused(NakReason.OUT_OF_RANGE,
+                               f'{name}_rate {rate:.4f} rad/s beyond the slew rate {lim.slew_rate_rad_s:.4f}')
+            end = start + rate * granted_ms / 1000
+            if not low <= end <= high:
+                raise _Refused(NakReason.OUT_OF_RANGE,
+                               f'sweep ends at {name} {end:.4f} rad outside {low:.4f}..{high:.4f}')
+        self._require_can_fire()
+        self._beam_on(now, granted_ms, rates)
+        return (str(granted_ms),)
+
+    def _granted_ms(self, frame: Frame) -> int:
+        """A shot's on-time: the requested duration (its first argument) capped at the max on-time."""
         requested_ms = parse_int(frame.args[0], 'duration_ms', 1, MAX_FIRE_MS)
+        return min(requested_ms, round(self.limits.max_on_time_s * 1000))
+
+    def _require_can_fire(self) -> None:
         self._require_safe_inputs()
         if not self.armed:
             raise _Refused(NakReason.NOT_ARMED, 'not armed')
@@ -235,11 +274,13 @@ class DeviceModel:
             raise _Refused(NakReason.MOVING, f'axes moving: at pan {self.pan:.3f} tilt {self.tilt:.3f} rad')
         if self.laser_on:
             raise _Refused(NakReason.FIRING, 'a shot is on; STOP it first')
-        granted_ms = min(requested_ms, round(self.limits.max_on_time_s * 1000))
+
+    def _beam_on(self, now: float, granted_ms: int, rates: tuple[float, float] = (0.0, 0.0)) -> None:
         self.laser_on = True
         self._shot_end = now + granted_ms / 1000
-        self.laser_log.append(LaserEvent(now, True, self.pan, self.tilt))
-        return (str(granted_ms),)
+        if any(rates):
+            self._sweep = (now, self.pan, self.tilt, *rates)
+        self.laser_log.append(LaserEvent(now, True, self.pan, self.tilt, '', *rates))
 
     def _stop(self, frame: Frame, now: float) -> tuple[str, ...]:
         self._laser_off(now, 'stop')
@@ -255,6 +296,7 @@ class DeviceModel:
     def _laser_off(self, now: float, reason: str) -> None:
         if self.laser_on:
             self.laser_on = False
+            self._sweep = None     # the axes stop where the sweep has brought them
             self.laser_log.append(LaserEvent(now, False, self.pan, self.tilt, reason))
 
     def _trip(self, now: float, reason: str, code: FaultCode, text: str) -> Frame:
@@ -270,6 +312,10 @@ class DeviceModel:
         frame = Frame(self._seq, command, args)
         self._seq = (self._seq + 1) % 65536
         return frame
+
+
+def _clamp(value: float, limits: tuple[float, float]) -> float:
+    return min(max(value, limits[0]), limits[1])
 
 
 def _approach(position: float, target: float, step: float) -> float:
@@ -539,7 +585,8 @@ class BeamPublisher:
     def publish(self, events: Sequence[LaserEvent]) -> None:
         """One LaserBeam per event, in order."""
         for event in events:
-            message = self._message(on=event.on, pan=event.pan, tilt=event.tilt, reason=event.reason)
+            message = self._message(on=event.on, pan=event.pan, tilt=event.tilt, reason=event.reason,
+                                    pan_rate=event.pan_rate, tilt_rate=event.tilt_rate)
             message.header.frame_id = self.frame_id
             stamp_ns = round(event.stamp * 1e9) + self._offset_ns
             message.header.stamp.sec, message.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
@@ -560,9 +607,10 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog='laser-device-sim',
         description='A simulated laser unit on a pseudo-terminal. Prints "laser-device-sim: ready on PATH", then '
-                    'each laser transition ("laser on t=... pan=... tilt=..." / "laser off t=... pan=... tilt=... '
-                    'reason=..."; t is time.monotonic(), the machine-wide CLOCK_MONOTONIC; pan and tilt the axes\' '
-                    'angles in rad). With --beam-topic it is also a ROS node (laser_device_sim) publishing each '
+                    'each laser transition ("laser on t=... pan=... tilt=..." with " pan_rate=... tilt_rate=..." for a '
+                    'sweep / "laser off t=... pan=... tilt=... reason=..."; t is time.monotonic(), the machine-wide '
+                    "CLOCK_MONOTONIC; pan and tilt the axes' angles in rad). With --beam-topic it is also a ROS node "
+                    '(laser_device_sim) publishing each '
                     'transition as weed_msgs/LaserBeam on that topic (reliable, transient-local, the last '
                     f'{BEAM_HISTORY_DEPTH}), stamped on the system clock. SIGUSR1 pulls the cable (the pty and '
                     'the link go; the unit keeps running, its watchdog too), SIGUSR2 plugs it back in (a new '
@@ -587,7 +635,9 @@ def _parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def _print_event(event: LaserEvent) -> None:
     angles = f'pan={event.pan:.6f} tilt={event.tilt:.6f}'
     if event.on:
-        print(f'laser on t={event.stamp:.6f} {angles}', flush=True)
+        sweeping = event.pan_rate or event.tilt_rate
+        rates = f' pan_rate={event.pan_rate:.6f} tilt_rate={event.tilt_rate:.6f}' if sweeping else ''
+        print(f'laser on t={event.stamp:.6f} {angles}{rates}', flush=True)
     else:
         print(f'laser off t={event.stamp:.6f} {angles} reason={event.reason}', flush=True)
 

@@ -9,6 +9,7 @@ import math
 import signal
 import time
 
+import pytest
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from laser_driver.device import LaserDevice
@@ -87,10 +88,17 @@ def test_each_transition_is_published_with_its_angles_and_stamp(env, tmp_path):
             while device.status().firing:
                 time.sleep(0.002)
             seen_off = time.time()
+            device.sweep(SHOT_S, 0.2, -0.1)     # a sweep's on carries its rates
+            while device.status().firing:
+                time.sleep(0.002)
             device.disarm()
-        peer.spin_until(lambda: len(early) >= 2, explain=lambda: process.output)
-        on, off = early
+        peer.spin_until(lambda: len(early) >= 4, explain=lambda: process.output)
+        on, off, sweep_on, sweep_off = early
         assert on.on and not off.on and (on.reason, off.reason) == ('', 'duration')
+        assert (on.pan_rate, on.tilt_rate) == (0.0, 0.0)
+        assert (sweep_on.pan_rate, sweep_on.tilt_rate) == pytest.approx((0.2, -0.1))
+        swept_s = stamp_s(sweep_off) - stamp_s(sweep_on)
+        assert (sweep_off.pan, sweep_off.tilt) == pytest.approx((PAN + 0.2 * swept_s, TILT - 0.1 * swept_s), abs=1e-4)
         for message in (on, off):
             assert message.header.frame_id == 'laser_link'
             assert math.isclose(message.pan, PAN, abs_tol=1e-3) and math.isclose(message.tilt, TILT, abs_tol=1e-3)
@@ -101,13 +109,14 @@ def test_each_transition_is_published_with_its_angles_and_stamp(env, tmp_path):
         # A subscriber that comes after the shot, as a recorder started late would.
         late: list[LaserBeam] = []
         peer.node.create_subscription(LaserBeam, TOPIC, late.append, BEAM_QOS)
-        peer.spin_until(lambda: len(late) >= 2, explain=lambda: process.output)
+        peer.spin_until(lambda: len(late) >= 4, explain=lambda: process.output)
         assert late == early
     # The printed lines carry the same angles, after the monotonic stamps tools parse.
     on_line = process.wait_for_line('laser on t=')
     off_line = process.wait_for_line('laser off t=')
     assert on_line.endswith(f'pan={PAN:.6f} tilt={TILT:.6f}')
     assert off_line.endswith(f'pan={PAN:.6f} tilt={TILT:.6f} reason=duration')
+    assert process.wait_for_line(' pan_rate=').endswith('pan_rate=0.200000 tilt_rate=-0.100000')
     assert process.stop(10) == 0
 
 

@@ -14,7 +14,7 @@ from laser_driver.controller import (Aim, CalibrationAim, CalibrationPulse, Cali
                                      TargetFrame)
 from laser_driver.device import DeviceStatus
 from laser_driver.geometry import PanTiltGeometry
-from laser_driver.protocol import FaultCode
+from laser_driver.protocol import FaultCode, NakReason
 from laser_driver.targeting import angular_distance, predict
 from weed_common.testing import FakeClock
 
@@ -118,7 +118,9 @@ def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
     steady = FakeClock(5.0)
     stamps = FakeClock(1000.0)            # the targets' time base (a ROS clock) is not the steady clock
     velocity = np.array([0.05, 0.0, 0.0])
-    controller = ShotController(dataclasses.replace(DEFAULTS, min_sightings=1), clock=steady, stamp_clock=stamps)
+    # A unit without SWEEP: the beam holds still while the plant slides through it.
+    controller = ShotController(dataclasses.replace(DEFAULTS, min_sightings=1, sweep=False), clock=steady,
+                                stamp_clock=stamps)
     controller.connected(GEOMETRY, SLEW_RATE)
     controller.armed()
     seen = frame(stamps, [7], velocity=velocity)
@@ -137,6 +139,56 @@ def test_a_moving_target_is_aimed_where_it_will_be_in_the_middle_of_the_shot():
     controller.armed()
     controller.receive(seen)
     assert controller.step(status()).angles == pytest.approx(GEOMETRY.angles_for(SEEN[7]))
+
+
+def test_a_moving_target_is_swept_from_where_it_will_be_as_the_shot_starts_to_where_it_will_be_as_it_ends():
+    steady = FakeClock(5.0)
+    stamps = FakeClock(1000.0)
+    velocity = np.array([0.1, 0.0, 0.0])
+    controller = ShotController(dataclasses.replace(DEFAULTS, min_sightings=1), clock=steady, stamp_clock=stamps)
+    controller.connected(GEOMETRY, SLEW_RATE)
+    controller.armed()
+    seen = frame(stamps, [7], velocity=velocity)
+    controller.receive(seen)
+    aim = controller.step(status())
+    slew_s = angular_distance((0.0, 0.0), GEOMETRY.angles_for(SEEN[7])) / SLEW_RATE
+    start_ns = seen.stamp_ns + int((slew_s + DEFAULTS.step_period_s) * 1e9)
+    assert aim.angles == pytest.approx(GEOMETRY.angles_for(predict(np.array(SEEN[7]), velocity, seen.stamp_ns,
+                                                                   start_ns)), abs=1e-6)
+    late_s = 0.03                         # the shot starts a little after the start it was aimed for
+    for clock in (steady, stamps):
+        clock.advance(slew_s + DEFAULTS.step_period_s + late_s)
+    fire = controller.step(status(angles=aim.angles))
+    assert isinstance(fire, Fire) and fire.duration_s == DEFAULTS.dwell_s
+    # The rates bring the beam onto the plant where it is when the shot ends, whatever the start.
+    end = np.add(aim.angles, np.multiply(fire.rates, fire.duration_s))
+    end_ns = stamps() + int(DEFAULTS.dwell_s * 1e9)
+    assert end == pytest.approx(GEOMETRY.angles_for(predict(np.array(SEEN[7]), velocity, seen.stamp_ns, end_ns)),
+                                abs=1e-9)
+    assert fire.rates[0] > 0.05           # 20 mm of bed travel in 0.2 s at 0.3 m
+
+
+def test_a_unit_without_sweep_gets_fixed_shots_from_then_on():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    controller.receive(frame(clock, [7, 9], velocity=(0.05, 0.0, 0.0)))
+    _, fire = shoot_one(controller, clock)
+    assert any(fire.rates)
+    controller.refused(fire, 'unknown command SWEEP', NakReason.UNKNOWN_COMMAND)
+    assert controller.settings.sweep is False and 'no SWEEP' in controller.report.values['sweep']
+    clock.advance(0.1)
+    controller.receive(frame(clock, [7, 9], velocity=(0.05, 0.0, 0.0)))
+    _, fire = shoot_one(controller, clock)
+    assert fire.rates == (0.0, 0.0)
+
+
+def test_a_sweep_that_would_end_out_of_reach_is_not_aimed_at():
+    clock = FakeClock()
+    controller = armed_controller(clock)
+    edge = (0.30 * np.tan(0.6) - 0.005, 0.0, 0.30)   # 5 mm inside the pan limit, moving out at 0.1 m/s
+    controller.receive(frame(clock, [7], velocity=(0.1, 0.0, 0.0), positions={7: edge}))
+    assert controller.step(status()) is None
+    assert controller.report.counts['targets out of reach'] == 1
 
 
 def test_a_moving_target_is_fired_at_when_its_shot_is_due_not_as_soon_as_the_axes_settle():

@@ -181,6 +181,18 @@ def test_crop_clearance_is_the_distance_to_the_swept_crop_less_its_radius():
     assert crop_clearance_m(point, [unusable], 0, 0, 0)[0] == -np.inf   # refuses rather than fires
 
 
+def test_a_sweep_riding_with_the_bed_keeps_its_distance_from_a_crop_a_fixed_beam_does_not():
+    lettuce = Target(101, 0.9, np.array([-0.03, 0.0, 0.3]), np.array([0.1, 0.0, 0.0]), radius=0.01)
+    point = np.array([0.0, 0.0, 0.3])
+    # Over half a second the crop moves 50 mm, right under a beam held still; a beam sweeping at the
+    # bed's velocity stays 30 mm from its base all along.
+    assert crop_clearance_m(point, [lettuce], 0, 0, int(0.5e9))[0] == pytest.approx(-0.01)
+    assert crop_clearance_m(point, [lettuce], 0, 0, int(0.5e9), np.array([0.1, 0.0, 0.0]))[0] == pytest.approx(0.02)
+    # Started 0.2 s after the crop was seen, the sweep starts with the crop 10 mm behind the point.
+    assert crop_clearance_m(point, [lettuce], 0, int(0.2e9), int(0.7e9), np.array([0.1, 0.0, 0.0]))[0] == \
+        pytest.approx(0.0, abs=1e-12)
+
+
 @pytest.mark.parametrize('margin', [-0.01, float('nan')])
 def test_settings_refuse_a_negative_margin(margin):
     with pytest.raises(ValueError, match='crop_margin_m must be a distance of 0 m or more'):

@@ -110,6 +110,30 @@ def test_the_max_on_time_caps_a_longer_shot(sim, device):
     assert 0.100 <= on_times(sim)[0] <= 0.100 + LATE_S           # measured 100.0-101.8 ms
 
 
+def test_a_sweep_moves_the_beam_at_its_rates_while_on_and_stops_where_it_ends(sim, device):
+    device.arm()
+    device.aim(0.1, -0.05)
+    wait_until(lambda: not device.status().moving)
+    assert device.sweep(0.08, 0.5, -0.25) == 0.08
+    status = device.status()
+    assert status.firing and not status.moving                  # the axes are where the sweep puts them
+    wait_until(lambda: not sim.laser_on)
+    on, off = sim.laser_log
+    assert (on.pan, on.tilt, on.pan_rate, on.tilt_rate) == pytest.approx((0.1, -0.05, 0.5, -0.25))
+    elapsed = off.stamp - on.stamp
+    assert 0.08 <= elapsed <= 0.08 + LATE_S
+    assert (off.pan, off.tilt) == pytest.approx((0.1 + 0.5 * elapsed, -0.05 - 0.25 * elapsed), abs=1e-9)
+    stopped = device.status()                                    # its angles on the line have 6 decimals
+    assert (stopped.pan, stopped.tilt) == pytest.approx((off.pan, off.tilt), abs=1e-6)
+    with pytest.raises(DeviceRefused, match='OUT_OF_RANGE'):      # faster than the 3 rad/s slew rate
+        device.sweep(0.05, 4.0, 0.0)
+    device.aim(0.5, 0.0)
+    wait_until(lambda: not device.status().moving, heartbeat=device)
+    with pytest.raises(DeviceRefused, match='OUT_OF_RANGE'):      # it would leave the 0.6 rad pan limit
+        device.sweep(0.1, 3.0, 0.0)
+    assert len(sim.laser_log) == 2
+
+
 def test_stop_ends_a_shot_and_aim_does_too(sim, device):
     device.arm()
     device.fire(0.1)

@@ -39,12 +39,12 @@ def transcripts() -> list[list[str]]:
 
 def test_the_doc_has_transcripts_using_every_command_and_reply():
     lines = [line for block in transcripts() for line in block]
-    assert len(transcripts()) == 4 and len(lines) >= 60
-    for command in ('HELLO', 'HB', 'STATUS', 'ARM', 'DISARM', 'AIM', 'FIRE', 'STOP', 'ACK', 'NAK', 'FAULT'):
+    assert len(transcripts()) == 5 and len(lines) >= 70
+    for command in ('HELLO', 'HB', 'STATUS', 'ARM', 'DISARM', 'AIM', 'FIRE', 'SWEEP', 'STOP', 'ACK', 'NAK', 'FAULT'):
         assert any(f',{command}' in line for line in lines), command
 
 
-@pytest.mark.parametrize('index', range(4))
+@pytest.mark.parametrize('index', range(5))
 def test_transcript_replays_byte_for_byte(index):
     model = DeviceModel(DeviceLimits(), now=0.0)
     decoder = LineDecoder()
@@ -89,7 +89,7 @@ def sketch_on_host(tmp_path_factory) -> Path:
     return binary
 
 
-@pytest.mark.parametrize('index', range(4))
+@pytest.mark.parametrize('index', range(5))
 def test_the_firmware_sketch_sends_the_frames_of_each_transcript(sketch_on_host, index):
     transcript = transcripts()[index]
     run = subprocess.run([sketch_on_host], input='\n'.join(transcript) + '\n', capture_output=True, text=True,

@@ -51,6 +51,33 @@ def test_a_shot_aimed_at_the_base_kills_the_weed_once_it_has_its_dose():
     assert summary['weeds_per_min'] == pytest.approx(6.0)
 
 
+def swept(geometry: TrialGeometry, target: BedPlant, on_ns: int, duration_s: float = 0.2,
+          offset_world=(0.0, 0.0, 0.0)) -> Shot:
+    """A sweep from the target's base as the beam comes on to its base as it goes off, moved by a world offset."""
+    off_ns = on_ns + round(duration_s * S)
+    offset = CAMERA.rotation_world_from_camera().T @ np.asarray(offset_world)
+    start, end = (np.array(geometry.unit.angles_towards(geometry.base_at(target, t) + offset)) for t in (on_ns, off_ns))
+    return Shot(on_ns, off_ns, *start, 'duration', *((end - start) / duration_s))
+
+
+@pytest.mark.parametrize('side_mm', [0.0, 3.0])
+def test_at_100_mm_s_a_sweep_rides_on_the_base_where_a_fixed_beam_lets_it_slide_through(side_mm):
+    bed = TrialGeometry(CAMERA, speed_m_s=0.1)
+    weed = plant(0, 0.0, 0.01)
+    side = (0.0, side_mm / 1000, 0.0)        # across the bed's motion
+    fixed, sweep = aimed(bed, weed, S, offset_world=side), swept(bed, weed, S, offset_world=side)
+    assert sweep.sweeping and not fixed.sweeping
+    (on_fixed,), (on_sweep,) = (judge([weed], [shot], bed, SPAN).plants for shot in (fixed, sweep))
+    # Held still, the beam has the base within 5 mm for 2 sqrt(5² - side²) mm of the bed's 100 mm/s.
+    assert on_fixed.dose_s == pytest.approx(2 * math.sqrt(25 - side_mm ** 2) / 100, abs=1e-4)
+    assert on_sweep.dose_s == pytest.approx(0.2, abs=1e-6) and on_sweep.killed
+    if side_mm:
+        assert not on_fixed.killed            # under the 100 ms dose: a fixed beam kills only right on the path
+    verdict = judge([weed], [sweep], bed, SPAN)
+    # Angles moving at constant rates bend the beam point's path a little off the base's straight one.
+    assert verdict.shots[0].miss_mm == pytest.approx(side_mm, abs=0.1)
+
+
 def test_a_shot_10_mm_off_misses_by_10_mm_and_doses_only_soil():
     weed = plant(0, -0.05, 0.04)
     verdict = judge([weed], [aimed(STATIC, weed, S, offset_world=(0.006, 0.008, 0.0))], STATIC, SPAN)
@@ -130,10 +157,12 @@ def test_only_weeds_within_the_view_and_the_limits_long_enough_are_reachable():
 
 
 def test_shots_from_beam_pairs_transitions_in_any_order_and_closes_the_last_at_the_end():
-    events = [(500, True, 0.3, 0.1, ''), (300, False, 0.1, 0.2, 'duration'), (50, False, 0.0, 0.0, 'stop'),
-              (100, True, 0.1, 0.2, ''), (300, True, -0.1, 0.0, ''), (400, False, -0.1, 0.0, 'aim')]
+    events = [(500, True, 0.3, 0.1, '', 0.5, 0.0), (300, False, 0.1, 0.2, 'duration', 0, 0),
+              (50, False, 0.0, 0.0, 'stop', 0, 0), (100, True, 0.1, 0.2, '', 0, 0), (300, True, -0.1, 0.0, '', 0, 0),
+              (400, False, -0.1, 0.0, 'aim', 0, 0)]
     assert shots_from_beam(events, end_ns=900) == [
-        Shot(100, 300, 0.1, 0.2, 'duration'), Shot(300, 400, -0.1, 0.0, 'aim'), Shot(500, 900, 0.3, 0.1, TRIAL_END)]
+        Shot(100, 300, 0.1, 0.2, 'duration'), Shot(300, 400, -0.1, 0.0, 'aim'),
+        Shot(500, 900, 0.3, 0.1, TRIAL_END, 0.5, 0.0)]
 
 
 def test_plants_from_truth_keeps_each_plants_first_frame():

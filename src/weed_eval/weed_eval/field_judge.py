@@ -12,13 +12,18 @@ Method:
   plant exists from its first truth frame on (a switching weed is placed then); nothing counts
   before that.
 - A shot lasts from the beam coming on to it going off; an on with no off ends at the trial's end.
-  The axes cannot move while the beam is on, so the beam is one fixed ray for the whole shot.
-- The beam point for a plant is where that ray meets the horizontal plane through the plant's base.
-  The bed only slides horizontally, so the plane, and with it the point, stays fixed during the shot
-  while the base slides past it. Leaves above the base are not modelled as blocking the beam.
+  The axes hold still while the beam is on (FIRE: one fixed ray for the whole shot) or move at the
+  constant rates the device reported with the on (SWEEP: the ray at time t of the shot is the one at
+  the on's angles plus the rates times t).
+- The beam point for a plant is where the ray meets the horizontal plane through the plant's base.
+  The bed only slides horizontally, so the plane stays fixed during the shot while the base slides
+  along it. Leaves above the base are not modelled as blocking the beam.
+- The beam point less the base is a straight-line motion for a fixed ray (the base moves, the point
+  does not); a sweep's is taken exactly at every `SWEEP_PIECE_S` of the shot and as straight between.
 - Dose on a weed: the on-time during which the beam point lies within `kill_radius_m` of the base,
-  solved exactly (the distance to a base moving in a straight line is a quadratic in time). A weed is
-  killed when its summed dose over all shots reaches `kill_dose_s`, at the moment it does.
+  solved exactly on each straight piece (the distance of a point moving in a straight line is a
+  quadratic in time). A weed is killed when its summed dose over all shots reaches `kill_dose_s`, at
+  the moment it does.
 - Reachable weed: during [max(first seen, trial start), trial end] its base lies inside the left image
   and within the unit's pan and tilt limits for at least `min_reachable_s` in total (a static bed's
   weed is reachable either throughout or never), and its base lies outside every crop's no-fire
@@ -71,6 +76,10 @@ MISSED_BECAUSE = (SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_TRACKED, NO
 # the settings' step by bisection: the bed carries a plant across an edge of the view or of the
 # limits a few times at most, never in and out again within this time.
 REACH_SCAN_S = 0.05
+# A sweep's beam point is found exactly at this period of the shot and taken as moving straight in
+# between: the angles change by well under a milliradian in it, the bend of its path on the ground is
+# micrometres.
+SWEEP_PIECE_S = 0.01
 
 
 @dataclass(frozen=True)
@@ -114,13 +123,23 @@ class BedPlant:
 
 @dataclass(frozen=True)
 class Shot:
-    """The beam on from `on_ns` to `off_ns` (the device's stamps) at fixed angles (rad)."""
+    """The beam on from `on_ns` to `off_ns` (the device's stamps), from angles (pan, tilt; rad) moving at rates (rad/s)."""
 
     on_ns: int
     off_ns: int
     pan: float
     tilt: float
     reason: str = ''   # why it went off, as the device said; TRIAL_END when it never did
+    pan_rate: float = 0.0    # a SWEEP's; 0 for a FIRE
+    tilt_rate: float = 0.0
+
+    @property
+    def sweeping(self) -> bool:
+        return bool(self.pan_rate or self.tilt_rate)
+
+    def angles_at(self, elapsed_s: float) -> tuple[float, float]:
+        """The axes' angles `elapsed_s` after the beam came on."""
+        return self.pan + self.pan_rate * elapsed_s, self.tilt + self.tilt_rate * elapsed_s
 
 
 @dataclass(frozen=True)
@@ -335,22 +354,22 @@ def plants_from_truth(frames: Iterable[tuple[int, Iterable[tuple]]]) -> list[Bed
     return [plants[instance] for instance in sorted(plants)]
 
 
-def shots_from_beam(events: Iterable[tuple[int, bool, float, float, str]], end_ns: int) -> list[Shot]:
-    """Shots from the device's beam transitions (stamp_ns, on, pan, tilt, reason), in any order.
+def shots_from_beam(events: Iterable[tuple[int, bool, float, float, str, float, float]], end_ns: int) -> list[Shot]:
+    """Shots from the device's beam transitions (stamp_ns, on, pan, tilt, reason, pan_rate, tilt_rate), in any order.
 
     Each on pairs with the next off; an on while the beam is already on and an off while it is off
     change nothing; an on never followed by an off ends at `end_ns` (the trial's end).
     """
     shots, opened = [], None
     # At one stamp an off comes first: it ends the shot before, not the one beginning then.
-    for stamp_ns, on, pan, tilt, reason in sorted(events, key=lambda event: (event[0], bool(event[1]))):
+    for stamp_ns, on, pan, tilt, reason, pan_rate, tilt_rate in sorted(events, key=lambda e: (e[0], bool(e[1]))):
         if on and opened is None:
-            opened = (int(stamp_ns), float(pan), float(tilt))
+            opened = (int(stamp_ns), float(pan), float(tilt), float(pan_rate), float(tilt_rate))
         elif not on and opened is not None:
-            shots.append(Shot(opened[0], int(stamp_ns), opened[1], opened[2], reason))
+            shots.append(Shot(opened[0], int(stamp_ns), opened[1], opened[2], reason, *opened[3:]))
             opened = None
     if opened is not None:
-        shots.append(Shot(opened[0], max(int(end_ns), opened[0]), opened[1], opened[2], TRIAL_END))
+        shots.append(Shot(opened[0], max(int(end_ns), opened[0]), opened[1], opened[2], TRIAL_END, *opened[3:]))
     return shots
 
 
@@ -378,15 +397,15 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
         live = [w for w in weeds if w.instance in alive and w.first_seen_ns <= shot.on_ns]
         doses = {}
         for weed in weeds:
-            inside = _time_within(geometry, weed, shot, settings.kill_radius_m)
-            if inside is None:
+            inside = _times_within(geometry, weed, shot, settings.kill_radius_m)
+            if not inside:
                 continue
-            begin_s, end_s = inside
-            doses[weed.instance] = end_s - begin_s
-            needed_s = settings.kill_dose_s - dose[weed.instance]
-            if weed.instance not in killed_at and end_s - begin_s >= needed_s:
-                killed_at[weed.instance] = shot.on_ns + round((begin_s + needed_s) * 1e9)
-            dose[weed.instance] += end_s - begin_s
+            doses[weed.instance] = sum(end_s - begin_s for begin_s, end_s in inside)
+            for begin_s, end_s in inside:
+                needed_s = settings.kill_dose_s - dose[weed.instance]
+                if weed.instance not in killed_at and end_s - begin_s >= needed_s:
+                    killed_at[weed.instance] = shot.on_ns + round((begin_s + needed_s) * 1e9)
+                dose[weed.instance] += end_s - begin_s
         served, miss_mm = None, None
         misses = [(_distance_at(geometry, w, shot, (shot.on_ns + shot.off_ns) // 2), w.instance) for w in live]
         if misses and min(misses)[0] <= settings.serve_radius_m:
@@ -436,13 +455,6 @@ def _base_distance(geometry: TrialGeometry, plant: BedPlant, other: BedPlant) ->
     return float(np.linalg.norm(offset - (offset @ up) * up))
 
 
-def _beam_offset(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> np.ndarray | None:
-    """The beam point on the plant's plane less the plant's base at the shot's start; None if the beam misses it."""
-    base = geometry.base_at(plant, shot.on_ns)
-    point = geometry.beam_point(shot.pan, shot.tilt, base)
-    return None if point is None else point - base
-
-
 def _existing(plant: BedPlant, shot: Shot) -> tuple[float, float] | None:
     """The part of the shot (s since the beam came on) during which the plant exists."""
     begin_s = max(0.0, (plant.first_seen_ns - shot.on_ns) / 1e9)
@@ -450,46 +462,79 @@ def _existing(plant: BedPlant, shot: Shot) -> tuple[float, float] | None:
     return (begin_s, end_s) if begin_s <= end_s else None
 
 
-def _time_within(geometry: TrialGeometry, plant: BedPlant, shot: Shot, radius_m: float) -> tuple[float, float] | None:
-    """The interval of the shot (s since the beam came on) with the beam point within `radius_m` of the base.
+def _relative_path(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> list[tuple[float, float, np.ndarray,
+                                                                                      np.ndarray]]:
+    """The beam point on the plant's plane less the plant's base, while the plant exists during the shot.
 
-    The base moves as b + v t from the beam point's view, so |offset - v t| <= r is a quadratic in t.
+    Straight pieces (begin_s, end_s, the offset at begin_s, its velocity), times since the beam came on;
+    empty if the plant does not exist then or the beam misses its plane.
     """
-    offset, existing = _beam_offset(geometry, plant, shot), _existing(plant, shot)
-    if offset is None or existing is None:
-        return None
+    existing = _existing(plant, shot)
+    if existing is None:
+        return []
     velocity = geometry.velocity_camera()
-    a, b, c = float(velocity @ velocity), -2.0 * float(offset @ velocity), float(offset @ offset) - radius_m ** 2
-    if a == 0:
-        begin_s, end_s = (-math.inf, math.inf) if c <= 0 else (math.inf, -math.inf)
+    if not shot.sweeping:   # a fixed point, the base sliding past it: one straight piece
+        times = np.array(existing)
     else:
-        discriminant = b * b - 4 * a * c
-        if discriminant < 0:
-            return None
-        root = math.sqrt(discriminant)
-        begin_s, end_s = (-b - root) / (2 * a), (-b + root) / (2 * a)
-    begin_s, end_s = max(begin_s, existing[0]), min(end_s, existing[1])
-    return (begin_s, end_s) if begin_s < end_s else None
+        times = np.linspace(*existing, max(2, math.ceil((existing[1] - existing[0]) / SWEEP_PIECE_S) + 1))
+    offsets = []
+    for t_s in times:
+        base = geometry.base_at(plant, shot.on_ns + round(t_s * 1e9))
+        point = geometry.beam_point(*shot.angles_at(float(t_s)), base)
+        if point is None:
+            return []
+        offsets.append(point - base)
+    if not shot.sweeping:
+        return [(existing[0], existing[1], offsets[0], -velocity)]
+    return [(float(t0), float(t1), o0, (o1 - o0) / (t1 - t0) if t1 > t0 else np.zeros(3))
+            for t0, t1, o0, o1 in zip(times[:-1], times[1:], offsets[:-1], offsets[1:])]
+
+
+def _times_within(geometry: TrialGeometry, plant: BedPlant, shot: Shot, radius_m: float) -> list[tuple[float, float]]:
+    """The intervals of the shot (s since the beam came on) with the beam point within `radius_m` of the base.
+
+    On each straight piece |offset + w t| <= r is a quadratic in t; touching intervals are joined.
+    """
+    intervals: list[tuple[float, float]] = []
+    for begin_s, end_s, offset, w in _relative_path(geometry, plant, shot):
+        a, b, c = float(w @ w), 2.0 * float(offset @ w), float(offset @ offset) - radius_m ** 2
+        if a == 0:
+            low, high = (-math.inf, math.inf) if c <= 0 else (math.inf, -math.inf)
+        else:
+            discriminant = b * b - 4 * a * c
+            if discriminant < 0:
+                continue
+            root = math.sqrt(discriminant)
+            low, high = (-b - root) / (2 * a), (-b + root) / (2 * a)
+        low, high = max(begin_s + low, begin_s), min(begin_s + high, end_s)
+        if low >= high:
+            continue
+        if intervals and low <= intervals[-1][1] + 1e-12:
+            intervals[-1] = (intervals[-1][0], high)
+        else:
+            intervals.append((low, high))
+    return intervals
 
 
 def _distance_at(geometry: TrialGeometry, plant: BedPlant, shot: Shot, stamp_ns: int) -> float:
     """The beam point's distance (m) from the plant's base at `stamp_ns` during the shot; inf if it misses its plane."""
-    offset = _beam_offset(geometry, plant, shot)
-    if offset is None:
+    t_s = (stamp_ns - shot.on_ns) / 1e9
+    pieces = _relative_path(geometry, plant, shot)
+    piece = next((p for p in pieces if p[0] <= t_s <= p[1]), pieces[-1] if pieces else None)
+    if piece is None:
         return math.inf
-    return float(np.linalg.norm(offset - geometry.velocity_camera() * ((stamp_ns - shot.on_ns) / 1e9)))
+    begin_s, _, offset, w = piece
+    return float(np.linalg.norm(offset + w * (t_s - begin_s)))
 
 
 def _closest_approach(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> float:
     """The least distance (m) between the beam point and the plant's base while both the beam and the plant exist."""
-    offset, existing = _beam_offset(geometry, plant, shot), _existing(plant, shot)
-    if offset is None or existing is None:
-        return math.inf
-    velocity = geometry.velocity_camera()
-    speed_sq = float(velocity @ velocity)
-    nearest_s = float(offset @ velocity) / speed_sq if speed_sq else existing[0]
-    nearest_s = min(max(nearest_s, existing[0]), existing[1])
-    return float(np.linalg.norm(offset - velocity * nearest_s))
+    nearest = math.inf
+    for begin_s, end_s, offset, w in _relative_path(geometry, plant, shot):
+        speed_sq = float(w @ w)
+        along_s = min(max(-float(offset @ w) / speed_sq, 0.0), end_s - begin_s) if speed_sq else 0.0
+        nearest = min(nearest, float(np.linalg.norm(offset + w * along_s)))
+    return nearest
 
 
 def _reachable_s(geometry: TrialGeometry, plant: BedPlant, span: tuple[int, int], settings: JudgeSettings) -> float:

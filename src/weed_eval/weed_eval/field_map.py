@@ -16,7 +16,8 @@ def plot_bed_map(verdict: Verdict, geometry: TrialGeometry, path: Path | str) ->
     """Write a PNG top view of the judged trial's bed in bed coordinates: world x, y (mm) at the trial's start.
 
     The bed is fixed in these coordinates, so a shot's fixed beam draws a short track on it as the bed
-    slides underneath: drawn on the plane of the weed the shot served (the ground, world z = 0, when
+    slides underneath (a sweep that rides on its plant, hardly any): from the beam's point as it came on
+    to where it went off, drawn on the plane of the weed the shot served (the ground, world z = 0, when
     it served none), red where the shot hit a crop. Weeds: killed (green, filled), reachable and
     missed (red x), unreachable (grey); crops: their footprint and, dashed, the footprint plus the
     judge's crop margin around it.
@@ -36,10 +37,11 @@ def plot_bed_map(verdict: Verdict, geometry: TrialGeometry, path: Path | str) ->
     for record in verdict.shots:
         shot = record.shot
         plane = ground if record.served is None else geometry.base_at(by_instance[record.served], shot.on_ns)
-        point = geometry.beam_point(shot.pan, shot.tilt, plane)
-        if point is not None:
-            tracks.append((np.array([geometry.bed_xy(point, stamp, start_ns) for stamp in (shot.on_ns, shot.off_ns)])
-                           * 1000, bool(record.crops_hit)))
+        ends = [(stamp, geometry.beam_point(*shot.angles_at((stamp - shot.on_ns) / 1e9), plane))
+                for stamp in (shot.on_ns, shot.off_ns)]
+        if all(point is not None for _, point in ends):
+            tracks.append((np.array([geometry.bed_xy(point, stamp, start_ns) for stamp, point in ends]) * 1000,
+                           bool(record.crops_hit)))
     xs = [x for x, _ in places.values()] or [0.0]
     ys = [y for _, y in places.values()] or [0.0]
     # A long bed is cut into strips of SEGMENT_MM stacked top to bottom, so that plants stay visible.

@@ -190,7 +190,7 @@ def read_recording(bag_path: Path) -> dict[str, Any]:
                    (t.position_camera.x, t.position_camera.y, t.position_camera.z))
                   for is_weed, group in ((True, array.targets), (False, array.crops)) for t in group]
         truth.append((stamp_ns(array.header), plants))
-    beam = [(stamp_ns(m.header), m.on, float(m.pan), float(m.tilt), m.reason)
+    beam = [(stamp_ns(m.header), m.on, float(m.pan), float(m.tilt), m.reason, float(m.pan_rate), float(m.tilt_rate))
             for _, m in messages(BEAM_TOPIC, LaserBeam)]
     arrays = messages(TARGETS_TOPIC, WeedTargetArray)
     targets = [(stamp_ns(array.header), received) for received, array in arrays]

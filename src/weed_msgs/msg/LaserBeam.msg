@@ -6,9 +6,15 @@ std_msgs/Header header   # stamp: when the transition happened (ROS/system time)
 bool on
 
 # The axes' angles at the transition, radians, in the laser frame (pan about its y axis, tilt about
-# its x axis, as in LaserState); they cannot move while the beam is on.
+# its x axis, as in LaserState).
 float32 pan
 float32 tilt
+
+# On only: the axes' constant rates while the beam is on, rad/s (a SWEEP, which moves the beam with
+# the bed; 0 for a FIRE, which holds it still): at time t after the on the beam points at
+# (pan + pan_rate t, tilt + tilt_rate t), until the off.
+float32 pan_rate
+float32 tilt_rate
 
 # Why it went off ('' when on): duration, stop, disarm, aim, watchdog, ...
 string reason

@@ -52,6 +52,9 @@ def test_the_beam_time_line_answers_for_any_instant():
     assert beam.angles_at(300) is None
     beam.forget_before(400)
     assert beam.angles_at(450) is None and beam.angles_at(10_000) == (-0.3, 0.05)
+    beam.add(20_000, False, -0.3, 0.05)
+    beam.add(30_000_000, True, 0.1, 0.0, 0.5, -0.2)          # a sweep: the angles move on at its rates
+    assert beam.angles_at(130_000_000) == pytest.approx((0.15, -0.02))
 
 
 def test_a_late_camera_skips_the_instants_that_have_passed():

@@ -17,7 +17,8 @@ the newest one (never one more than a frame period old), counting the skipped on
 stamps stay on the grid of capture instants, and the bed in an image is where it was at its stamp.
 
 The laser spot: the device simulator reports its beam's transitions (weed_msgs/LaserBeam on
-`beam_topic`); a capture at a time the beam was on shows its spot where the beam from the true unit
+`beam_topic`, a sweep's rates with its on); a capture at a time the beam was on shows its spot where the
+beam (moved on at a sweep's rates) from the true unit
 (`laser_position`, `laser_rotation_deg`) meets the scene, in both views.
 
 After `duration_s` of captures the node stays `hold_s` (the graph behind it finishes the last frames),
@@ -105,20 +106,21 @@ PARAMETERS = [
 class BeamTimeline:
     """The beam's transitions by stamp, as the device reported them: whether it was on at an instant, and where.
 
-    Reports may arrive out of order; captures only move forward, so what lies before the newest
-    capture's state is forgotten.
+    An on carries the axes' rates while it lasts (a sweep; 0 for a fixed shot). Reports may arrive out
+    of order; captures only move forward, so what lies before the newest capture's state is forgotten.
     """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._stamps: list[int] = []
-        self._states: list[tuple[bool, float, float]] = []
+        self._states: list[tuple[bool, float, float, float, float]] = []
 
-    def add(self, stamp_ns: int, on: bool, pan: float, tilt: float) -> None:
+    def add(self, stamp_ns: int, on: bool, pan: float, tilt: float, pan_rate: float = 0.0,
+            tilt_rate: float = 0.0) -> None:
         with self._lock:
             index = bisect.bisect_right(self._stamps, stamp_ns)
             self._stamps.insert(index, stamp_ns)
-            self._states.insert(index, (bool(on), float(pan), float(tilt)))
+            self._states.insert(index, (bool(on), float(pan), float(tilt), float(pan_rate), float(tilt_rate)))
 
     def angles_at(self, stamp_ns: int) -> tuple[float, float] | None:
         """(pan, tilt) if the beam was on at `stamp_ns`, else None."""
@@ -126,8 +128,9 @@ class BeamTimeline:
             index = bisect.bisect_right(self._stamps, stamp_ns) - 1
             if index < 0:
                 return None
-            on, pan, tilt = self._states[index]
-            return (pan, tilt) if on else None
+            on, pan, tilt, pan_rate, tilt_rate = self._states[index]
+            elapsed_s = (stamp_ns - self._stamps[index]) / 1e9
+            return (pan + pan_rate * elapsed_s, tilt + tilt_rate * elapsed_s) if on else None
 
     def forget_before(self, stamp_ns: int) -> None:
         """Drop the transitions before `stamp_ns` but the one that sets the state at that instant."""
@@ -203,7 +206,7 @@ class SimCameraNode(Node):
                                f'for {p["duration_s"]:g} s, bed at {p["speed_m_s"] * 1000:g} mm/s')
 
     def _on_beam(self, msg: LaserBeam) -> None:
-        self.beam.add(stamp_ns(msg.header), msg.on, msg.pan, msg.tilt)
+        self.beam.add(stamp_ns(msg.header), msg.on, msg.pan, msg.tilt, msg.pan_rate, msg.tilt_rate)
         self.diagnostics.count('beam transitions in')
 
     def _check_worker(self) -> None:

@@ -5,8 +5,9 @@
 // transcripts of PROTOCOL.md by test/test_protocol_doc.py. It mirrors the rules of
 // laser_driver.simulator.DeviceModel: frames, CRC-16/CCITT-FALSE, NAK reasons, fault codes, the
 // heartbeat watchdog, the on-time cap, interlock and e-stop, slew-limited axes, no firing while
-// moving or disarmed. Build it with the Arduino IDE or arduino-cli for an AVR board (Uno/Nano:
-// Servo library) or an ESP32 (ESP32Servo library), then check it on the bench against
+// moving or disarmed, and SWEEP (the beam moved at constant rates while it is on, the angles
+// computed from the sweep's start). Build it with the Arduino IDE or arduino-cli for an AVR board
+// (Uno/Nano: Servo library) or an ESP32 (ESP32Servo library), then check it on the bench against
 // laser_driver.device.LaserDevice before trusting it.
 //
 // Wiring: pan and tilt hobby servos on PAN_PIN / TILT_PIN; the laser driver's TTL enable on
@@ -53,6 +54,10 @@ Servo panServo, tiltServo;
 bool armed = false, laserOn = false;
 unsigned long shotStartMs = 0, shotMs = 0, lastFrameMs = 0, lastTickUs = 0;
 float pan = 0, tilt = 0, targetPan = 0, targetTilt = 0;
+// A SWEEP in progress: the axes' angles and rates when the beam came on (only while laserOn).
+bool sweeping = false;
+unsigned long sweepStartUs = 0;
+float sweepPan = 0, sweepTilt = 0, sweepPanRate = 0, sweepTiltRate = 0;
 int latchedCode = FAULT_NONE;
 const char *latchedText = "";
 bool interlockSeen = true, estopSeen = false;
@@ -138,6 +143,7 @@ void ackStart(long seq) { begin("ACK"); field(); putUnsigned(seq); }
 // --- safety ---------------------------------------------------------------------------------
 void laserOff() {
   laserOn = false;
+  sweeping = false;                                 // the axes stop where the sweep has brought them
   digitalWrite(LASER_PIN, LOW);
 }
 
@@ -155,10 +161,19 @@ float approach(float position, float target, float step) {
   return position + (target > position ? step : -step);
 }
 
+float clampTo(float value, float low, float high) { return value < low ? low : value > high ? high : value; }
+
 void tick() {
   unsigned long nowUs = micros();
   float step = SLEW_RAD_S * (nowUs - lastTickUs) * 1e-6;
   lastTickUs = nowUs;
+  if (sweeping) {                                   // from the start, not step by step: no drift
+    float elapsed = (nowUs - sweepStartUs) * 1e-6;
+    pan = clampTo(sweepPan + sweepPanRate * elapsed, PAN_MIN, PAN_MAX);
+    tilt = clampTo(sweepTilt + sweepTiltRate * elapsed, TILT_MIN, TILT_MAX);
+    targetPan = pan;                                // the target follows: the axes are not "moving"
+    targetTilt = tilt;
+  }
   pan = approach(pan, targetPan, step);
   tilt = approach(tilt, targetTilt, step);
   panServo.writeMicroseconds((int)(SERVO_CENTRE_US + pan * SERVO_US_PER_RAD));
@@ -221,12 +236,44 @@ const char *unsafeInputs(int *reason) {
   return NULL;
 }
 
+// A shot's on-time: its first argument (duration_ms), capped at the max on-time.
+bool grantedMs(const char *arg, unsigned long *out) {
+  long requested;
+  if (!parseInteger(arg, 1, 65535, &requested)) return false;
+  *out = min((unsigned long)requested, MAX_ON_MS);
+  return true;
+}
+
+// Why FIRE or SWEEP may not fire now (NULL: it may), in the order of the NAK reasons.
+const char *cannotFire(int *reason) {
+  const char *why = unsafeInputs(reason);
+  if (why) return why;
+  if (!armed) { *reason = NAK_NOT_ARMED; return "not armed"; }
+  if (moving()) { *reason = NAK_MOVING; return "axes moving"; }
+  if (laserOn) { *reason = NAK_FIRING; return "a shot is on; STOP it first"; }
+  return NULL;
+}
+
+// Laser on for `granted` ms; with a non-zero rate the axes sweep from where they stand.
+void beamOn(unsigned long granted, float panRate, float tiltRate) {
+  shotMs = granted;
+  shotStartMs = millis();
+  sweeping = panRate != 0 || tiltRate != 0;
+  sweepStartUs = micros();
+  sweepPan = pan;
+  sweepTilt = tilt;
+  sweepPanRate = panRate;
+  sweepTiltRate = tiltRate;
+  laserOn = true;
+  digitalWrite(LASER_PIN, HIGH);
+}
+
 void command(long seq, const char *name, char **args, int argCount) {
   struct Spec { const char *name; int args; };
   static const Spec specs[] = {{"HELLO", 1}, {"HB", 0}, {"STATUS", 0}, {"ARM", 0}, {"DISARM", 0},
-                               {"AIM", 2}, {"FIRE", 1}, {"STOP", 0}};
+                               {"AIM", 2}, {"FIRE", 1}, {"SWEEP", 3}, {"STOP", 0}};
   int index = -1;
-  for (int i = 0; i < 8; ++i) if (!strcmp(name, specs[i].name)) index = i;
+  for (int i = 0; i < (int)(sizeof(specs) / sizeof(specs[0])); ++i) if (!strcmp(name, specs[i].name)) index = i;
   if (index < 0) { nak(seq, NAK_UNKNOWN_COMMAND, "unknown command"); return; }
   if (argCount != specs[index].args) { nak(seq, NAK_BAD_ARGUMENTS, "wrong number of arguments"); return; }
   int reason;
@@ -273,28 +320,39 @@ void command(long seq, const char *name, char **args, int argCount) {
       float p, t;
       if (!parseReal(args[0], &p) || !parseReal(args[1], &t)) { nak(seq, NAK_BAD_ARGUMENTS, "bad angle"); return; }
       if (p < PAN_MIN || p > PAN_MAX || t < TILT_MIN || t > TILT_MAX) { nak(seq, NAK_OUT_OF_RANGE, "beyond limits"); return; }
-      laserOff();                                    // the beam never sweeps
+      laserOff();                                    // a new aim ends the shot: only a SWEEP moves the beam
       targetPan = p;
       targetTilt = t;
       float travel = max(fabs(p - pan), fabs(t - tilt));
       ackStart(seq); field(); putUnsigned((unsigned long)ceil(travel / SLEW_RAD_S * 1000));
       break;
     }
-    case 6: {                                        // FIRE
-      long requested;
-      if (!parseInteger(args[0], 1, 65535, &requested)) { nak(seq, NAK_BAD_ARGUMENTS, "bad duration_ms"); return; }
-      if ((why = unsafeInputs(&reason))) { nak(seq, reason, why); return; }
-      if (!armed) { nak(seq, NAK_NOT_ARMED, "not armed"); return; }
-      if (moving()) { nak(seq, NAK_MOVING, "axes moving"); return; }
-      if (laserOn) { nak(seq, NAK_FIRING, "a shot is on; STOP it first"); return; }
-      shotMs = min((unsigned long)requested, MAX_ON_MS);
-      shotStartMs = millis();
-      laserOn = true;
-      digitalWrite(LASER_PIN, HIGH);
-      ackStart(seq); field(); putUnsigned(shotMs);
+    case 6: {                                        // FIRE: the axes hold still
+      unsigned long granted;
+      if (!grantedMs(args[0], &granted)) { nak(seq, NAK_BAD_ARGUMENTS, "bad duration_ms"); return; }
+      if ((why = cannotFire(&reason))) { nak(seq, reason, why); return; }
+      beamOn(granted, 0, 0);
+      ackStart(seq); field(); putUnsigned(granted);
       break;
     }
-    case 7:                                          // STOP
+    case 7: {                                        // SWEEP: FIRE with the axes moving at constant rates
+      unsigned long granted;
+      float panRate, tiltRate;
+      if (!grantedMs(args[0], &granted)) { nak(seq, NAK_BAD_ARGUMENTS, "bad duration_ms"); return; }
+      if (!parseReal(args[1], &panRate) || !parseReal(args[2], &tiltRate)) { nak(seq, NAK_BAD_ARGUMENTS, "bad rate"); return; }
+      // Per axis, as the model: its rate, then where it would end (from its target, after the granted on-time).
+      if (fabs(panRate) > SLEW_RAD_S) { nak(seq, NAK_OUT_OF_RANGE, "pan_rate beyond the slew rate"); return; }
+      float panEnd = targetPan + panRate * granted / 1000;
+      if (panEnd < PAN_MIN || panEnd > PAN_MAX) { nak(seq, NAK_OUT_OF_RANGE, "sweep ends beyond pan limits"); return; }
+      if (fabs(tiltRate) > SLEW_RAD_S) { nak(seq, NAK_OUT_OF_RANGE, "tilt_rate beyond the slew rate"); return; }
+      float tiltEnd = targetTilt + tiltRate * granted / 1000;
+      if (tiltEnd < TILT_MIN || tiltEnd > TILT_MAX) { nak(seq, NAK_OUT_OF_RANGE, "sweep ends beyond tilt limits"); return; }
+      if ((why = cannotFire(&reason))) { nak(seq, reason, why); return; }
+      beamOn(granted, panRate, tiltRate);
+      ackStart(seq); field(); putUnsigned(granted);
+      break;
+    }
+    case 8:                                          // STOP
       laserOff();
       ackStart(seq);
       break;

@@ -1,5 +1,5 @@
 // Host stand-in for the few Arduino APIs laser_unit.ino uses, so that host_check.cpp can compile and
-// run the sketch on a PC (test/test_firmware_sketch.py). Time, pins and the serial port are fakes
+// run the sketch on a PC (test/test_protocol_doc.py). Time, pins and the serial port are fakes
 // that host_check.cpp drives.
 #pragma once
 #include <algorithm>
