@@ -4,12 +4,15 @@ Per frame: overlapping detections are merged into one per plant (merge.py: a gro
 crop detection is a crop, never a target); each plant's depth and aim point are measured
 (target_depth.py), moved into the laser frame (hand_eye.py) and tracked (tracking.py). Weeds and
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
-their ids count independently, so a weed and a crop may carry the same id. A plant seen for the
-first time has no velocity of its own yet; it gets the bed's, the median velocity of this frame's
-weeds seen before (they all ride on one bed): a crop seen once must still be predicted to where the
-bed has carried it when the laser fires beside it. Crops always move with the bed's velocity when
-there is one: crops stand in rows at a spacing the bed covers between two frames at speed, so a crop's
-track may continue on its neighbour and its own velocity be wrong, where the scattered weeds' is not.
+their ids count independently, so a weed and a crop may carry the same id. Every plant rides on one
+bed: with `shared_velocity` (the default) every target and crop carries the bed's velocity, the
+median velocity of the weed tracks seen more than once over the last `bed_window_s` (tracking.BedMotion);
+without, a weed seen before carries its own track's. A plant seen for the first time has no velocity
+of its own yet and gets the bed's either way: a crop seen once must still be predicted to where the
+bed has carried it when the laser fires beside it. Crops move with the bed's velocity whenever the
+weeds give one: crops stand in rows at a spacing the bed covers between two frames at speed, so a
+crop's track may continue on its neighbour and its own velocity be wrong, where the scattered weeds'
+is not; only without any weed seen before does the bed's velocity come from this frame's crops.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ import numpy as np
 from localizer.hand_eye import HandEye
 from localizer.merge import group_detections, MergeOptions
 from localizer.target_depth import DepthOptions, measure_target, TargetDepth
-from localizer.tracking import Measurement, Track, Tracker, TrackerOptions
+from localizer.tracking import BedMotion, Measurement, Track, Tracker, TrackerOptions
 from weed_common.stereo import RectifiedStereo
 
 
@@ -67,6 +70,7 @@ class Localizer:
         self.merge_options = merge_options
         self.tracker = Tracker(tracker_options)        # weeds
         self.crop_tracker = Tracker(tracker_options)   # crops
+        self.bed = BedMotion(tracker_options.bed_window_s)
 
     def process(self, stamp_ns: int, disparity: np.ndarray, camera: RectifiedStereo,
                 detections: list[Detection], guide: np.ndarray | None = None) -> FrameResult:
@@ -95,10 +99,13 @@ class Localizer:
                 weeds.append((detection, depth))
         weed_tracks = self._track(self.tracker, stamp_ns, weeds)
         crop_tracks = self._track(self.crop_tracker, stamp_ns, crops)
-        weeds_seen_before = [track for _, _, track in weed_tracks if track.hits > 1]
-        bed = bed_velocity(weeds_seen_before or [track for _, _, track in crop_tracks])
-        result.targets = [self._target(*tracked, bed) for tracked in weed_tracks]
-        result.crops = [self._target(*tracked, bed, with_bed=bool(weeds_seen_before)) for tracked in crop_tracks]
+        bed = self.bed.update(stamp_ns, [track for _, _, track in weed_tracks])
+        weeds_give_bed = bed is not None
+        if bed is None:
+            bed = bed_velocity([track for _, _, track in crop_tracks])
+        shared = self.tracker.options.shared_velocity
+        result.targets = [self._target(*tracked, bed, with_bed=shared) for tracked in weed_tracks]
+        result.crops = [self._target(*tracked, bed, with_bed=shared or weeds_give_bed) for tracked in crop_tracks]
         return result
 
     def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]):
@@ -109,7 +116,7 @@ class Localizer:
     @staticmethod
     def _target(measured: tuple[Detection, TargetDepth], laser: np.ndarray, track: Track, bed: np.ndarray,
                 with_bed: bool = False) -> Target:
-        """with_bed: the bed's velocity even for a plant seen before (a crop, when the weeds give the bed's)."""
+        """with_bed: the bed's velocity even for a plant seen before."""
         detection, depth = measured
         velocity = track.velocity.copy() if track.hits > 1 and not with_bed else bed.copy()
         return Target(detection, depth, depth.base_camera, laser, track.track_id, velocity)

@@ -103,6 +103,12 @@ PARAMETERS = [
               minimum=0.0, maximum=5.0, read_only=True),
     Parameter('tracking.match_class', TRACKING.match_class, 'Associate only targets of the same class.',
               read_only=True),
+    Parameter('tracking.shared_velocity', TRACKING.shared_velocity, "Every target carries the bed's velocity (the "
+              "median over the weed tracks of the last tracking.bed_window_s), not its own track's: all plants ride "
+              "on one bed, and one track's velocity is noisy.", read_only=True),
+    Parameter('tracking.bed_window_s', TRACKING.bed_window_s, "The bed's velocity pools the weed tracks of the "
+              'frames of this last stretch of time (s); 0 = the newest frame only.', minimum=0.0, maximum=60.0,
+              read_only=True),
     Parameter('marker_scale_m', 0.01, 'Diameter of the target spheres in weeds/markers (m).', minimum=1e-4,
               maximum=1.0, read_only=True),
     Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the same stamp on the others.',
@@ -135,7 +141,9 @@ class LocalizerNode(Node):
                              use_keypoint=p['aim.use_keypoint'])
         tracking = TrackerOptions(gate_m=p['tracking.gate_m'], max_unseen_s=p['tracking.max_unseen_s'],
                                   alpha=p['tracking.alpha'], beta=p['tracking.beta'],
-                                  max_speed_m_s=p['tracking.max_speed_m_s'], match_class=p['tracking.match_class'])
+                                  max_speed_m_s=p['tracking.max_speed_m_s'], match_class=p['tracking.match_class'],
+                                  shared_velocity=p['tracking.shared_velocity'],
+                                  bed_window_s=p['tracking.bed_window_s'])
         merge = MergeOptions(iou=p['merge.iou'], cover=p['merge.cover'], base_distance=p['merge.base_distance'],
                              min_base_confidence=p['aim.min_keypoint_confidence'])
         self.localizer = Localizer(hand_eye, depth, tracking, merge)

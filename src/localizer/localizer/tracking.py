@@ -9,6 +9,7 @@ seen once, which has no velocity yet, the distance `max_speed_m_s` covers since)
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,10 +30,16 @@ class TrackerOptions:
     # Associate only targets of the track's class. Off by default: the laser shoots a weed whatever its
     # class, and a class that flips between frames would make a new track (shot again, no velocity).
     match_class: bool = False
+    # Every plant rides on one bed, so each target carries the bed's velocity (BedMotion) rather than its
+    # own track's: one track's velocity comes from a few millimetre-noisy positions, and the laser
+    # predicts with it over a second or more.
+    shared_velocity: bool = True
+    # The bed's velocity is the median over the weed tracks of the frames of this last stretch of time (s).
+    bed_window_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not (self.gate_m > 0 and self.max_unseen_s > 0 and self.max_speed_m_s >= 0 and 0 < self.alpha <= 1
-                and 0 <= self.beta <= 1):
+                and 0 <= self.beta <= 1 and self.bed_window_s >= 0):
             raise ValueError(f'invalid tracker options: {self}')
 
 
@@ -54,6 +61,29 @@ class Track:
 class Measurement:
     class_id: int
     position: np.ndarray                 # laser frame, m
+
+
+class BedMotion:
+    """The bed's velocity (laser frame, m/s) from the tracks of the last frames.
+
+    The median velocity of the tracks seen more than once over the frames of the last `window_s` (0: the
+    newest frame's only). Pooled over frames because a frame may hold a single track, and the median keeps a track that
+    continued on the wrong plant out of it.
+    """
+
+    def __init__(self, window_s: float) -> None:
+        self.window_s = window_s
+        self._recent: deque[tuple[int, list[np.ndarray]]] = deque()
+
+    def update(self, stamp_ns: int, tracks: list[Track]) -> np.ndarray | None:
+        """This frame's tracks in; the bed's velocity now (None without any track seen more than once)."""
+        velocities = [track.velocity.copy() for track in tracks if track.hits > 1]
+        if velocities:
+            self._recent.append((stamp_ns, velocities))
+        while self._recent and (stamp_ns - self._recent[0][0]) / 1e9 > self.window_s:
+            self._recent.popleft()
+        pooled = [velocity for _, frame in self._recent for velocity in frame]
+        return np.median(pooled, axis=0) if pooled else None
 
 
 class Tracker:

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from localizer.tracking import Measurement, Tracker, TrackerOptions
+from localizer.tracking import BedMotion, Measurement, Track, Tracker, TrackerOptions
 
 PERIOD_NS = 100_000_000   # 10 Hz
 
@@ -77,3 +77,24 @@ def test_unseen_tracks_expire_and_ids_are_not_reused():
 def test_invalid_options_are_refused():
     with pytest.raises(ValueError, match='tracker options'):
         TrackerOptions(alpha=0.0)
+
+
+def test_the_bed_velocity_is_the_median_over_the_recent_frames_tracks():
+    bed = BedMotion(window_s=1.0)
+    belt = np.array([0.1, 0.0, 0.0])
+
+    def tracks(*velocities, hits=2):
+        return [Track(i, 0, np.zeros(3), np.array(v), hits=hits) for i, v in enumerate(velocities)]
+
+    assert bed.update(0, tracks(belt, hits=1)) is None                 # no track seen twice yet: no velocity
+    assert bed.update(PERIOD_NS, tracks(belt * 0.9, belt * 1.1)) == pytest.approx(belt)
+    # One track that continued on the wrong plant, alone in its frame: the earlier frames outvote it.
+    assert bed.update(2 * PERIOD_NS, tracks(-belt)) == pytest.approx(belt * 0.9)
+    assert bed.update(3 * PERIOD_NS, tracks(belt)) == pytest.approx(belt * 0.95)    # the middle two of four
+    # Frames older than the window no longer count.
+    assert bed.update(2 * PERIOD_NS + 1_000_000_001, tracks(belt * 0.5)) == pytest.approx(belt * 0.75)
+
+
+def test_options_refuse_a_negative_bed_window():
+    with pytest.raises(ValueError):
+        TrackerOptions(bed_window_s=-1.0)
