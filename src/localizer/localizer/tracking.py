@@ -43,6 +43,9 @@ class TrackerOptions:
             raise ValueError(f'invalid tracker options: {self}')
 
 
+HISTORY_LENGTH = 10   # measurements a track keeps for its fitted velocity
+
+
 @dataclass
 class Track:
     track_id: int
@@ -51,10 +54,26 @@ class Track:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # m/s
     stamp_ns: int = 0                    # time of position
     hits: int = 1
+    # The last HISTORY_LENGTH measurements (stamp ns, aim point), oldest first.
+    history: deque[tuple[int, np.ndarray]] = field(default_factory=lambda: deque(maxlen=HISTORY_LENGTH))
 
     def predict(self, stamp_ns: int) -> np.ndarray:
         """The aim point extrapolated to `stamp_ns` at the estimated velocity (e.g. the firing time)."""
         return self.position + self.velocity * ((stamp_ns - self.stamp_ns) / 1e9)
+
+    def fitted_velocity(self) -> np.ndarray:
+        """The slope of a straight line fitted to the measurements of its history (least squares; m/s).
+
+        Over the track's whole history rather than its last steps, as the filter's velocity is; the
+        filter's velocity for a track measured fewer than three times.
+        """
+        if len(self.history) < 3:
+            return self.velocity.copy()
+        seconds = np.array([stamp for stamp, _ in self.history], float) / 1e9
+        seconds -= seconds.mean()
+        points = np.array([point for _, point in self.history])
+        spread = float(seconds @ seconds)
+        return seconds @ (points - points.mean(axis=0)) / spread if spread > 0 else self.velocity.copy()
 
 
 @dataclass(frozen=True)
@@ -66,9 +85,9 @@ class Measurement:
 class BedMotion:
     """The bed's velocity (laser frame, m/s) from the tracks of the last frames.
 
-    The median velocity of the tracks seen more than once over the frames of the last `window_s` (0: the
-    newest frame's only). Pooled over frames because a frame may hold a single track, and the median keeps a track that
-    continued on the wrong plant out of it.
+    The median of the fitted velocities (Track.fitted_velocity) of the tracks seen more than once over the
+    frames of the last `window_s` (0: the newest frame's only). Pooled over frames because a frame may hold
+    a single track, and the median keeps a track that continued on the wrong plant out of it.
     """
 
     def __init__(self, window_s: float) -> None:
@@ -77,7 +96,7 @@ class BedMotion:
 
     def update(self, stamp_ns: int, tracks: list[Track]) -> np.ndarray | None:
         """This frame's tracks in; the bed's velocity now (None without any track seen more than once)."""
-        velocities = [track.velocity.copy() for track in tracks if track.hits > 1]
+        velocities = [track.fitted_velocity() for track in tracks if track.hits > 1]
         if velocities:
             self._recent.append((stamp_ns, velocities))
         while self._recent and (stamp_ns - self._recent[0][0]) / 1e9 > self.window_s:
@@ -114,6 +133,7 @@ class Tracker:
             if m_index not in assigned:
                 track = Track(self._next_id, measurement.class_id, np.asarray(measurement.position, float).copy(),
                               stamp_ns=stamp_ns)
+                track.history.append((stamp_ns, track.position.copy()))
                 self._next_id += 1
                 self.tracks.append(track)
                 assigned[m_index] = track
@@ -140,4 +160,5 @@ class Tracker:
                 track.velocity = track.velocity + self.options.beta * residual / dt
         track.stamp_ns = stamp_ns
         track.hits += 1
+        track.history.append((stamp_ns, np.asarray(measurement.position, float).copy()))
         return track

@@ -98,3 +98,18 @@ def test_the_bed_velocity_is_the_median_over_the_recent_frames_tracks():
 def test_options_refuse_a_negative_bed_window():
     with pytest.raises(ValueError):
         TrackerOptions(bed_window_s=-1.0)
+
+
+def test_a_tracks_fitted_velocity_is_the_slope_through_its_measurements():
+    tracker = Tracker()
+    belt = np.array([0.1, 0.0, 0.0])
+    wobble = [0.003, -0.003, 0.003, -0.003, 0.006]   # aim points 3 mm either side of the true path, the last 6
+    for frame, error in enumerate(wobble):
+        (track,) = tracker.update(frame * 5 * PERIOD_NS, [Measurement(0, belt * frame * 0.5 + [error, 0.0, 0.3])])
+    # The slope of the line fitted through five points spanning 2 s: only the last point's 3 mm more count,
+    # 3 mm x 1 s / 2.5 s² = 1.2 mm/s.
+    np.testing.assert_allclose(track.fitted_velocity(), belt + [0.0012, 0.0, 0.0], atol=1e-9)
+    short = Tracker()
+    for frame in range(2):
+        (young,) = short.update(frame * PERIOD_NS, [Measurement(0, belt * frame * 0.1)])
+    np.testing.assert_allclose(young.fitted_velocity(), young.velocity)   # two measurements: the filter's
