@@ -6,10 +6,11 @@ crop detection is a crop, never a target); each plant's depth and aim point are 
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
 their ids count independently, so a weed and a crop may carry the same id. Every plant rides on one
 bed: with `shared_velocity` (the default) every target and crop carries the bed's velocity, the
-median velocity of the weed tracks seen more than once over the last `bed_window_s` (tracking.BedMotion);
-without, a weed seen before carries its own track's. A plant seen for the first time has no velocity
-of its own yet and gets the bed's either way: a crop seen once must still be predicted to where the
-bed has carried it when the laser fires beside it. Crops move with the bed's velocity whenever the
+median velocity of the weed tracks seen more than once over the last `bed_window_s` (tracking.BedMotion),
+and the trackers predict every track with it to associate the next frame's plants; without, a weed
+seen before carries its own track's, and each track is predicted with its own. A plant seen for the
+first time has no velocity of its own yet and gets the bed's either way: a crop seen once must still
+be predicted to where the bed has carried it when the laser fires beside it. Crops move with the bed's velocity whenever the
 weeds give one: crops stand in rows at a spacing the bed covers between two frames at speed, so a
 crop's track may continue on its neighbour and its own velocity be wrong, where the scattered weeds'
 is not; only without any weed seen before does the bed's velocity come from this frame's crops.
@@ -110,7 +111,8 @@ class Localizer:
 
     def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]):
         in_laser = [self.hand_eye.to_laser(depth.base_camera) for _, depth in measured]
-        tracks = tracker.update(stamp_ns, [Measurement(d.class_id, p) for (d, _), p in zip(measured, in_laser)])
+        bed = self.bed.velocity if tracker.options.shared_velocity else None
+        tracks = tracker.update(stamp_ns, [Measurement(d.class_id, p) for (d, _), p in zip(measured, in_laser)], bed)
         return list(zip(measured, in_laser, tracks))
 
     @staticmethod

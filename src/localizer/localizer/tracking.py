@@ -86,23 +86,33 @@ class BedMotion:
     """The bed's velocity (laser frame, m/s) from the tracks of the last frames.
 
     The median of the fitted velocities (Track.fitted_velocity) of the tracks seen more than once over the
-    frames of the last `window_s` (0: the newest frame's only). Pooled over frames because a frame may hold
-    a single track, and the median keeps a track that continued on the wrong plant out of it.
+    frames of the last `window_s` (0: the newest frame's only), preferring tracks measured three times or
+    more. Pooled over frames because a frame may hold a single track, and the median keeps a track that
+    continued on the wrong plant out of it.
     """
 
     def __init__(self, window_s: float) -> None:
         self.window_s = window_s
-        self._recent: deque[tuple[int, list[np.ndarray]]] = deque()
+        # Per frame: the fitted velocities of its tracks measured three times or more, and of those measured twice.
+        self._recent: deque[tuple[int, list[np.ndarray], list[np.ndarray]]] = deque()
+        self.velocity: np.ndarray | None = None   # the newest estimate
 
     def update(self, stamp_ns: int, tracks: list[Track]) -> np.ndarray | None:
-        """This frame's tracks in; the bed's velocity now (None without any track seen more than once)."""
-        velocities = [track.fitted_velocity() for track in tracks if track.hits > 1]
-        if velocities:
-            self._recent.append((stamp_ns, velocities))
+        """This frame's tracks in; the bed's velocity now (None without any track seen more than once).
+
+        Tracks measured twice count only while the window holds none measured more often: a velocity from
+        two positions is the noisiest, and a track that continued on the wrong plant is one.
+        """
+        seen = [track for track in tracks if track.hits > 1]
+        if seen:
+            self._recent.append((stamp_ns, [t.fitted_velocity() for t in seen if len(t.history) >= 3],
+                                 [t.fitted_velocity() for t in seen if len(t.history) < 3]))
         while self._recent and (stamp_ns - self._recent[0][0]) / 1e9 > self.window_s:
             self._recent.popleft()
-        pooled = [velocity for _, frame in self._recent for velocity in frame]
-        return np.median(pooled, axis=0) if pooled else None
+        pooled = ([velocity for _, fitted, _ in self._recent for velocity in fitted]
+                  or [velocity for _, _, young in self._recent for velocity in young])
+        self.velocity = np.median(pooled, axis=0) if pooled else None
+        return self.velocity
 
 
 class Tracker:
@@ -111,16 +121,26 @@ class Tracker:
         self.tracks: list[Track] = []
         self._next_id = 1
 
-    def update(self, stamp_ns: int, measurements: list[Measurement]) -> list[Track]:
-        """Associate one frame's measurements; returns the track of each measurement, in order."""
+    def update(self, stamp_ns: int, measurements: list[Measurement],
+               bed_velocity: np.ndarray | None = None) -> list[Track]:
+        """Associate one frame's measurements; returns the track of each measurement, in order.
+
+        `bed_velocity` (m/s), when known: every plant rides on the bed, so each track is predicted with it
+        for the association, within `gate_m` even if seen only once, rather than with its own velocity.
+        """
         self.tracks = [t for t in self.tracks if (stamp_ns - t.stamp_ns) / 1e9 <= self.options.max_unseen_s]
         pairs = []
         for m_index, measurement in enumerate(measurements):
             for t_index, track in enumerate(self.tracks):
                 if self.options.match_class and track.class_id != measurement.class_id:
                     continue
-                distance = float(np.linalg.norm(measurement.position - track.predict(stamp_ns)))
-                if distance <= self._gate(track, stamp_ns):
+                if bed_velocity is None:
+                    predicted, gate = track.predict(stamp_ns), self._gate(track, stamp_ns)
+                else:
+                    predicted = track.position + bed_velocity * ((stamp_ns - track.stamp_ns) / 1e9)
+                    gate = self.options.gate_m
+                distance = float(np.linalg.norm(measurement.position - predicted))
+                if distance <= gate:
                     pairs.append((distance, m_index, t_index))
         assigned: dict[int, Track] = {}
         used_tracks: set[int] = set()

@@ -113,3 +113,15 @@ def test_a_tracks_fitted_velocity_is_the_slope_through_its_measurements():
     for frame in range(2):
         (young,) = short.update(frame * PERIOD_NS, [Measurement(0, belt * frame * 0.1)])
     np.testing.assert_allclose(young.fitted_velocity(), young.velocity)   # two measurements: the filter's
+
+
+def test_with_the_beds_velocity_plants_in_a_row_keep_their_tracks_at_a_low_frame_rate():
+    # Two plants 40 mm apart along a bed moving 50 mm between frames: predicted with no velocity of their
+    # own (each seen once), the rear plant's new place is the nearest to the front one's old place.
+    belt = np.array([0.1, 0.0, 0.0])
+    starts = [np.array([0.0, 0.0, 0.3]), np.array([0.04, 0.0, 0.3])]
+    for bed, expected in ((None, [2, 1]), (belt, [1, 2])):   # swapped, or kept
+        tracker = Tracker()
+        tracker.update(0, [Measurement(0, p) for p in starts])
+        moved = tracker.update(5 * PERIOD_NS, [Measurement(0, p + belt * 0.5) for p in starts], bed)
+        assert [t.track_id for t in moved] == expected
