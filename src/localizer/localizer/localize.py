@@ -10,10 +10,10 @@ median velocity of the weed tracks seen more than once over the last `bed_window
 and the trackers predict every track with it to associate the next frame's plants; without, a weed
 seen before carries its own track's, and each track is predicted with its own. A plant seen for the
 first time has no velocity of its own yet and gets the bed's either way: a crop seen once must still
-be predicted to where the bed has carried it when the laser fires beside it. Crops move with the bed's velocity whenever the
-weeds give one: crops stand in rows at a spacing the bed covers between two frames at speed, so a
-crop's track may continue on its neighbour and its own velocity be wrong, where the scattered weeds'
-is not; only without any weed seen before does the bed's velocity come from this frame's crops.
+be predicted to where the bed has carried it when the laser fires beside it. Crops move with the
+bed's velocity whenever the weeds give one: crops stand in rows at a spacing the bed covers between
+two frames at speed, so a crop's track may continue on its neighbour and its own velocity be wrong,
+where the scattered weeds' is not; only without any weed seen before does the bed's velocity come from this frame's crops.
 """
 from __future__ import annotations
 
