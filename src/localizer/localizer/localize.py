@@ -13,7 +13,8 @@ first time has no velocity of its own yet and gets the bed's either way: a crop 
 be predicted to where the bed has carried it when the laser fires beside it. Crops move with the
 bed's velocity whenever the weeds give one: crops stand in rows at a spacing the bed covers between
 two frames at speed, so a crop's track may continue on its neighbour and its own velocity be wrong,
-where the scattered weeds' is not; only without any weed seen before does the bed's velocity come from this frame's crops.
+where the scattered weeds' is not; only without any weed seen before does the bed's velocity come
+from this frame's crops.
 """
 from __future__ import annotations
 
