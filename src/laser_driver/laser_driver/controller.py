@@ -170,12 +170,14 @@ class Fire:
     """Switch the laser on for `duration_s` at target `track_id`, measured in the frame captured at `stamp_ns`.
 
     `rates` (pan, tilt; rad/s): the axes move at these while the beam is on (a SWEEP); zero: a FIRE.
+    `start_in_s`: send it this long from now (less than one step), when the shot is due.
     """
 
     duration_s: float
     track_id: int
     stamp_ns: int
     rates: tuple[float, float] = (0.0, 0.0)
+    start_in_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -521,15 +523,18 @@ class ShotController:
             return None
         # A moving target was aimed where it will be in the middle (or, sweeping, at the start) of a shot
         # starting then: the axes may settle sooner than the plan allowed for, and a shot fired early
-        # lands ahead of the plant.
+        # lands ahead of the plant. Due within the next step, it starts exactly then (`Fire.start_in_s`):
+        # at the bed's speed a step's lateness is millimetres.
         now_stamp_ns = self.stamp_clock()
-        if plan.due_ns is not None and now_stamp_ns < plan.due_ns - s.step_period_s * 1e9 / 2:
+        start_in_ns = 0 if plan.due_ns is None else max(0, plan.due_ns - now_stamp_ns)
+        if start_in_ns >= s.step_period_s * 1e9:
             return None
+        start_ns = now_stamp_ns + start_in_ns
         rates, beam_velocity = (0.0, 0.0), None
         if plan.sweeping:
             try:
                 rates, beam_velocity = self._sweep_rates(candidate, plan.aim_point, (status.pan, status.tilt),
-                                                         now_stamp_ns)
+                                                         start_ns)
             except OutOfReach as exc:
                 self.report.count('targets out of reach')
                 self.report.set_value('last out of reach', str(exc))
@@ -537,26 +542,26 @@ class ShotController:
                 return None
         # Checked again as the shot starts now: newer crops may have come in since the aim, and the
         # settle may have taken longer than the aim assumed.
-        if self._near_crop(candidate.track_id, plan.aim_point, now_stamp_ns, beam_velocity):
+        if self._near_crop(candidate.track_id, plan.aim_point, start_ns, beam_velocity):
             self._plan = None
             return None
-        self._firing_until_ns = now + int(s.dwell_s * 1e9)
+        self._firing_until_ns = now + start_in_ns + int(s.dwell_s * 1e9)
         self._shot.add(candidate.track_id)
-        self._shot_points[candidate.track_id] = (now_stamp_ns, np.asarray(plan.aim_point, float),
+        self._shot_points[candidate.track_id] = (start_ns, np.asarray(plan.aim_point, float),
                                                  np.asarray(candidate.velocity))
         self._plan = None
-        return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns, rates)
+        return Fire(s.dwell_s, candidate.track_id, candidate.stamp_ns, rates, start_in_ns / 1e9)
 
     def _sweep_rates(self, candidate: Candidate, start_point: np.ndarray, pointing: tuple[float, float],
-                     now_stamp_ns: int) -> tuple[tuple[float, float], np.ndarray]:
-        """The axis rates (rad/s) of a sweep fired now, and the beam point's velocity (laser frame, m/s).
+                     start_ns: int) -> tuple[tuple[float, float], np.ndarray]:
+        """The axis rates (rad/s) of a sweep starting at `start_ns`, and the beam point's velocity (laser frame, m/s).
 
         They take the beam from `pointing` (and its point from `start_point`) to where the target is when
         the shot ends; OutOfReach if that lies beyond the limits.
         """
         dwell_s = self.settings.dwell_s
         end_point = predict(candidate.position, candidate.velocity, candidate.stamp_ns,
-                            now_stamp_ns + int(dwell_s * 1e9))
+                            start_ns + int(dwell_s * 1e9))
         end = self.geometry.angles_for(end_point)
         rates = ((end[0] - pointing[0]) / dwell_s, (end[1] - pointing[1]) / dwell_s)
         return rates, (end_point - np.asarray(start_point, float)) / dwell_s

@@ -25,6 +25,7 @@ the heartbeat never waits behind it), and the client's grid of angles is its own
 from __future__ import annotations
 
 import dataclasses
+import time
 
 from lifecycle_msgs.msg import State as StateMsg
 import numpy as np
@@ -300,6 +301,8 @@ class LaserDriverNode(LifecycleNode):
             self.device.aim(*decision.angles)
             self.diagnostics.count('targets aimed')
         elif isinstance(decision, Fire):
+            # Less than one heartbeat: waiting here lets the shot start when it is due, not at the next tick.
+            time.sleep(decision.start_in_s)
             if any(decision.rates):
                 self.device.sweep(decision.duration_s, *decision.rates)
                 self.diagnostics.count('shots swept')

@@ -200,9 +200,10 @@ def test_a_moving_target_is_fired_at_when_its_shot_is_due_not_as_soon_as_the_axe
     due_s = slew_s + DEFAULTS.step_period_s     # the start the aim was predicted for
     clock.advance(0.02)
     assert controller.step(status(angles=aim.angles)) is None   # settled already, but the plant is not there yet
-    clock.advance(due_s - 0.02)
-    fire = controller.step(status(angles=aim.angles))
+    clock.advance(due_s - 0.02 - 0.04)
+    fire = controller.step(status(angles=aim.angles))           # due within this step: sent 40 ms from now
     assert isinstance(fire, Fire) and fire.track_id == 7
+    assert fire.start_in_s == pytest.approx(0.04, abs=1e-6)
 
 
 def test_axes_that_do_not_settle_give_the_target_up_and_it_is_chosen_afresh():
