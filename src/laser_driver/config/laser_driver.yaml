@@ -40,12 +40,13 @@ laser_driver:
     # A target this close (m) to where an earlier shot was aimed (moved on with its velocity) counts as
     # shot: a plant whose track breaks up (a crop taken for a weed now and then) is not shot again and again.
     min_shot_spacing_m: 0.015
-    # Crops seen within this time (s) still keep the beam away, each predicted from the frame it was
-    # last seen in: a crop the detector misses in one frame is still there.
+    # Every sighting of a crop within this time (s) keeps the beam away, each predicted from its own
+    # frame: a crop the detector misses in one frame is still there, and one whose estimated place or
+    # extent wanders is kept clear of wherever it was seen.
     crop_memory_s: 2.0
     # Consecutive target frames a track must be in before it is shot: a track seen once has no velocity
-    # yet, and on a moving bed it would be shot where it was, not where it is.
-    min_sightings: 2
+    # yet, and a plant's first sightings come as it enters the view, where its aim point is the least sure.
+    min_sightings: 3
     # Longest wait between reconnection attempts (s).
     reconnect_max_s: 4.0
     # Longest beam pulse ~/calibration_beam grants in calibrating mode (s): the shortest that still spans

@@ -23,9 +23,10 @@ only turns messages into its inputs and its decisions into device calls:
   lies within `crop_margin_m` of any crop's extent (its radius around its position) at any time
   of the shot, the crop predicted from its velocity to the shot's start and end, the beam's point
   moving with a sweep (crop_clearance_m);
-  checked when aiming and again, with the newest crops, just before firing. The crops are those of
-  the frames of the last `crop_memory_s`, each predicted from its own frame: a crop the detector
-  misses in one frame is still there;
+  checked when aiming and again, with the newest crops, just before firing. The crops are every
+  sighting of the frames of the last `crop_memory_s`, each predicted from its own frame: a crop the
+  detector misses in one frame is still there, and where its estimated place or extent wanders from
+  frame to frame the beam keeps clear of all of them;
 - stale targets: target data older than `stale_after_s` (since it was received) makes safe;
 - faults: a FAULT frame, a fault the status reports, a protocol error, a pressed e-stop and a lost
   link make safe (where the link allows) and latch the fault; nothing is shot while a fault is
@@ -103,7 +104,9 @@ class ControllerSettings:
     reconnect_max_s: float = 4.0
     step_period_s: float = 0.1   # how often `step` runs: a settled axis is seen up to one period late
     crop_margin_m: float = CROP_MARGIN_M   # least distance from the beam's ground point to a crop's extent
-    min_sightings: int = 2       # consecutive target frames a track must be in before it is shot
+    # Consecutive target frames a track must be in before it is shot: a plant's first sightings come as it
+    # enters the view, cut by the border or seen from the side, where its aim point is the least sure.
+    min_sightings: int = 3
     crop_memory_s: float = 2.0   # a crop seen this long ago (stamp clock) still keeps the beam away
     min_shot_spacing_m: float = 0.015   # a target this close to an earlier shot's aim point counts as shot
     sweep: bool = True           # a moving target's beam follows it through the shot (SWEEP)
@@ -295,7 +298,8 @@ class ShotController:
         # the perception saw, and a slow pipeline (seconds a frame) would otherwise need two more frames
         # after every re-arm.
         self._sightings: dict[int, int] = {}
-        self._crops: dict[int, tuple[int, Target]] = {}   # crop track id: its newest frame's stamp, the crop then
+        # Every sighting of a crop within `crop_memory_s`: (the frame's stamp, the crop then).
+        self._crops: list[tuple[int, Target]] = []
         # Where the shots since arming were aimed, by track id: (stamp clock ns, aim point, the target's velocity).
         self._shot_points: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._plan: _Plan | None = None
@@ -314,9 +318,9 @@ class ShotController:
     def receive(self, frame: TargetFrame) -> None:
         """The newest targets; they replace the previous frame's."""
         self._sightings = {t.track_id: self._sightings.get(t.track_id, 0) + 1 for t in frame.targets}
-        self._crops.update((crop.track_id, (frame.stamp_ns, crop)) for crop in frame.crops)
         oldest_ns = frame.stamp_ns - self.settings.crop_memory_s * 1e9
-        self._crops = {track_id: seen for track_id, seen in self._crops.items() if seen[0] >= oldest_ns}
+        self._crops = [seen for seen in self._crops if seen[0] >= oldest_ns]
+        self._crops.extend((frame.stamp_ns, crop) for crop in frame.crops)
         self._targets = frame
         self._targets_received_ns = self.clock()
 
@@ -629,14 +633,14 @@ class ShotController:
                    beam_velocity: np.ndarray | None = None) -> bool:
         """Whether a shot at `aim_point` starting at `start_ns` (stamp clock) comes within `crop_margin_m` of a crop.
 
-        `beam_velocity`: a sweep's (the beam point moves from `aim_point` at it). The crops are those seen in
-        the last `crop_memory_s`, each from its newest frame. A target skipped for it is counted once per
+        `beam_velocity`: a sweep's (the beam point moves from `aim_point` at it). The crops are every sighting
+        of the last `crop_memory_s`, each predicted from its frame. A target skipped for it is counted once per
         track id.
         """
         s = self.settings
         clearance, crop = math.inf, None
-        for stamp_ns in sorted({seen for seen, _ in self._crops.values()}):
-            crops = [c for seen, c in self._crops.values() if seen == stamp_ns]
+        for stamp_ns in sorted({seen for seen, _ in self._crops}):
+            crops = [c for seen, c in self._crops if seen == stamp_ns]
             found = crop_clearance_m(aim_point, crops, stamp_ns, start_ns, start_ns + int(s.dwell_s * 1e9),
                                      beam_velocity)
             if found[0] < clearance or crop is None:

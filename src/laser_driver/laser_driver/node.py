@@ -88,11 +88,13 @@ PARAMETERS = [
     Parameter('min_shot_spacing_m', DEFAULTS.min_shot_spacing_m, 'A target this close (m) to where an earlier shot '
               'was aimed (moved on with its velocity) counts as shot: a plant whose track breaks up is not shot '
               'again and again.', minimum=0.0, maximum=0.5),
-    Parameter('crop_memory_s', DEFAULTS.crop_memory_s, 'Crops seen within this time (s) still keep the beam away, '
-              'each predicted from the frame it was last seen in: a crop the detector misses in one frame is still '
-              'there.', minimum=0.0, maximum=60.0),
+    Parameter('crop_memory_s', DEFAULTS.crop_memory_s, 'Every sighting of a crop within this time (s) keeps the beam '
+              'away, each predicted from its own frame: a crop the detector misses in one frame is still there, and '
+              'one whose estimated place or extent wanders is kept clear of wherever it was seen.', minimum=0.0,
+              maximum=60.0),
     Parameter('min_sightings', DEFAULTS.min_sightings, 'Consecutive target frames a track must be in before it is '
-              'shot: a track seen once has no velocity yet, and on a moving bed it would be shot where it was.',
+              "shot: a track seen once has no velocity yet, and a plant's first sightings come as it enters the "
+              'view, where its aim point is the least sure.',
               minimum=1, maximum=100),
     Parameter('reconnect_max_s', DEFAULTS.reconnect_max_s, 'Longest wait between reconnection attempts (s).',
               minimum=0.1, maximum=60.0, read_only=True),

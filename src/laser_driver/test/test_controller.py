@@ -73,7 +73,7 @@ def test_a_track_is_shot_only_once_seen_in_min_sightings_consecutive_frames():
     controller.receive(frame(clock, (first, second)))
     aim = controller.step(status())
     assert isinstance(aim, Aim) and aim.track_id == second   # twice in a row now
-    assert DEFAULTS.min_sightings == 2
+    assert DEFAULTS.min_sightings == 3
     with pytest.raises(ValueError, match='min_sightings'):
         dataclasses.replace(DEFAULTS, min_sightings=0)
 
