@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from laser_driver.controller import Target, TargetFrame
+from laser_driver.controller import DEFAULTS, Target, TargetFrame
 from weed_eval.field_judge import (BedPlant, DEAD_WEED, IN_CROP_ZONE, judge, JudgeSettings, missed_because,
                                    NEVER_A_TARGET, NOT_SHOT, NOT_TRACKED, plants_from_truth, SeenTargets, Shot,
                                    SHOT_NOT_KILLED, shots_from_beam, SOIL, TRIAL_END, TrialGeometry)
@@ -209,15 +209,15 @@ def test_each_weed_not_killed_says_why_from_what_the_driver_got():
     # inside its footprint; the other target is half a metre from it.
     frame = TargetFrame(S // 2, (target(1, [0.0, 0.0, 0.3]), target(2, [0.5, 0.0, 0.3])),
                         crops=(target(9, [0.01, 0.0, 0.3], radius=0.03),))
-    # Two frames with the same targets: one track held each for the driver's two sightings.
-    seen = [SeenTargets(frame, (aim(under_crop), aim(not_shot)))] * 2
+    # Frames with the same targets: one track held each for the driver's sightings.
+    seen = [SeenTargets(frame, (aim(under_crop), aim(not_shot)))] * DEFAULTS.min_sightings
     assert missed_because(verdict, STATIC, seen) == {0: SHOT_NOT_KILLED, 1: NEVER_A_TARGET, 2: IN_CROP_ZONE,
                                                      3: NOT_SHOT}
     judged = judge(weeds, shots, STATIC, SPAN, seen=seen)
     assert [w.missed_because for w in judged.weeds] == [SHOT_NOT_KILLED, NEVER_A_TARGET, IN_CROP_ZONE, NOT_SHOT, '']
     assert judged.summary()['missed_because'] == {SHOT_NOT_KILLED: 1, NEVER_A_TARGET: 1, IN_CROP_ZONE: 1,
                                                   NOT_TRACKED: 0, NOT_SHOT: 1}
-    # A new track id in each frame: never the two sightings in a row the driver waits for.
+    # A new track id in each frame: never the sightings in a row the driver waits for.
     renamed = TargetFrame(frame.stamp_ns, (frame.targets[0], target(3, [0.5, 0.0, 0.3])), frame.crops)
     assert missed_because(verdict, STATIC, [seen[0], SeenTargets(renamed, seen[0].targets_camera)])[3] == NOT_TRACKED
     # A target 60 mm from a weed's base (beyond the serve radius) is not that weed's.

@@ -123,7 +123,7 @@ class BedPlant:
 
 @dataclass(frozen=True)
 class Shot:
-    """The beam on from `on_ns` to `off_ns` (the device's stamps), from angles (pan, tilt; rad) moving at rates (rad/s)."""
+    """The beam on from `on_ns` to `off_ns` (the device's stamps), from angles (pan, tilt; rad) at rates (rad/s)."""
 
     on_ns: int
     off_ns: int
@@ -462,8 +462,10 @@ def _existing(plant: BedPlant, shot: Shot) -> tuple[float, float] | None:
     return (begin_s, end_s) if begin_s <= end_s else None
 
 
-def _relative_path(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> list[tuple[float, float, np.ndarray,
-                                                                                      np.ndarray]]:
+Piece = tuple[float, float, np.ndarray, np.ndarray]   # begin_s, end_s, offset at begin_s, its velocity
+
+
+def _relative_path(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> list[Piece]:
     """The beam point on the plant's plane less the plant's base, while the plant exists during the shot.
 
     Straight pieces (begin_s, end_s, the offset at begin_s, its velocity), times since the beam came on;
