@@ -57,12 +57,13 @@ localizer:
       # Associate only targets of the same class (off: a weed is shot whatever its class, and a class
       # flipping between frames would start a new track, shot again and without velocity).
       match_class: false
-      # Every target carries the bed's velocity (the median over the weed tracks of the last
-      # bed_window_s), not its own track's: all plants ride on one bed, and one track's velocity is noisy.
+      # Every target carries the bed's velocity (the median of the tracks' newest fitted velocities), not
+      # its own track's, and tracks are associated with it: all plants ride on one bed, and one track's
+      # velocity is noisy.
       shared_velocity: true
-      # The bed's velocity pools the weed tracks of the frames of this last stretch of time (s); 0 = the
-      # newest frame only.
-      bed_window_s: 2.0
+      # The bed's velocity is the median of this many newest fitted velocities of tracks (weeds and
+      # crops; each frame adds one per track measured three times or more).
+      bed_samples: 30
     # Diameter of the target spheres in weeds/markers (m).
     marker_scale_m: 0.01
     # Messages per input kept while waiting for the same stamp on the others.

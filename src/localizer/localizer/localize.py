@@ -6,15 +6,13 @@ crop detection is a crop, never a target); each plant's depth and aim point are 
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
 their ids count independently, so a weed and a crop may carry the same id. Every plant rides on one
 bed: with `shared_velocity` (the default) every target and crop carries the bed's velocity, the
-median velocity of the weed tracks seen more than once over the last `bed_window_s` (tracking.BedMotion),
-and the trackers predict every track with it to associate the next frame's plants; without, a weed
-seen before carries its own track's, and each track is predicted with its own. A plant seen for the
-first time has no velocity of its own yet and gets the bed's either way: a crop seen once must still
-be predicted to where the bed has carried it when the laser fires beside it. Crops move with the
-bed's velocity whenever the weeds give one: crops stand in rows at a spacing the bed covers between
-two frames at speed, so a crop's track may continue on its neighbour and its own velocity be wrong,
-where the scattered weeds' is not; only without any weed seen before does the bed's velocity come
-from this frame's crops.
+median of the newest `bed_samples` fitted velocities of the tracks of both (tracking.BedMotion), and
+the trackers predict every track with it to associate the next frame's plants; without, a weed seen
+before carries its own track's, and each track is predicted with its own. A plant seen for the first
+time has no velocity of its own yet and gets the bed's either way: a crop seen once must still be
+predicted to where the bed has carried it when the laser fires beside it. Crops move with the bed's
+velocity whenever there is one, shared or not: crops stand in rows at a spacing the bed covers
+between two frames at speed, so a crop's own track may continue on its neighbour.
 """
 from __future__ import annotations
 
@@ -72,7 +70,7 @@ class Localizer:
         self.merge_options = merge_options
         self.tracker = Tracker(tracker_options)        # weeds
         self.crop_tracker = Tracker(tracker_options)   # crops
-        self.bed = BedMotion(tracker_options.bed_window_s)
+        self.bed = BedMotion(tracker_options.bed_samples)
 
     def process(self, stamp_ns: int, disparity: np.ndarray, camera: RectifiedStereo,
                 detections: list[Detection], guide: np.ndarray | None = None) -> FrameResult:
@@ -101,13 +99,12 @@ class Localizer:
                 weeds.append((detection, depth))
         weed_tracks = self._track(self.tracker, stamp_ns, weeds)
         crop_tracks = self._track(self.crop_tracker, stamp_ns, crops)
-        bed = self.bed.update(stamp_ns, [track for _, _, track in weed_tracks])
-        weeds_give_bed = bed is not None
-        if bed is None:
-            bed = bed_velocity([track for _, _, track in crop_tracks])
+        bed = self.bed.update([track for _, _, track in weed_tracks], [track for _, _, track in crop_tracks])
+        known = bed is not None
+        bed = bed if known else np.zeros(3)
         shared = self.tracker.options.shared_velocity
         result.targets = [self._target(*tracked, bed, with_bed=shared) for tracked in weed_tracks]
-        result.crops = [self._target(*tracked, bed, with_bed=shared or weeds_give_bed) for tracked in crop_tracks]
+        result.crops = [self._target(*tracked, bed, with_bed=shared or known) for tracked in crop_tracks]
         return result
 
     def _track(self, tracker: Tracker, stamp_ns: int, measured: list[tuple[Detection, TargetDepth]]):
@@ -130,9 +127,3 @@ def touches_border(box: tuple[float, float, float, float], camera: RectifiedSter
     x_min, y_min, x_max, y_max = box
     return (x_min < margin_px or y_min < margin_px or x_max > camera.width - margin_px
             or y_max > camera.height - margin_px)
-
-
-def bed_velocity(tracks: list[Track]) -> np.ndarray:
-    """The median velocity (laser frame, m/s) of the tracks seen more than once; zero without any."""
-    velocities = [track.velocity for track in tracks if track.hits > 1]
-    return np.median(velocities, axis=0) if velocities else np.zeros(3)

@@ -104,11 +104,11 @@ PARAMETERS = [
     Parameter('tracking.match_class', TRACKING.match_class, 'Associate only targets of the same class.',
               read_only=True),
     Parameter('tracking.shared_velocity', TRACKING.shared_velocity, "Every target carries the bed's velocity (the "
-              "median over the weed tracks of the last tracking.bed_window_s), not its own track's: all plants ride "
-              "on one bed, and one track's velocity is noisy.", read_only=True),
-    Parameter('tracking.bed_window_s', TRACKING.bed_window_s, "The bed's velocity pools the weed tracks of the "
-              'frames of this last stretch of time (s); 0 = the newest frame only.', minimum=0.0, maximum=60.0,
-              read_only=True),
+              "median of the tracks' newest fitted velocities), not its own track's, and tracks are associated with "
+              "it: all plants ride on one bed, and one track's velocity is noisy.", read_only=True),
+    Parameter('tracking.bed_samples', TRACKING.bed_samples, "The bed's velocity is the median of this many newest "
+              'fitted velocities of tracks (weeds and crops; each frame adds one per track measured three times '
+              'or more).', minimum=1, maximum=10000, read_only=True),
     Parameter('marker_scale_m', 0.01, 'Diameter of the target spheres in weeds/markers (m).', minimum=1e-4,
               maximum=1.0, read_only=True),
     Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the same stamp on the others.',
@@ -143,7 +143,7 @@ class LocalizerNode(Node):
                                   alpha=p['tracking.alpha'], beta=p['tracking.beta'],
                                   max_speed_m_s=p['tracking.max_speed_m_s'], match_class=p['tracking.match_class'],
                                   shared_velocity=p['tracking.shared_velocity'],
-                                  bed_window_s=p['tracking.bed_window_s'])
+                                  bed_samples=p['tracking.bed_samples'])
         merge = MergeOptions(iou=p['merge.iou'], cover=p['merge.cover'], base_distance=p['merge.base_distance'],
                              min_base_confidence=p['aim.min_keypoint_confidence'])
         self.localizer = Localizer(hand_eye, depth, tracking, merge)

@@ -34,12 +34,12 @@ class TrackerOptions:
     # own track's: one track's velocity comes from a few millimetre-noisy positions, and the laser
     # predicts with it over a second or more.
     shared_velocity: bool = True
-    # The bed's velocity is the median over the weed tracks of the frames of this last stretch of time (s).
-    bed_window_s: float = 2.0
+    # The bed's velocity is the median of this many newest fitted velocities of tracks, weeds and crops.
+    bed_samples: int = 30
 
     def __post_init__(self) -> None:
         if not (self.gate_m > 0 and self.max_unseen_s > 0 and self.max_speed_m_s >= 0 and 0 < self.alpha <= 1
-                and 0 <= self.beta <= 1 and self.bed_window_s >= 0):
+                and 0 <= self.beta <= 1 and isinstance(self.bed_samples, int) and self.bed_samples >= 1):
             raise ValueError(f'invalid tracker options: {self}')
 
 
@@ -85,32 +85,26 @@ class Measurement:
 class BedMotion:
     """The bed's velocity (laser frame, m/s) from the tracks of the last frames.
 
-    The median of the fitted velocities (Track.fitted_velocity) of the tracks seen more than once over the
-    frames of the last `window_s` (0: the newest frame's only), preferring tracks measured three times or
-    more. Pooled over frames because a frame may hold a single track, and the median keeps a track that
-    continued on the wrong plant out of it.
+    The median of the newest `samples` fitted velocities (Track.fitted_velocity) of tracks measured three
+    times or more, weeds and crops, each frame adding one per such track. Tracks measured twice count only
+    while there is none of those yet, and then crops only without any such weed: a velocity from two
+    positions is the noisiest, and in a crop row a crop's second sighting may be its neighbour. Counted in
+    samples, not time: where the bed holds few plants for a while, the last estimate stands rather than
+    the next lone track's.
     """
 
-    def __init__(self, window_s: float) -> None:
-        self.window_s = window_s
-        # Per frame: the fitted velocities of its tracks measured three times or more, and of those measured twice.
-        self._recent: deque[tuple[int, list[np.ndarray], list[np.ndarray]]] = deque()
+    def __init__(self, samples: int) -> None:
+        self._fitted: deque[np.ndarray] = deque(maxlen=samples)
+        self._young: deque[np.ndarray] = deque(maxlen=samples)
         self.velocity: np.ndarray | None = None   # the newest estimate
 
-    def update(self, stamp_ns: int, tracks: list[Track]) -> np.ndarray | None:
-        """This frame's tracks in; the bed's velocity now (None without any track seen more than once).
-
-        Tracks measured twice count only while the window holds none measured more often: a velocity from
-        two positions is the noisiest, and a track that continued on the wrong plant is one.
-        """
-        seen = [track for track in tracks if track.hits > 1]
-        if seen:
-            self._recent.append((stamp_ns, [t.fitted_velocity() for t in seen if len(t.history) >= 3],
-                                 [t.fitted_velocity() for t in seen if len(t.history) < 3]))
-        while self._recent and (stamp_ns - self._recent[0][0]) / 1e9 > self.window_s:
-            self._recent.popleft()
-        pooled = ([velocity for _, fitted, _ in self._recent for velocity in fitted]
-                  or [velocity for _, _, young in self._recent for velocity in young])
+    def update(self, weeds: list[Track], crops: list[Track] = ()) -> np.ndarray | None:
+        """This frame's tracks in; the bed's velocity now (None without any track seen more than once yet)."""
+        seen = [track for track in (*weeds, *crops) if track.hits > 1]
+        self._fitted.extend(track.fitted_velocity() for track in seen if len(track.history) >= 3)
+        young = [[t.velocity.copy() for t in group if t.hits == 2] for group in (weeds, crops)]
+        self._young.extend(young[0] or young[1])
+        pooled = self._fitted or self._young
         self.velocity = np.median(pooled, axis=0) if pooled else None
         return self.velocity
 

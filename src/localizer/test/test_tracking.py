@@ -1,6 +1,8 @@
 """Tracking: stable ids, velocity estimates, class gating, expiry."""
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
 import pytest
 
@@ -79,25 +81,28 @@ def test_invalid_options_are_refused():
         TrackerOptions(alpha=0.0)
 
 
-def test_the_bed_velocity_is_the_median_over_the_recent_frames_tracks():
-    bed = BedMotion(window_s=1.0)
+def test_the_bed_velocity_is_the_median_of_the_newest_fitted_velocities():
+    bed = BedMotion(samples=4)
     belt = np.array([0.1, 0.0, 0.0])
 
-    def tracks(*velocities, hits=2):
-        return [Track(i, 0, np.zeros(3), np.array(v), hits=hits) for i, v in enumerate(velocities)]
+    def track(velocity, measured: int = 3) -> Track:
+        history = [(k * PERIOD_NS, np.asarray(velocity) * k * 0.1) for k in range(measured)]
+        return Track(0, 0, np.zeros(3), np.asarray(velocity, float), hits=measured, history=deque(history, maxlen=10))
 
-    assert bed.update(0, tracks(belt, hits=1)) is None                 # no track seen twice yet: no velocity
-    assert bed.update(PERIOD_NS, tracks(belt * 0.9, belt * 1.1)) == pytest.approx(belt)
-    # One track that continued on the wrong plant, alone in its frame: the earlier frames outvote it.
-    assert bed.update(2 * PERIOD_NS, tracks(-belt)) == pytest.approx(belt * 0.9)
-    assert bed.update(3 * PERIOD_NS, tracks(belt)) == pytest.approx(belt * 0.95)    # the middle two of four
-    # Frames older than the window no longer count.
-    assert bed.update(2 * PERIOD_NS + 1_000_000_001, tracks(belt * 0.5)) == pytest.approx(belt * 0.75)
+    assert bed.update([Track(0, 0, np.zeros(3))]) is None                        # no track seen twice yet
+    assert bed.update([track(belt * 0.5, measured=2)]) == pytest.approx(belt * 0.5)   # only a young one so far
+    assert bed.update([track(belt * 0.9), track(belt * 1.1)]) == pytest.approx(belt)  # the young one no longer counts
+    # One track that continued on the wrong plant, alone in its frame: the earlier ones outvote it.
+    assert bed.update([track(-belt)]) == pytest.approx(belt * 0.9)
+    # The oldest samples go as new ones come: 1.1, -1, 1, 1 of the belt's speed.
+    assert bed.update([track(belt), track(belt)]) == pytest.approx(belt)
+    # A frame with no plant seen before changes nothing.
+    assert bed.update([]) == pytest.approx(belt) and bed.velocity == pytest.approx(belt)
 
 
-def test_options_refuse_a_negative_bed_window():
+def test_options_refuse_a_bed_of_no_samples():
     with pytest.raises(ValueError):
-        TrackerOptions(bed_window_s=-1.0)
+        TrackerOptions(bed_samples=0)
 
 
 def test_a_tracks_fitted_velocity_is_the_slope_through_its_measurements():
