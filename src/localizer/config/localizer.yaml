@@ -61,8 +61,8 @@ localizer:
       # its own track's, and tracks are associated with it: all plants ride on one bed, and one track's
       # velocity is noisy.
       shared_velocity: true
-      # The bed's velocity is the median of this many newest fitted velocities of tracks (weeds and
-      # crops; each frame adds one per track measured three times or more).
+      # The bed's velocity is the median of this many newest fitted velocities of weed tracks (each frame
+      # adds one per weed track measured three times or more; crops only until a weed is seen twice).
       bed_samples: 30
     # Diameter of the target spheres in weeds/markers (m).
     marker_scale_m: 0.01

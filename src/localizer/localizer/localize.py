@@ -6,7 +6,7 @@ crop detection is a crop, never a target); each plant's depth and aim point are 
 crops have a tracker each, so a crop never continues a weed's track (or the other way round);
 their ids count independently, so a weed and a crop may carry the same id. Every plant rides on one
 bed: with `shared_velocity` (the default) every target and crop carries the bed's velocity, the
-median of the newest `bed_samples` fitted velocities of the tracks of both (tracking.BedMotion), and
+median of the newest `bed_samples` fitted velocities of the weed tracks (tracking.BedMotion), and
 the trackers predict every track with it to associate the next frame's plants; without, a weed seen
 before carries its own track's, and each track is predicted with its own. A plant seen for the first
 time has no velocity of its own yet and gets the bed's either way: a crop seen once must still be

@@ -107,8 +107,8 @@ PARAMETERS = [
               "median of the tracks' newest fitted velocities), not its own track's, and tracks are associated with "
               "it: all plants ride on one bed, and one track's velocity is noisy.", read_only=True),
     Parameter('tracking.bed_samples', TRACKING.bed_samples, "The bed's velocity is the median of this many newest "
-              'fitted velocities of tracks (weeds and crops; each frame adds one per track measured three times '
-              'or more).', minimum=1, maximum=10000, read_only=True),
+              'fitted velocities of weed tracks (each frame adds one per weed track measured three times or more; '
+              'crops only until a weed is seen twice).', minimum=1, maximum=10000, read_only=True),
     Parameter('marker_scale_m', 0.01, 'Diameter of the target spheres in weeds/markers (m).', minimum=1e-4,
               maximum=1.0, read_only=True),
     Parameter('sync_queue_size', 4, 'Messages per input kept while waiting for the same stamp on the others.',

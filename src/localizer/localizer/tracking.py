@@ -85,12 +85,12 @@ class Measurement:
 class BedMotion:
     """The bed's velocity (laser frame, m/s) from the tracks of the last frames.
 
-    The median of the newest `samples` fitted velocities (Track.fitted_velocity) of tracks measured three
-    times or more, weeds and crops, each frame adding one per such track. Tracks measured twice count only
-    while there is none of those yet, and then crops only without any such weed: a velocity from two
-    positions is the noisiest, and in a crop row a crop's second sighting may be its neighbour. Counted in
-    samples, not time: where the bed holds few plants for a while, the last estimate stands rather than
-    the next lone track's.
+    The median of the newest `samples` fitted velocities (Track.fitted_velocity) of weed tracks measured
+    three times or more, each frame adding one per such track; weed tracks measured twice count only while
+    there is none of those yet (a velocity from two positions is the noisiest). Crops give it only until
+    the first weed is seen twice: in their rows a crop's track may continue on its neighbour, and their
+    fitted velocities come out biased. Counted in samples, not time: where the bed holds few weeds for a
+    while, the last estimate stands rather than the next lone track's.
     """
 
     def __init__(self, samples: int) -> None:
@@ -100,11 +100,11 @@ class BedMotion:
 
     def update(self, weeds: list[Track], crops: list[Track] = ()) -> np.ndarray | None:
         """This frame's tracks in; the bed's velocity now (None without any track seen more than once yet)."""
-        seen = [track for track in (*weeds, *crops) if track.hits > 1]
-        self._fitted.extend(track.fitted_velocity() for track in seen if len(track.history) >= 3)
-        young = [[t.velocity.copy() for t in group if t.hits == 2] for group in (weeds, crops)]
-        self._young.extend(young[0] or young[1])
-        pooled = self._fitted or self._young
+        for track in weeds:
+            if track.hits > 1:
+                (self._fitted if len(track.history) >= 3 else self._young).append(track.fitted_velocity())
+        pooled = (self._fitted or self._young
+                  or [track.fitted_velocity() for track in crops if track.hits > 1])
         self.velocity = np.median(pooled, axis=0) if pooled else None
         return self.velocity
 

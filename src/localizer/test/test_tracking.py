@@ -98,6 +98,9 @@ def test_the_bed_velocity_is_the_median_of_the_newest_fitted_velocities():
     assert bed.update([track(belt), track(belt)]) == pytest.approx(belt)
     # A frame with no plant seen before changes nothing.
     assert bed.update([]) == pytest.approx(belt) and bed.velocity == pytest.approx(belt)
+    # Crops give the bed's velocity only until a weed has: in their rows a track may continue on the neighbour.
+    assert bed.update([], [track(-belt)]) == pytest.approx(belt)
+    assert BedMotion(samples=4).update([], [track(belt)]) == pytest.approx(belt)
 
 
 def test_options_refuse_a_bed_of_no_samples():

@@ -49,6 +49,9 @@ def test_a_short_trial_on_a_moving_bed_kills_weeds_and_hits_no_crop(env, tmp_pat
     assert len(truth) >= 12 and all(t.crops or t.targets for t in truth)
     beam = [deserialize_message(m.data, LaserBeam) for m in recorded.messages(['/laser_sim/beam'])]
     assert [b.on for b in beam[:2]] == [True, False] and sum(b.on for b in beam) == summary['shots']
+    # On the moving bed the driver sweeps: each shot's beam moves with the bed, and the device says so.
+    assert all(b.pan_rate or b.tilt_rate for b in beam if b.on)
+    assert record['driver_counts'].get('shots swept', 0) == record['driver_counts']['shots fired']
     assert recorded.topics['/weeds/targets'].message_count >= 3
     assert '/stereo/left/image_rect' in recorded.topics and '/camera/left/image_rect' not in recorded.topics
     report = (tmp_path / 'report.md').read_text()
