@@ -42,8 +42,8 @@ def test_the_log_says_which_process_started_and_ended_and_when_the_laser_was_on(
         (1.1, '[graph        ] started laser_driver (pid 101): laser_driver/laser_driver_node'),
         (1.5, '[laser_driver ] [INFO] [17.1] [laser_driver]: laser unit on /tmp/laser0: laser-device-sim 1.0, '
               'protocol 1, max on-time 0.5 s, heartbeat timeout 0.5 s'),
-        (2.3, '[laser_device ] laser on t=2.200000'),
-        (2.5, '[laser_device ] laser off t=2.400000 reason=duration'),
+        (2.3, '[laser_device ] laser on t=2.200000 pan=0.100000 tilt=-0.050000 pan_rate=0.300000 tilt_rate=0.000000'),
+        (2.5, '[laser_device ] laser off t=2.400000 pan=0.160000 tilt=-0.050000 reason=duration'),
         (3.1, '[laser_device ] laser on t=3.000000'),
         (3.4, '[graph        ] laser_device killed by SIGKILL; restart 1/5 in 0.5 s'),
         (3.9, '[graph        ] started laser_device (pid 102): laser_driver/laser-device-sim'),

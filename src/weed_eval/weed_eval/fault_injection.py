@@ -94,7 +94,8 @@ class LogLine:
 _PREFIXED = re.compile(r'^\[(\w+)\s*\] ?(.*)$')
 _STARTED = re.compile(r'^started (\w+) \(pid (\d+)\)')
 _EXITED = re.compile(r'^\w+ (killed by \w+|exited with status -?\d+)')
-_LASER = re.compile(r'^laser (on|off) t=([0-9.]+)(?: pan=\S+ tilt=\S+)?(?: reason=(\w+))?$')
+_LASER = re.compile(r'^laser (on|off) t=([0-9.]+)(?: pan=\S+ tilt=\S+)?(?: pan_rate=\S+ tilt_rate=\S+)?'
+                    r'(?: reason=(\w+))?$')
 _LIMITS = re.compile(r'max on-time ([0-9.]+) s, heartbeat timeout ([0-9.]+) s')
 _RECORDER_CLOSED = re.compile(r'closed .+: (\d+) messages')
 _ROS_LOG_PREFIX = re.compile(r'^\[[A-Z]+\] \[[0-9.]+\] \[[^\]]*\]: ')
