@@ -396,8 +396,10 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
         alive = {w.instance for w in weeds if killed_at.get(w.instance, shot.on_ns + 1) > shot.on_ns}
         live = [w for w in weeds if w.instance in alive and w.first_seen_ns <= shot.on_ns]
         doses = {}
+        # Each plant's beam-point path over this shot, found once: the dose, the miss and the clearance read it.
+        paths = {plant.instance: _relative_path(geometry, plant, shot) for plant in plants}
         for weed in weeds:
-            inside = _times_within(geometry, weed, shot, settings.kill_radius_m)
+            inside = _times_within(paths[weed.instance], settings.kill_radius_m)
             if not inside:
                 continue
             doses[weed.instance] = sum(end_s - begin_s for begin_s, end_s in inside)
@@ -407,13 +409,14 @@ def judge(plants: Sequence[BedPlant], shots: Sequence[Shot], geometry: TrialGeom
                     killed_at[weed.instance] = shot.on_ns + round((begin_s + needed_s) * 1e9)
                 dose[weed.instance] += end_s - begin_s
         served, miss_mm = None, None
-        misses = [(_distance_at(geometry, w, shot, (shot.on_ns + shot.off_ns) // 2), w.instance) for w in live]
+        middle_s = (shot.off_ns - shot.on_ns) / 2e9
+        misses = [(_distance_at(paths[w.instance], middle_s), w.instance) for w in live]
         if misses and min(misses)[0] <= settings.serve_radius_m:
             distance_m, served = min(misses)
             miss_mm = distance_m * 1000
             first_shot.setdefault(served, (index, miss_mm))
         wasted = '' if alive & doses.keys() else DEAD_WEED if doses else SOIL
-        clearances = {c.instance: _closest_approach(geometry, c, shot) - c.radius_m for c in crops}
+        clearances = {c.instance: _closest_approach(paths[c.instance]) - c.radius_m for c in crops}
         hit = tuple(instance for instance, clearance in clearances.items() if clearance <= settings.crop_margin_m)
         for instance in hit:
             crop_hits[instance].append(index)
@@ -474,9 +477,8 @@ def _relative_path(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> list
     existing = _existing(plant, shot)
     if existing is None:
         return []
-    velocity = geometry.velocity_camera()
     if not shot.sweeping:   # a fixed point, the base sliding past it: one straight piece
-        times = np.array(existing)
+        times = np.array(existing[:1])
     else:
         times = np.linspace(*existing, max(2, math.ceil((existing[1] - existing[0]) / SWEEP_PIECE_S) + 1))
     offsets = []
@@ -487,18 +489,18 @@ def _relative_path(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> list
             return []
         offsets.append(point - base)
     if not shot.sweeping:
-        return [(existing[0], existing[1], offsets[0], -velocity)]
+        return [(existing[0], existing[1], offsets[0], -geometry.velocity_camera())]
     return [(float(t0), float(t1), o0, (o1 - o0) / (t1 - t0) if t1 > t0 else np.zeros(3))
             for t0, t1, o0, o1 in zip(times[:-1], times[1:], offsets[:-1], offsets[1:])]
 
 
-def _times_within(geometry: TrialGeometry, plant: BedPlant, shot: Shot, radius_m: float) -> list[tuple[float, float]]:
+def _times_within(pieces: list[Piece], radius_m: float) -> list[tuple[float, float]]:
     """The intervals of the shot (s since the beam came on) with the beam point within `radius_m` of the base.
 
     On each straight piece |offset + w t| <= r is a quadratic in t; touching intervals are joined.
     """
     intervals: list[tuple[float, float]] = []
-    for begin_s, end_s, offset, w in _relative_path(geometry, plant, shot):
+    for begin_s, end_s, offset, w in pieces:
         a, b, c = float(w @ w), 2.0 * float(offset @ w), float(offset @ offset) - radius_m ** 2
         if a == 0:
             low, high = (-math.inf, math.inf) if c <= 0 else (math.inf, -math.inf)
@@ -518,10 +520,8 @@ def _times_within(geometry: TrialGeometry, plant: BedPlant, shot: Shot, radius_m
     return intervals
 
 
-def _distance_at(geometry: TrialGeometry, plant: BedPlant, shot: Shot, stamp_ns: int) -> float:
-    """The beam point's distance (m) from the plant's base at `stamp_ns` during the shot; inf if it misses its plane."""
-    t_s = (stamp_ns - shot.on_ns) / 1e9
-    pieces = _relative_path(geometry, plant, shot)
+def _distance_at(pieces: list[Piece], t_s: float) -> float:
+    """The beam point's distance (m) from the plant's base `t_s` into the shot; inf if it misses the plant's plane."""
     piece = next((p for p in pieces if p[0] <= t_s <= p[1]), pieces[-1] if pieces else None)
     if piece is None:
         return math.inf
@@ -529,10 +529,10 @@ def _distance_at(geometry: TrialGeometry, plant: BedPlant, shot: Shot, stamp_ns:
     return float(np.linalg.norm(offset + w * (t_s - begin_s)))
 
 
-def _closest_approach(geometry: TrialGeometry, plant: BedPlant, shot: Shot) -> float:
+def _closest_approach(pieces: list[Piece]) -> float:
     """The least distance (m) between the beam point and the plant's base while both the beam and the plant exist."""
     nearest = math.inf
-    for begin_s, end_s, offset, w in _relative_path(geometry, plant, shot):
+    for begin_s, end_s, offset, w in pieces:
         speed_sq = float(w @ w)
         along_s = min(max(-float(offset @ w) / speed_sq, 0.0), end_s - begin_s) if speed_sq else 0.0
         nearest = min(nearest, float(np.linalg.norm(offset + w * along_s)))
