@@ -540,8 +540,7 @@ class ShotController:
                 rates, beam_velocity = self._sweep_rates(candidate, plan.aim_point, (status.pan, status.tilt),
                                                          start_ns)
             except OutOfReach as exc:
-                self.report.count('targets out of reach')
-                self.report.set_value('last out of reach', str(exc))
+                self._out_of_reach(exc)
                 self._plan = None
                 return None
         # Checked again as the shot starts now: newer crops may have come in since the aim, and the
@@ -570,10 +569,14 @@ class ShotController:
         rates = ((end[0] - pointing[0]) / dwell_s, (end[1] - pointing[1]) / dwell_s)
         return rates, (end_point - np.asarray(start_point, float)) / dwell_s
 
+    def _out_of_reach(self, exc: OutOfReach) -> None:
+        self.report.count('targets out of reach')
+        self.report.set_value('last out of reach', str(exc))
+
     def _aim(self, status: DeviceStatus, now: int) -> Aim | None:
         pointing = (status.pan, status.tilt)
         now_stamp_ns = self.stamp_clock()
-        aimable: list[tuple[Candidate, np.ndarray, int | None]] = []
+        aimable: list[_Plan] = []
         for target in self._targets.targets:
             if target.track_id in self._shot or self._sightings.get(target.track_id, 0) < self.settings.min_sightings:
                 continue
@@ -585,8 +588,7 @@ class ShotController:
                 candidate, aim_point, start_ns = self._candidate(target, self._targets.stamp_ns, now_stamp_ns,
                                                                  pointing)
             except OutOfReach as exc:
-                self.report.count('targets out of reach')
-                self.report.set_value('last out of reach', str(exc))
+                self._out_of_reach(exc)
                 continue
             moving = self.settings.predict and bool(np.any(target.velocity))
             sweeping = moving and self.settings.sweep

@@ -16,7 +16,7 @@ from weed_bag import BagReader
 from weed_bag.testing import bag_tool, messages_by_topic, write_string_bag
 from weed_common.ament import find_executable
 from weed_common.cdr import same_payload
-from weed_common.testing import pid_alive, Process
+from weed_common.testing import DiagnosticsPeer, pid_alive, Process
 
 STARTED = re.compile(r'started (\w+) \(pid (\d+)\)')
 
@@ -70,7 +70,12 @@ def test_bag_through_two_nodes_then_ctrl_c_stops_all_in_order(env, tmp_path):
     payloads = write_string_bag(tmp_path / 'input', 200)
     runner = start_graph(chain_graph(tmp_path, tmp_path / 'output'), env)
     wait_until_connected(runner)
-    play(tmp_path / 'input', env)
+    with DiagnosticsPeer() as peer:
+        play(tmp_path / 'input', env)
+        # Ctrl-C once the chain has passed every message on: a relay still behind on a loaded machine
+        # would drop what it had not taken yet, which is not the shutdown order this test is about.
+        peer.spin_until(lambda: int(peer.values('/relay_b').get('messages total', 0)) == 200, timeout=30,
+                        explain=lambda: str(peer.values('/relay_b')))
     pids = started_pids(runner)
     assert runner.stop(30) == 0, runner.output
 
