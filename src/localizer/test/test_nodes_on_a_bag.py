@@ -22,7 +22,7 @@ from localizer.hand_eye import HandEye
 from localizer.node import default_hand_eye_file
 from localizer.node import PARAMETERS as LOCALIZER_PARAMETERS
 from localizer.target_depth import DepthOptions
-from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
+from stereo_depth.sgbm import search_window, SgbmConfig, SgbmEstimator
 from weed_bag import BagReader
 from weed_bag.writer import BagWriter
 from weed_common.ament import find_executable
@@ -61,8 +61,9 @@ def input_bag(source: Path, out: Path, base_confidence: float = 0.0) -> list:
     keypoints with `base_confidence` (0: the box centre, as a detector without a keypoint head sends).
     """
     frames = list(read_frames(source))
-    # SGBM as the disparity node runs it by default: a search range reaching 0.2 m.
-    estimator = SgbmEstimator(SgbmConfig(num_disparities=search_range(frames[0].stereo, 0.2)))
+    # SGBM as the disparity node runs it by default: its search window over the working range.
+    estimator = SgbmEstimator(SgbmConfig(*search_window(frames[0].stereo)))
+    window = estimator.config
     types = {'/stereo/left/image_rect': 'sensor_msgs/msg/Image',
              '/stereo/left/camera_info': 'sensor_msgs/msg/CameraInfo',
              '/stereo/disparity': 'stereo_msgs/msg/DisparityImage',
@@ -75,7 +76,8 @@ def input_bag(source: Path, out: Path, base_confidence: float = 0.0) -> list:
             camera = frame.stereo
             disparity = DisparityImage(header=left.header, f=camera.fx, t=camera.baseline_m, delta_d=1 / 16,
                                        image=numpy_to_image(estimator(frame.left, frame.right), '32FC1', left.header),
-                                       min_disparity=0.0, max_disparity=float(estimator.config.num_disparities - 1))
+                                       min_disparity=float(window.min_disparity),
+                                       max_disparity=float(window.min_disparity + window.num_disparities - 1))
             detections = WeedDetectionArray(header=left.header, image_width=camera.width, image_height=camera.height)
             truth = frame.messages['/ground_truth/targets']
             for t in (*truth.targets, *truth.crops):

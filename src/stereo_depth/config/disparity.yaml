@@ -16,14 +16,17 @@ disparity:
     threads: 2
     # Match at this fraction of the input resolution, then scale disparities back to input pixels; 0 = the preset's.
     processing_scale: 0.0
-    # Nearest depth to resolve (m); sets the SGBM search range when sgbm.num_disparities is 0.
+    # Nearest depth to resolve (m); with max_depth_m it sets the SGBM search window when sgbm.num_disparities is 0.
     min_depth_m: 0.2
+    # Farthest depth to resolve (m; SGBM): the window starts just below its disparity (anything farther gets
+    # no disparity or a wrong one); 0 = no far limit. 0.2-1 m is the OAK-D-SR's working range.
+    max_depth_m: 1.0
     # Largest stamp difference of a left/right pair (ms); 0 = exact time (hardware-synchronised cameras).
     sync_tolerance_ms: 0.0
     # Frames per side kept while waiting for a partner.
     sync_queue_size: 4
     sgbm:
-      # Smallest disparity searched (px).
+      # Smallest disparity searched (px); with num_disparities 0, the larger of this and max_depth_m's.
       min_disparity: 0
       # Search range (px, multiple of 16); 0 = from min_depth_m, fx and the baseline.
       num_disparities: 0

@@ -49,11 +49,11 @@ def _measure(job: dict, threads: int, repeats: int) -> dict:
     cv2.setNumThreads(threads)
     left, right = _pair(job['width'], job['height'])
     if job['backend'] == 'sgbm':
-        from stereo_depth.sgbm import search_range, SgbmEstimator
+        from stereo_depth.sgbm import search_window, SgbmConfig, SgbmEstimator
         from weed_common.stereo import OAK_D_SR
 
-        # The OAK-D-SR's search range for 0.2 m, at this size.
-        estimator = SgbmEstimator(num_disparities=search_range(OAK_D_SR.resized(job['width'], job['height']), 0.2))
+        # The disparity node's search window (the OAK-D-SR's working range), at this size.
+        estimator = SgbmEstimator(SgbmConfig(*search_window(OAK_D_SR.resized(job['width'], job['height']))))
     else:
         from stereo_depth.raft import build, preset, RAFTStereoEstimator  # torch only here: SGBM's memory is its own
 

@@ -20,7 +20,7 @@ from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.estimator import DisparityEstimator
 from stereo_depth.presets import preset_names, speed_preset
-from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
+from stereo_depth.sgbm import FARTHEST_DEPTH_M, NEAREST_DEPTH_M, search_window, SgbmConfig, SgbmEstimator
 from stereo_depth.stage import DisparityStage
 from weed_common.cdr import decode_image, ImageView, RegionOfInterest
 from weed_common.diagnostics import NodeDiagnostics
@@ -49,13 +49,18 @@ PARAMETERS = [
               "disparities back up to input pixels (0.5 = a quarter of the pixels); 0 = the preset's.", minimum=0.0,
               maximum=1.0, read_only=True,
               check=lambda v: None if v == 0 or v >= 0.1 else f'processing_scale={v} is below 0.1 (0 = the preset)'),
-    Parameter('min_depth_m', 0.2, 'Nearest depth to resolve (m); sets the SGBM search range from fx and the '
-              'baseline when sgbm.num_disparities is 0.', minimum=0.01, maximum=100.0, read_only=True),
+    Parameter('min_depth_m', NEAREST_DEPTH_M, 'Nearest depth to resolve (m); with max_depth_m it sets the SGBM '
+              'search window from fx and the baseline when sgbm.num_disparities is 0.', minimum=0.01, maximum=100.0,
+              read_only=True),
+    Parameter('max_depth_m', FARTHEST_DEPTH_M, 'Farthest depth to resolve (m; SGBM): the window starts just below '
+              "its disparity, so SGBM's time is spent on the working range only; anything farther gets no "
+              'disparity or a wrong one; 0 = no far limit.', minimum=0.0, maximum=1000.0, read_only=True),
     Parameter('sync_tolerance_ms', 0.0, 'Largest stamp difference of a left/right pair (ms); 0 = exact time, '
               'for hardware-synchronised cameras.', minimum=0.0, maximum=1000.0, read_only=True),
     Parameter('sync_queue_size', 4, 'Frames per side kept while waiting for a partner.', minimum=1, maximum=100,
               read_only=True),
-    Parameter('sgbm.min_disparity', SgbmConfig.min_disparity, 'SGBM: smallest disparity searched (px).',
+    Parameter('sgbm.min_disparity', SgbmConfig.min_disparity, 'SGBM: smallest disparity searched (px); with '
+              'sgbm.num_disparities 0, the larger of this and where max_depth_m puts it.',
               minimum=0, maximum=1024, read_only=True),
     Parameter('sgbm.num_disparities', 0, 'SGBM: search range (px, multiple of 16); 0 = from min_depth_m.',
               minimum=0, maximum=1024, read_only=True,
@@ -85,6 +90,9 @@ class DisparityNode(Node):
                 params['processing_scale'], params['iterations'], params['sgbm.mode'], params['sgbm.block_size'])
         except ValueError as exc:
             raise StartupError(f'preset: {exc}') from None
+        if 0 < params['max_depth_m'] <= params['min_depth_m']:
+            raise StartupError(f"max_depth_m={params['max_depth_m']} must be above min_depth_m={params['min_depth_m']} "
+                               '(or 0: no far limit)')
         raft = self._raft() if params['backend'] == 'raft' else None
         # RAFT-Stereo is loaded once, whatever the geometry; SGBM's search range follows each calibration.
         backend = self._sgbm if raft is None else (lambda stereo: raft)
@@ -117,17 +125,17 @@ class DisparityNode(Node):
             raise StartupError(f"cannot load RAFT-Stereo weights '{weights}': {exc}") from None
 
     def _sgbm(self, stereo: RectifiedStereo) -> SgbmEstimator:
-        """The SGBM matcher for images of `stereo` (the matching size): its search range reaches min_depth_m."""
-        search = self.params['sgbm.num_disparities']
+        """The SGBM matcher for images of `stereo` (the matching size): its window spans min_depth_m to max_depth_m."""
+        start, search = self.params['sgbm.min_disparity'], self.params['sgbm.num_disparities']
         if search == 0:
-            search = search_range(stereo, self.params['min_depth_m'])
+            start, search = search_window(stereo, self.params['min_depth_m'], self.params['max_depth_m'], start)
         options = {name.removeprefix('sgbm.'): value for name, value in self.params.items()
-                   if name.startswith('sgbm.') and name != 'sgbm.num_disparities'}
+                   if name.startswith('sgbm.') and name not in ('sgbm.num_disparities', 'sgbm.min_disparity')}
         options.update(mode=self.preset.sgbm_mode, block_size=self.preset.sgbm_block_size,
                        lr_check=self.preset.sgbm_lr_check and self.params['sgbm.lr_check'])
-        estimator = SgbmEstimator(SgbmConfig(num_disparities=search, **options))
-        self.diagnostics.set_value('sgbm search (px)', str(search))
-        self.get_logger().info(f'SGBM search range {search} px at the processing scale '
+        estimator = SgbmEstimator(SgbmConfig(min_disparity=start, num_disparities=search, **options))
+        self.diagnostics.set_value('sgbm search (px)', f'{start}..{start + search - 1}')
+        self.get_logger().info(f'SGBM search window {start}..{start + search - 1} px at the processing scale '
                                f'({stereo.width}x{stereo.height}, fx {stereo.fx:.1f} px, '
                                f'baseline {stereo.baseline_m * 1000:.1f} mm)')
         return estimator

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
+from stereo_depth.sgbm import FARTHEST_DEPTH_M, NEAREST_DEPTH_M, search_window, SgbmConfig, SgbmEstimator
+
 
 @dataclass(frozen=True)
 class SpeedPreset:
@@ -65,20 +67,19 @@ def speed_preset(backend: str, name: str = '') -> SpeedPreset:
     return preset
 
 
-def preset_stage(preset: SpeedPreset, *, min_depth_m: float = 0.2, weights=None, threads: int | None = None,
+def preset_stage(preset: SpeedPreset, *, min_depth_m: float = NEAREST_DEPTH_M,
+                 max_depth_m: float = FARTHEST_DEPTH_M, weights=None, threads: int | None = None,
                  device: str = 'cpu'):
     """A DisparityStage running `preset` (set its geometry with set_camera or set_stereo before use).
 
-    SGBM's search range reaches min_depth_m at the matching size; RAFT-Stereo loads `weights` (a path, a
-    RAFTStereo, or None for the shipped weights) once.
+    SGBM's search window spans min_depth_m to max_depth_m (0: no far limit) at the matching size;
+    RAFT-Stereo loads `weights` (a path, a RAFTStereo, or None for the shipped weights) once.
     """
     from stereo_depth.stage import DisparityStage
 
     if preset.backend == 'sgbm':
-        from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
-
         def backend(stereo):
-            return SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, min_depth_m), mode=preset.sgbm_mode,
+            return SgbmEstimator(SgbmConfig(*search_window(stereo, min_depth_m, max_depth_m), mode=preset.sgbm_mode,
                                             block_size=preset.sgbm_block_size, lr_check=preset.sgbm_lr_check))
         return DisparityStage(backend, preset.processing_scale)
     from stereo_depth.raft import RAFTStereoEstimator  # torch only for this backend

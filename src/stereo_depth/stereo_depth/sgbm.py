@@ -23,10 +23,26 @@ MODES = {'sgbm': cv2.STEREO_SGBM_MODE_SGBM, 'hh': cv2.STEREO_SGBM_MODE_HH,
 _FIXED_POINT = 16.0  # OpenCV stores disparity in 1/16 px
 
 
-def search_range(stereo: RectifiedStereo, min_depth_m: float) -> int:
-    """The SGBM num_disparities that reaches `min_depth_m` in images of `stereo`'s size, in steps of 16 px."""
+# The OAK-D-SR's working range, close range for the laser: the disparity node's defaults, which set
+# SGBM's search window (its time grows with the window's width).
+NEAREST_DEPTH_M = 0.2
+FARTHEST_DEPTH_M = 1.0
+
+
+def search_window(stereo: RectifiedStereo, min_depth_m: float = NEAREST_DEPTH_M,
+                  max_depth_m: float = FARTHEST_DEPTH_M, min_disparity: int = 0) -> tuple[int, int]:
+    """The SGBM window (min_disparity, num_disparities) for depths `min_depth_m`..`max_depth_m` in `stereo`'s images.
+
+    In SgbmConfig's field order. The window starts 1 px below the farthest depth's disparity (a match on
+    its first pixel is dropped as clipped: SgbmEstimator), or at `min_disparity` if that is larger, and
+    reaches the nearest depth's in steps of 16 px; `max_depth_m` 0 puts no far limit on it.
+    """
+    if max_depth_m and max_depth_m <= min_depth_m:
+        raise ValueError(f'max_depth_m={max_depth_m} must be above min_depth_m={min_depth_m} (or 0: no far limit)')
     nearest_px = float(stereo.disparity_from_depth(min_depth_m))
-    return max(16, 16 * math.ceil(nearest_px / 16))
+    farthest_px = math.floor(float(stereo.disparity_from_depth(max_depth_m))) - 1 if max_depth_m else 0
+    start = max(min_disparity, farthest_px, 0)
+    return start, max(16, 16 * math.ceil((nearest_px - start) / 16))
 
 
 @dataclass(frozen=True)
@@ -105,8 +121,10 @@ class SgbmEstimator:
 
     def _to_pixels(self, raw: np.ndarray) -> np.ndarray:
         disparity = raw.astype(np.float32) / _FIXED_POINT
-        # OpenCV writes (min_disparity - 1) * 16 for unmatched pixels and speckles.
-        disparity[raw < self.config.min_disparity * _FIXED_POINT] = np.nan
+        # OpenCV writes (min_disparity - 1) * 16 for unmatched pixels and speckles; with a far limit on the
+        # window, a match on its first pixel is more likely a farther surface clipped than one at that depth.
+        floor = self.config.min_disparity + (1 if self.config.min_disparity > 0 else 0)
+        disparity[raw < floor * _FIXED_POINT] = np.nan
         return disparity
 
     def __call__(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:

@@ -56,6 +56,16 @@ def test_rgb_and_grey_inputs_agree_and_min_disparity_shifts_the_range():
     assert np.nanmedian(np.abs(offset - 21.5)) < 0.2  # measured 0.125 px
 
 
+def test_a_window_with_a_far_limit_drops_matches_on_its_first_pixel_and_most_of_a_farther_surface():
+    estimator = SgbmEstimator(min_disparity=14, num_disparities=32)   # search_window's 1 px below 15 px
+    near = estimator(*shifted_pair(16.0))[:, 46:]
+    assert np.isfinite(near).mean() > 0.95 and np.nanmedian(np.abs(near - 16.0)) < 0.2
+    edge = estimator(*shifted_pair(14.5))[:, 46:]   # inside the window, but on its first pixel: taken as clipped
+    assert np.isnan(edge).all()
+    farther = estimator(*shifted_pair(8.0))[:, 46:]   # beyond the far limit: no disparity, or a wrong one
+    assert np.isfinite(farther).mean() < 0.5 and not (farther < 15.0).any()
+
+
 def test_invalid_parameters_and_inputs_are_refused_by_name():
     with pytest.raises(ValueError, match='num_disparities=24 must be a positive multiple of 16'):
         SgbmConfig(num_disparities=24)

@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
+from stereo_depth.sgbm import search_window, SgbmConfig, SgbmEstimator
 from stereo_depth.stage import DisparityStage
 from weed_common.stereo import OAK_D_SR, RectifiedStereo
 
@@ -55,14 +55,19 @@ def test_a_half_scale_stage_matches_a_quarter_of_the_pixels_and_answers_in_input
 
 
 def test_sgbm_search_range_and_output_range_follow_the_processing_scale():
-    stage = DisparityStage(lambda stereo: SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, 0.2))),
-                           scale=0.5)
+    stage = DisparityStage(lambda stereo: SgbmEstimator(SgbmConfig(*search_window(stereo, 0.2, 0.0))), scale=0.5)
     stage.set_camera(*infos(STEREO))
     # At 160x100, fx 95 px: 0.2 m is 9.5 px of disparity, one step of 16; in input pixels twice that.
     assert stage.estimator.config.num_disparities == 16
     values = stage.output_range()
     assert (values.min_px, values.max_px, values.delta_px) == (0.0, 30.0, 1 / 8)
-    assert search_range(OAK_D_SR, 0.2) == 80   # 760 px * 0.02 m / 0.2 m = 76 px, rounded up to 16s
+    assert search_window(OAK_D_SR, 0.2, 0.0) == (0, 80)   # 760 px * 0.02 m / 0.2 m = 76 px, rounded up to 16s
+    # The working range 0.2-1 m: from 1 px below 1 m's 15.2 px, in 16s up to 0.2 m's 76 px.
+    assert search_window(OAK_D_SR) == (14, 64)
+    far_limited = DisparityStage(lambda stereo: SgbmEstimator(SgbmConfig(*search_window(stereo))), scale=0.5)
+    far_limited.set_camera(*infos(OAK_D_SR))
+    values = far_limited.output_range()
+    assert (values.min_px, values.max_px) == (12.0, 74.0)   # 380 px: 7.6 px at 1 m, 38 at 0.2 m; window 6..37
     full = DisparityStage(lambda stereo: ConstantDisparity(1.0))
     full.set_camera(*infos(STEREO))
     assert full.output_range() == type(values)(0.0, 320.0, 1 / 16)

@@ -33,6 +33,7 @@ from tqdm import tqdm
 from localizer.hand_eye import HandEye
 from localizer.target_depth import box_median_depth, DepthOptions, measure_target
 from stereo_depth.estimator import DisparityEstimator
+from stereo_depth.sgbm import FARTHEST_DEPTH_M
 from weed_common.stereo import box_iou, RectifiedStereo
 from weed_eval.perception import load_detector
 from wls_refiner import refine
@@ -250,6 +251,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument('--preset', default='', help="disparity speed preset (stereo_depth.presets; '' = the backend's "
                    'default): processing scale, SGBM mode and block size, RAFT-Stereo iterations')
     p.add_argument('--iters', type=int, default=0, help="RAFT-Stereo iterations (0 = the preset's)")
+    p.add_argument('--max-depth', type=float, default=FARTHEST_DEPTH_M, metavar='M',
+                   help="SGBM: farthest depth searched, as the disparity node's max_depth_m (0 = no far limit)")
     p.add_argument('--lambda_background', type=float, default=RefineSettings.lambda_background)
     p.add_argument('--lambda_target', type=float, default=RefineSettings.lambda_target)
     p.add_argument('--s_min', type=float, default=RefineSettings.s_min)
@@ -282,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f'error: {exc}', file=sys.stderr)
         return 2
-    estimator = preset_stage(preset, weights=args.weights)
+    estimator = preset_stage(preset, max_depth_m=args.max_depth, weights=args.weights)
     estimator.set_stereo(camera)
     hand_eye = HandEye.load(args.hand_eye) if args.hand_eye else HandEye.load(_default_hand_eye())
     evaluation = Evaluation(estimator, boxes=args.boxes, truth_score=args.truth_score,

@@ -65,11 +65,11 @@ def load_detector(weights: str = '', confidence: float = NODE_CONFIDENCE, image_
     return LoadedDetector(run, tuple(model.config.class_names), path)
 
 
-def sgbm_for(stereo: RectifiedStereo, min_depth_m: float = 0.2) -> DisparityEstimator:
-    """SGBM with the disparity node's defaults for images of `stereo`: search range reaching min_depth_m."""
-    from stereo_depth.sgbm import search_range, SgbmConfig, SgbmEstimator
+def sgbm_for(stereo: RectifiedStereo) -> DisparityEstimator:
+    """SGBM with the disparity node's defaults for images of `stereo`: its search window over the working range."""
+    from stereo_depth.sgbm import search_window, SgbmConfig, SgbmEstimator
 
-    return SgbmEstimator(SgbmConfig(num_disparities=search_range(stereo, min_depth_m)))
+    return SgbmEstimator(SgbmConfig(*search_window(stereo)))
 
 
 def refined(initial: np.ndarray, guide: np.ndarray, detections: list[Detection]) -> np.ndarray:
