@@ -131,3 +131,21 @@ def test_crops_move_with_the_weeds_velocity_when_their_own_track_is_wrong():
     assert localizer.crop_tracker.tracks[0].velocity[0] == pytest.approx(-speed, rel=0.05)   # its own: wrong
     np.testing.assert_allclose(second.crops[0].velocity_laser, second.targets[0].velocity_laser)
     np.testing.assert_allclose(second.crops[0].velocity_laser, [speed, 0.0, 0.0], atol=1e-6)
+
+
+def test_by_default_every_weed_carries_the_beds_velocity_not_its_own_tracks():
+    # Three weeds on flat ground, located by their base keypoints; between two frames the bed moves 2 px,
+    # but the third weed's measurement comes 2 px the other way (a noisy aim point).
+    ground = np.full((CAMERA.height, CAMERA.width), CAMERA.disparity_from_depth(GROUND_M), np.float32)
+
+    def weeds(*shifts_px):
+        return [Detection(0, 'crabgrass', 0.8, (u + s - 16, 84.0, u + s + 16, 116.0), (u + s, 100.0), 0.9)
+                for u, s in zip((60.0, 160.0, 260.0), shifts_px)]
+
+    localizer = Localizer(hand_eye())
+    localizer.process(0, ground, CAMERA, weeds(0.0, 0.0, 0.0))
+    second = localizer.process(PERIOD_NS, ground, CAMERA, weeds(2.0, 2.0, -2.0))
+    speed = 2.0 * GROUND_M / CAMERA.fx / (PERIOD_NS / 1e9)
+    assert localizer.tracker.tracks[2].velocity[0] == pytest.approx(-speed, rel=1e-3)   # its own: wrong
+    for target in second.targets:
+        np.testing.assert_allclose(target.velocity_laser, [speed, 0.0, 0.0], atol=1e-6)
