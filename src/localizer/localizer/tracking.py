@@ -34,7 +34,7 @@ class TrackerOptions:
     # own track's: one track's velocity comes from a few millimetre-noisy positions, and the laser
     # predicts with it over a second or more.
     shared_velocity: bool = True
-    # The bed's velocity is the median of this many newest fitted velocities of tracks, weeds and crops.
+    # The bed's velocity is the median of this many newest fitted velocities of weed tracks (BedMotion).
     bed_samples: int = 30
 
     def __post_init__(self) -> None:

@@ -20,7 +20,8 @@ from stereo_msgs.msg import DisparityImage
 
 from stereo_depth.estimator import DisparityEstimator
 from stereo_depth.presets import preset_names, speed_preset
-from stereo_depth.sgbm import FARTHEST_DEPTH_M, NEAREST_DEPTH_M, search_window, SgbmConfig, SgbmEstimator
+from stereo_depth.sgbm import (check_depth_range, FARTHEST_DEPTH_M, NEAREST_DEPTH_M, search_window, SgbmConfig,
+                               SgbmEstimator)
 from stereo_depth.stage import DisparityStage
 from weed_common.cdr import decode_image, ImageView, RegionOfInterest
 from weed_common.diagnostics import NodeDiagnostics
@@ -90,9 +91,10 @@ class DisparityNode(Node):
                 params['processing_scale'], params['iterations'], params['sgbm.mode'], params['sgbm.block_size'])
         except ValueError as exc:
             raise StartupError(f'preset: {exc}') from None
-        if 0 < params['max_depth_m'] <= params['min_depth_m']:
-            raise StartupError(f"max_depth_m={params['max_depth_m']} must be above min_depth_m={params['min_depth_m']} "
-                               '(or 0: no far limit)')
+        try:   # checked now: the window itself is worked out when the first calibration comes
+            check_depth_range(params['min_depth_m'], params['max_depth_m'])
+        except ValueError as exc:
+            raise StartupError(str(exc)) from None
         raft = self._raft() if params['backend'] == 'raft' else None
         # RAFT-Stereo is loaded once, whatever the geometry; SGBM's search range follows each calibration.
         backend = self._sgbm if raft is None else (lambda stereo: raft)

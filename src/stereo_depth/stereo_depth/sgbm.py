@@ -29,6 +29,12 @@ NEAREST_DEPTH_M = 0.2
 FARTHEST_DEPTH_M = 1.0
 
 
+def check_depth_range(min_depth_m: float, max_depth_m: float) -> None:
+    """Raise ValueError unless `max_depth_m` lies beyond `min_depth_m` (or is 0: no far limit)."""
+    if max_depth_m and max_depth_m <= min_depth_m:
+        raise ValueError(f'max_depth_m={max_depth_m} must be above min_depth_m={min_depth_m} (or 0: no far limit)')
+
+
 def search_window(stereo: RectifiedStereo, min_depth_m: float = NEAREST_DEPTH_M,
                   max_depth_m: float = FARTHEST_DEPTH_M, min_disparity: int = 0) -> tuple[int, int]:
     """The SGBM window (min_disparity, num_disparities) for depths `min_depth_m`..`max_depth_m` in `stereo`'s images.
@@ -37,8 +43,7 @@ def search_window(stereo: RectifiedStereo, min_depth_m: float = NEAREST_DEPTH_M,
     its first pixel is dropped as clipped: SgbmEstimator), or at `min_disparity` if that is larger, and
     reaches the nearest depth's in steps of 16 px; `max_depth_m` 0 puts no far limit on it.
     """
-    if max_depth_m and max_depth_m <= min_depth_m:
-        raise ValueError(f'max_depth_m={max_depth_m} must be above min_depth_m={min_depth_m} (or 0: no far limit)')
+    check_depth_range(min_depth_m, max_depth_m)
     nearest_px = float(stereo.disparity_from_depth(min_depth_m))
     farthest_px = math.floor(float(stereo.disparity_from_depth(max_depth_m))) - 1 if max_depth_m else 0
     start = max(min_disparity, farthest_px, 0)

@@ -64,6 +64,8 @@ def test_sgbm_search_range_and_output_range_follow_the_processing_scale():
     assert search_window(OAK_D_SR, 0.2, 0.0) == (0, 80)   # 760 px * 0.02 m / 0.2 m = 76 px, rounded up to 16s
     # The working range 0.2-1 m: from 1 px below 1 m's 15.2 px, in 16s up to 0.2 m's 76 px.
     assert search_window(OAK_D_SR) == (14, 64)
+    with pytest.raises(ValueError, match='max_depth_m=0.2 must be above min_depth_m=0.3'):
+        search_window(OAK_D_SR, 0.3, 0.2)
     far_limited = DisparityStage(lambda stereo: SgbmEstimator(SgbmConfig(*search_window(stereo))), scale=0.5)
     far_limited.set_camera(*infos(OAK_D_SR))
     values = far_limited.output_range()

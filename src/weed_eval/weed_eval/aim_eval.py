@@ -40,7 +40,7 @@ from localizer.hand_eye import HandEye
 from localizer.localize import Detection, FrameResult, Localizer
 from localizer.target_depth import DepthOptions
 from weed_common.stereo import box_iou
-from weed_eval.perception import load_detector, NODE_CONFIDENCE, refined, sgbm_for
+from weed_eval.perception import load_detector, NODE_CONFIDENCE, refined
 
 METHODS = ('keypoint', 'canopy')
 DISPARITIES = ('refined', 'unrefined')
@@ -144,6 +144,7 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     errors: the refined disparity's aim errors (m) per height and method.
     """
     from localizer.node import default_hand_eye_file
+    from stereo_depth.presets import preset_stage, speed_preset
     from weed_sim.camera import StereoCamera
     from weed_sim.render import StereoRenderer
     from weed_sim.scene_seeds import evaluation_scene
@@ -158,7 +159,8 @@ def evaluate(seed: int, scenes: int, heights: list[float], *, boxes: str = 'dete
     steps = tqdm(total=scenes * len(heights), desc='aim-eval', unit='scene', disable=not progress)
     for height in heights:
         camera = base.at(height)
-        estimator = sgbm_for(camera.stereo)
+        estimator = preset_stage(speed_preset('sgbm'))   # the disparity node's default preset and window
+        estimator.set_stereo(camera.stereo)
         for index in range(scenes):
             spec = evaluation_scene(seed, index, base, height, lighting=lighting)
             frame = next(render_sequence(spec, renderer=renderer))

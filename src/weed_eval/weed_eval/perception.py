@@ -12,8 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from localizer.localize import Detection
-from stereo_depth.estimator import DisparityEstimator
-from weed_common.stereo import RectifiedStereo
 
 
 @dataclass(frozen=True)
@@ -63,13 +61,6 @@ def load_detector(weights: str = '', confidence: float = NODE_CONFIDENCE, image_
         return (rows if refiner is None else refiner.refine(rgb, rows)).numpy()
 
     return LoadedDetector(run, tuple(model.config.class_names), path)
-
-
-def sgbm_for(stereo: RectifiedStereo) -> DisparityEstimator:
-    """SGBM with the disparity node's defaults for images of `stereo`: its search window over the working range."""
-    from stereo_depth.sgbm import search_window, SgbmConfig, SgbmEstimator
-
-    return SgbmEstimator(SgbmConfig(*search_window(stereo)))
 
 
 def refined(initial: np.ndarray, guide: np.ndarray, detections: list[Detection]) -> np.ndarray:
