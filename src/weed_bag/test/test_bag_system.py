@@ -10,6 +10,7 @@ from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as RosbagsWriter
 from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import CameraInfo as CameraInfoMessage
 from std_srvs.srv import Trigger
 
 from weed_bag import BagReader
@@ -226,3 +227,42 @@ def test_loop_with_passes_plays_that_many_passes_and_ends(env, tmp_path, bundled
     stamps = [header_stamp_ns(data) for data in messages_by_topic(tmp_path / 'out')['/stereo/left/camera_info']]
     start = BagReader(bundled_bag).metadata.starting_time_ns
     assert stamps == [start + i * 100_000_000 for i in range(6)]   # two passes of three frames, stamps running on
+
+
+def test_a_bag_played_as_a_camera_and_recorded_as_headers(env, tmp_path, bundled_bag):
+    """A bag played as a camera and recorded for its timing.
+
+    `play --restamp-now --preload`: every frame of every pass stamped with the wall clock as it goes out, the
+    messages of one frame alike; `record --headers-only`: those topics' headers alone, the others whole.
+    """
+    from std_msgs.msg import Header
+
+    from weed_common.cdr import header_stamp_ns
+
+    before_ns = time.time_ns()
+    record_while_playing(
+        env, tmp_path / 'out', ['/stereo/left/image_rect', '/stereo/left/camera_info', '--headers-only', 'image_rect'],
+        [bundled_bag, '--topics', '/stereo/left/image_rect', '/stereo/left/camera_info', '--restamp-now', '--preload',
+         '--loop', '--passes', '2'])
+    after_ns = time.time_ns()
+    recorded = BagReader(tmp_path / 'out')
+    assert recorded.topics['/stereo/left/image_rect'].type == 'std_msgs/msg/Header'
+    assert recorded.topics['/stereo/left/camera_info'].type == 'sensor_msgs/msg/CameraInfo'
+    headers = [deserialize_message(m.data, Header) for m in recorded.messages(['/stereo/left/image_rect'])]
+    infos = [m.data for m in recorded.messages(['/stereo/left/camera_info'])]
+    original = messages_by_topic(bundled_bag)['/stereo/left/camera_info']
+    frames = len(original)
+    assert len(headers) == len(infos) == 2 * frames
+    stamps = [h.stamp.sec * 10**9 + h.stamp.nanosec for h in headers]
+    assert stamps == sorted(set(stamps)) and before_ns < stamps[0] and stamps[-1] < after_ns
+    assert [header_stamp_ns(data) for data in infos] == stamps          # a frame's messages share its stamp
+    # Played at the bag's 10 Hz: consecutive frames about 0.1 s apart, the second pass right after the first.
+    assert all(0.05e9 < b - a < 0.3e9 for a, b in zip(stamps, stamps[1:]))
+    assert {h.frame_id for h in headers} == {deserialize_message(original[0], CameraInfoMessage).header.frame_id}
+    assert all(len(m.data) < 100 for m in recorded.messages(['/stereo/left/image_rect']))
+
+
+def test_restamp_now_takes_no_bag_clock(env, tmp_path, bundled_bag):
+    player = Process([bag_tool(), 'play', bundled_bag, '--restamp-now', '--clock', '50', '--no-progress'], env)
+    assert player.wait(30) == 1
+    assert 'takes neither --clock nor --restamp' in one_error_line(player)

@@ -53,6 +53,10 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument('-e', '--regex', default='', help='also record topics matching this regular expression')
     record.add_argument('-a', '--all', action='store_true', help='record every topic (but /rosout, /parameter_events)')
     record.add_argument('-x', '--exclude', default='', help='skip topics matching this regular expression')
+    record.add_argument('--headers-only', default='', metavar='REGEX',
+                        help='record the messages of topics matching this regular expression as their '
+                             'std_msgs/Header alone (stamp and frame id, at their receipt times): timing '
+                             'without the payload; topics whose type has no header are recorded whole')
     record.add_argument('--compression', choices=sorted(COMPRESSIONS), default='zstd',
                         help='MCAP chunk compression (default zstd)')
     record.add_argument('-b', '--max-bag-size', type=int, default=0, help='split files at this many bytes (0: never)')
@@ -71,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
                       help='with --loop: play each pass one pass later in time (header stamps and /clock shifted by '
                            "the bag's length and one frame interval), so that nodes which pair or order frames by "
                            'stamp take the looped bag for one long recording')
+    play.add_argument('--restamp-now', action='store_true',
+                      help='stamp each frame with the wall-clock time it is played, as a camera does (no /clock): '
+                           'the graph runs on the wall clock; with --loop every pass is new frames')
+    play.add_argument('--preload', action='store_true',
+                      help='read the played messages into memory before playing (no reading or decompressing '
+                           'while playing, every pass of a loop): a bag that fits in memory')
     play.add_argument('--start-offset', type=float, default=0.0, help='skip this many seconds of the bag')
     play.add_argument('--duration', type=float, default=0.0, help='play only this many seconds (0: all)')
     play.add_argument('--topics', nargs='+', default=[], help='play only these topics')
@@ -141,7 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.init(args=ros_args)
             node = BagRecorder(RecordOptions(
                 output=args.output, topics=args.topics, regex=args.regex, all_topics=args.all,
-                exclude=args.exclude, compression=args.compression, max_bag_size=args.max_bag_size,
+                exclude=args.exclude, headers_only=args.headers_only, compression=args.compression,
+                max_bag_size=args.max_bag_size,
                 max_bag_duration_s=args.max_bag_duration, progress=not args.no_progress))
             rclpy.spin(node)
         else:
@@ -149,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
             rclpy.init(args=ros_args, signal_handler_options=SignalHandlerOptions.NO)
             node = BagPlayer(PlayOptions(
                 bag=args.bag, rate=args.rate, loop=args.loop, passes=args.passes, restamp=args.restamp,
+                restamp_now=args.restamp_now, preload=args.preload,
                 start_offset_s=args.start_offset, duration_s=args.duration, topics=args.topics,
                 remap=_pairs(args.remap),
                 start_paused=args.start_paused, clock_hz=args.clock,

@@ -30,6 +30,13 @@ class PlayOptions:
     # With loop: each pass after the first plays one pass later in time (header stamps, /clock), so that
     # nodes which pair or order frames by stamp take a looped bag for one long recording.
     restamp: bool = False
+    # Stamp each frame with the wall-clock time it is played, as a camera stamps its captures (the
+    # messages sharing a stamp in the bag share the new one): the graph then runs on the wall clock,
+    # as on the robot, with no /clock.
+    restamp_now: bool = False
+    # Read the played messages into memory before the first is played, so that reading and decompressing
+    # the bag (every pass of a loop) takes no CPU while the graph works: a bag that fits in memory.
+    preload: bool = False
     start_offset_s: float = 0.0
     duration_s: float = 0.0
     topics: list[str] = field(default_factory=list)
@@ -63,6 +70,8 @@ class BagPlayer(Node):
             raise ValueError(f'--rate must be positive, got {options.rate}')
         if options.passes < 0:
             raise ValueError(f'--passes must be 0 or more, got {options.passes}')
+        if options.restamp_now and (options.clock_hz > 0 or options.restamp):
+            raise ValueError('--restamp-now stamps frames with the wall clock: it takes neither --clock nor --restamp')
         self._options = options
         self._reader = BagReader(options.bag, salvage=options.skip_unreadable)
         self.skipped = list(self._reader.skipped)   # one line per part of the bag not played
@@ -210,18 +219,23 @@ class BagPlayer(Node):
         published = 0
         progress = _Progress(self, total, enabled=opts.progress)
         restamp = opts.loop and opts.restamp
+        # Passes that follow one another on one timeline, the next a frame after the last (new frames each).
+        continuous = restamp or opts.restamp_now
         passes_played = 0
-        if opts.loop and not restamp:
+        if opts.loop and not continuous:
             metadata = self._reader.metadata
             self._clock_limit_ns = end_ns if end_ns is not None else metadata.starting_time_ns + metadata.duration_ns
         stamped = {t: has_header(message_class(self._reader.topics[t].type)) for t in self._topics}  # restamp these
-        shift_ns = 0                  # how much later than recorded this pass plays (restamp)
+        preloaded = list(self._reader.messages(self._topics, start_ns, end_ns)) if opts.preload else None
+        shift_ns = 0                  # how much later than recorded this pass plays (a continuous loop)
         first_pass_log_times: set[int] = set()
         wall_origin = None
         while self._running():
-            if not restamp:
+            if not continuous:
                 wall_origin = None    # each pass starts at once after the one before
-            for message in self._reader.messages(self._topics, start_ns, end_ns):
+            now_stamps = _WallStamps()   # each pass's frames are new ones
+            messages = preloaded if preloaded is not None else self._reader.messages(self._topics, start_ns, end_ns)
+            for message in messages:
                 if not self._running():
                     break
                 if not self._resumed.is_set():
@@ -242,10 +256,13 @@ class BagPlayer(Node):
                     delay = wall_origin + offset_s - time.monotonic()
                 self._bag_time_ns = log_time_ns
                 data = message.data
-                if shift_ns:
+                if opts.restamp_now:
+                    if stamped[message.topic]:
+                        data = with_header_stamp_ns(data, now_stamps.of(header_stamp_ns(data)))
+                elif shift_ns:
                     if stamped[message.topic]:
                         data = with_header_stamp_ns(data, header_stamp_ns(data) + shift_ns)
-                elif restamp:
+                if continuous and not shift_ns:
                     first_pass_log_times.add(message.log_time_ns)
                 try:
                     self._topic_publishers[message.topic].publish(data)
@@ -260,7 +277,7 @@ class BagPlayer(Node):
             passes_played += 1
             if not opts.loop or passes_played == opts.passes:
                 break
-            if restamp and self._running():
+            if continuous and self._running():
                 shift_ns += pass_length_ns(sorted(first_pass_log_times))
         progress.close()
         if self._running():  # let reliable subscribers take the last messages before exiting
@@ -273,6 +290,23 @@ class BagPlayer(Node):
                 held_until = min(held_until, time.monotonic() + opts.hold_grace_s)
             time.sleep(0.05)
         return published
+
+
+class _WallStamps:
+    """A bag stamp's wall-clock stamp: the time the first message with it is played (`--restamp-now`)."""
+
+    KEPT = 64   # a frame's messages are played together: the newest stamps are enough
+
+    def __init__(self) -> None:
+        self._by_bag_stamp: dict[int, int] = {}
+
+    def of(self, bag_stamp_ns: int) -> int:
+        stamp = self._by_bag_stamp.get(bag_stamp_ns)
+        if stamp is None:
+            if len(self._by_bag_stamp) >= self.KEPT:
+                del self._by_bag_stamp[next(iter(self._by_bag_stamp))]
+            stamp = self._by_bag_stamp[bag_stamp_ns] = time.time_ns()
+        return stamp
 
 
 def pass_length_ns(log_times_ns: list[int]) -> int:

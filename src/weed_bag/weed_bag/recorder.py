@@ -12,10 +12,12 @@ from weed_bag.errors import BagError
 from weed_bag.qos import profile_to_dict, subscription_for
 from weed_bag.types import message_class
 from weed_bag.writer import BagWriter
+from weed_common.cdr import CdrError, has_header, header_only
 from weed_common.qos import subscription_events
 
 # Graph plumbing every node has; recorded only when named explicitly.
 HIDDEN_BY_DEFAULT = ('/rosout', '/parameter_events')
+HEADER_TYPE = 'std_msgs/msg/Header'
 
 
 @dataclass
@@ -25,6 +27,8 @@ class RecordOptions:
     regex: str = ''
     all_topics: bool = False
     exclude: str = ''
+    # Topics recorded as their messages' std_msgs/Header alone (a benchmark's receipt times, not its images).
+    headers_only: str = ''
     compression: str = 'zstd'
     max_bag_size: int = 0
     max_bag_duration_s: float = 0.0
@@ -39,6 +43,9 @@ class RecordOptions:
         if self.regex and re.search(self.regex, topic):
             return True
         return self.all_topics and topic not in HIDDEN_BY_DEFAULT
+
+    def header_alone(self, topic: str, msg_type: type) -> bool:
+        return bool(self.headers_only and re.search(self.headers_only, topic)) and has_header(msg_type)
 
 
 class BagRecorder(Node):
@@ -82,17 +89,26 @@ class BagRecorder(Node):
             except BagError as exc:
                 self.get_logger().error(f'{topic}: {exc}; not recorded', once=True)
                 continue
-            self._writer.add_topic(topic, type_name, [profile_to_dict(p) for p in offered])
+            header_alone = self._options.header_alone(topic, msg_type)
+            self._writer.add_topic(topic, HEADER_TYPE if header_alone else type_name,
+                                   [profile_to_dict(p) for p in offered])
             self._recorded[topic] = self.create_subscription(
-                msg_type, topic, self._make_callback(topic), subscription_for(offered), raw=True,
+                msg_type, topic, self._make_callback(topic, header_alone), subscription_for(offered), raw=True,
                 event_callbacks=subscription_events(self, topic))
-            self.get_logger().info(f'subscribed to {topic} [{type_name}]')
+            self.get_logger().info(f'subscribed to {topic} [{type_name}]' +
+                                   (f', recording its {HEADER_TYPE} alone' if header_alone else ''))
 
-    def _make_callback(self, topic: str):
+    def _make_callback(self, topic: str, header_alone: bool):
         writer = self._writer
 
         def on_message(data: bytes, info: dict) -> None:
             received = info.get('received_timestamp') or time.time_ns()
+            if header_alone:
+                try:
+                    data = header_only(data)
+                except CdrError as exc:
+                    self.get_logger().error(f'{topic}: {exc}; message not recorded', throttle_duration_sec=5.0)
+                    return
             writer.write(topic, data, received, info.get('source_timestamp') or received)
             self._received += 1
             self._bytes += len(data)

@@ -30,6 +30,14 @@ def test_replay_plays_the_bag_on_its_clock_with_the_simulated_laser(tmp_path):
     assert graph.node('disparity').parameters['backend'] == 'sgbm'
 
 
+def test_a_bag_played_as_a_camera_runs_every_node_on_the_wall_clock(tmp_path):
+    graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path / 'my_bag', lossless=False, wall_clock=True))
+    player = graph.node('bag_player').arguments
+    assert '--clock' not in player and {'--restamp-now', '--preload'} <= set(player)
+    assert '--rate' in player and str(tmp_path / 'my_bag') in player   # the rest of its command line stays
+    assert all(n.parameters['use_sim_time'] is False for n in graph.nodes)
+
+
 def test_live_runs_the_camera_in_the_players_place_on_the_wall_clock(tmp_path):
     graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
     assert 'bag_player' not in names(graph)

@@ -95,6 +95,10 @@ class PipelineOptions:
     # The live view: the annotated image on view/annotated and the Foxglove bridge serving it (the
     # pipeline starts without waiting for a client to connect).
     view: bool = False
+    # A bag played as a camera would: read into memory first, each frame stamped with the wall clock as
+    # it is played, every node on the wall clock (no /clock): what the nodes cost on the robot, for a
+    # benchmark. The replay otherwise runs on the bag's stamps and its /clock.
+    wall_clock: bool = False
 
     @property
     def live(self) -> bool:
@@ -117,6 +121,11 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
         graph.nodes = [camera_node(n, options.camera) if n.name == PLAYER else n for n in graph.nodes]
         for node in graph.nodes:
             node.parameters['use_sim_time'] = False   # stamps come from the camera's clock
+    if options.wall_clock and not options.live:
+        player = graph.node(PLAYER)
+        player.arguments = without_option(player.arguments, '--clock') + ['--restamp-now', '--preload']
+        for node in graph.nodes:
+            node.parameters['use_sim_time'] = False
     if options.laser_port:
         graph.nodes = [n for n in graph.nodes if n.name != LASER_SIMULATOR]
         driver = graph.node(LASER_DRIVER)
@@ -132,6 +141,14 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
     for name, parameters in options.overrides.items():
         graph.node(name).parameters.update(parameters)
     return graph
+
+
+def without_option(arguments: list[str], option: str) -> list[str]:
+    """A command line without `option` and the one value that follows it."""
+    if option not in arguments:
+        return list(arguments)
+    at = arguments.index(option)
+    return arguments[:at] + arguments[at + 2:]
 
 
 def node_parameter(text: str) -> tuple[str, str, Any]:

@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Image
-from std_msgs.msg import String
+from std_msgs.msg import Header as HeaderMessage, String
 from stereo_msgs.msg import DisparityImage
 
 from weed_common.cdr import (CdrError, decode_disparity, decode_image, encode_disparity, encode_image, has_header,
-                             Header, header_stamp_ns, RegionOfInterest, same_payload, with_header_stamp_ns)
+                             Header, header_only, header_stamp_ns, RegionOfInterest, same_payload, with_header_stamp_ns)
 from weed_common.sync import stamp_ns
 
 
@@ -27,6 +27,17 @@ def test_a_stamp_written_into_the_bytes_is_the_one_deserialised():
     assert restamped.header.frame_id == 'left' and bytes(restamped.data) == bytes(range(6))
     big_endian = b'\x00\x00\x00\x00' + bytes(16)
     assert header_stamp_ns(with_header_stamp_ns(big_endian, 7_000_000_009)) == 7_000_000_009
+
+
+@pytest.mark.parametrize('frame_id', ['', 'oak_left_camera_optical_frame'])
+def test_a_messages_header_alone_deserialises_as_that_header(frame_id):
+    image = Image(height=2, width=3, encoding='mono8', step=3, data=bytes(range(6)))
+    image.header.stamp.sec, image.header.stamp.nanosec = 1_765_000_002, 5
+    image.header.frame_id = frame_id
+    header = deserialize_message(header_only(serialize_message(image)), HeaderMessage)
+    assert header == image.header
+    with pytest.raises(CdrError, match='runs past'):
+        header_only(serialize_message(image)[:16 + len(frame_id)])
 
 
 def test_big_endian_encapsulation_is_honoured():

@@ -4,7 +4,8 @@ Nodes that pass messages on as bytes (bag player, recorder, relay, monitors) sti
 need the capture stamp to report latency. Every message whose first field is a
 std_msgs/Header starts, after the 4-byte CDR encapsulation header, with the stamp's
 int32 seconds and uint32 nanoseconds in the byte order the encapsulation names.
-Also: whether bytes a subscriber received are the ones published (`same_payload`).
+Also: whether bytes a subscriber received are the ones published (`same_payload`), and a
+message's header alone (`header_only`: what a recorder keeps of a message it only times).
 
 Image hops skip rclpy's message conversion, which copies every pixel into a Python
 array and back: `decode_image`/`decode_disparity` read sensor_msgs/Image and
@@ -52,6 +53,22 @@ def with_header_stamp_ns(data: bytes, stamp_ns: int) -> bytes:
     copy = bytearray(data)
     struct.pack_into(_byte_order(data) + 'iI', copy, 4, *divmod(stamp_ns, 1_000_000_000))
     return bytes(copy)
+
+
+def header_only(data: bytes | memoryview) -> bytes:
+    """The std_msgs/Header a serialized message starts with, as a serialized std_msgs/Header of its own.
+
+    The header's bytes are the start of the message's (stamp, then frame_id, a string: the last
+    field), so a recorder that only times messages keeps these and drops the payload.
+    """
+    order = _byte_order(data)
+    if len(data) < 16:
+        raise CdrError(f'message of {len(data)} bytes is too short to hold a header')
+    (length,) = struct.unpack_from(order + 'I', data, 12)
+    end = 16 + length
+    if end > len(data):
+        raise CdrError(f'header.frame_id of {length} bytes runs past the {len(data)}-byte message')
+    return bytes(data[:end])
 
 
 def has_header(message_class: type) -> bool:

@@ -3,7 +3,10 @@ from __future__ import annotations
 
 import json
 
+from weed_bag.reader import BagReader
+from weed_bag.recorder import HEADER_TYPE as HEADER
 from weed_bag.testing import BUNDLED_BAGS
+from weed_common.cdr import header_stamp_ns
 from weed_common.ament import find_executable
 from weed_common.testing import Process
 
@@ -18,7 +21,12 @@ def test_pipeline_bench_reports_stage_times_throughput_and_latency_over_a_looped
     report = json.loads((tmp_path / 'bench.json').read_text())
 
     frames = report['frames']
-    assert frames['played'] == 12 and report['passes'] == 2   # the bag's 6 frames twice, the second pass restamped
+    assert frames['played'] == frames['sent_by_the_player'] == 12 and report['passes'] == 2   # the bag's 6 frames twice
+    # Played as a camera: each frame stamped with the wall clock as it went out, the images recorded as headers.
+    recorded = BagReader(tmp_path / 'bag')
+    assert {recorded.topics[t].type for t in ('/camera/left/image_rect', '/stereo/disparity')} == {HEADER}
+    for message in recorded.messages(['/camera/left/image_rect']):
+        assert 0 <= message.log_time_ns - header_stamp_ns(message.data) < 1e9
     capture_s = [frame['capture_s'] for frame in report['per_frame']]
     assert capture_s == sorted(set(capture_s)) and capture_s[-1] > 0.6   # frames of the second pass came through
     assert report['frame_gate'] == {'max_in_flight': 2, 'wait_for_first_stages': True}   # the robot's gate

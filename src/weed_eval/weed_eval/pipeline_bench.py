@@ -41,17 +41,22 @@ is played drops nothing and gives the latency without waiting: pick a frame peri
 critical path (1280x800 SGBM on a busy 2-core CPU took about 4.5 s: `--rate 0.02`, a frame
 every 5 s at the bag's 10 Hz, dropped nothing).
 
-`--loop N` plays the bag N times, each pass restamped one pass later (`bag play --loop --restamp
---passes N`), so that every stage takes it for new frames: a 30-frame bag at 10 Hz measures over
-N x 3 s (`--loop 20`: a minute, over which the latency must not grow).
+`--loop N` plays the bag N times (`bag play --loop --passes N`); every frame is stamped anew as it
+is played, so that every stage takes each pass for new frames: a 30-frame bag at 10 Hz measures
+over N x 3 s (`--loop 20`: a minute, over which the latency must not grow).
 
 The player waits `--drain` seconds after the last frame before the graph stops; a frame still
 inside a stage then counts as dropped. At the bag's rate the last frame may wait for a whole
 pass of the slowest stage before its own: give it twice the slowest stage time (RAFT-Stereo on
 a 2-core CPU: `--drain 90`).
 
-The graph is the replay graph with the robot's QoS; the player plays only the camera's topics
-(a simulated bag's ground truth is more bytes than its images and no robot has it).
+The graph is the replay graph with the robot's QoS and the robot's timing: the player plays only
+the camera's topics (a simulated bag's ground truth is more bytes than its images and no robot has
+it), as a camera does: the bag read into memory before the first frame (no reading or decompressing
+while the graph works), each frame stamped with the wall clock as it goes out, every node on the
+wall clock (no /clock at 50 Hz waking every node, which a replay has and a robot does not). The
+recorder keeps only the headers of the images and disparities (their receipt times are all the
+figures need), so that it does not compress megabytes on the CPU it measures.
 
 Writes DIR/bench.json (every figure, the hardware and the run's settings), DIR/table10.md (our
 rows beside the paper's) and DIR/latency.png, and prints the table (`--json`: bench.json instead).
@@ -71,7 +76,8 @@ import yaml
 from stereo_depth.presets import speed_preset
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER
+from weed_bringup.pipeline import (BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER,
+                                   RECORDER)
 from weed_eval.machine import cpu_model, load_average
 from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, frame_rate, LEFT, LEFT_INFO, measure,
                                     record_captures, TARGETS, WLS)
@@ -147,6 +153,11 @@ def positive_int(text: str) -> int:
     return value
 
 
+# The images, camera infos and disparities the benchmark only times: recorded as their headers (the
+# receipt times), not their megabytes, which the recorder would otherwise compress on the CPU it measures.
+TIMED_ONLY = '^/(camera|stereo)/'
+
+
 # --- the run ------------------------------------------------------------------------------------
 def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
     overrides: dict[str, dict[str, Any]] = {'detector': {}, 'disparity': {}, 'frame_gate': {}}
@@ -158,12 +169,13 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
         overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
     overrides_from(args.param, overrides)
     graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
-                                           lossless=False, overrides=overrides))
+                                           lossless=False, overrides=overrides, wall_clock=True))
     # The player's own --hold comes first in its arguments; argparse takes the last one given.
     graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
     if args.loop > 1:
-        graph.node(PLAYER).arguments += ['--loop', '--restamp', '--passes', str(args.loop)]
+        graph.node(PLAYER).arguments += ['--loop', '--passes', str(args.loop)]
     record_captures(graph)
+    graph.node(RECORDER).arguments += ['--headers-only', TIMED_ONLY]
     return graph
 
 
@@ -249,6 +261,11 @@ def throughput_and_latency_lines(report: dict[str, Any]) -> list[str]:
     ]
 
 
+def unseen(frames: dict[str, Any]) -> str:
+    missed = frames['sent_by_the_player'] - frames['played']
+    return f' ({missed} more that the recorder missed and the figures leave out)' if missed else ''
+
+
 def overhead_lines(report: dict[str, Any]) -> list[str]:
     frames, overhead = report['frames'], report['transport_overhead']
     per_stage = ', '.join(f'{topic} {count}' for topic, count in frames['reached_each_stage'].items())
@@ -261,7 +278,7 @@ def overhead_lines(report: dict[str, Any]) -> list[str]:
         "its stage's compute; per frame the last three add up to its end-to-end latency):",
         *(f"  - {name}: {v['median_ms']:.1f} ms ({v['beyond_compute_ms']:+.1f})"
           for name, v in report['segments'].items()),
-        f"- Frames: {frames['played']} played, {frames['reached_targets']} reached {TARGETS}, "
+        f"- Frames: {frames['played']} played{unseen(frames)}, {frames['reached_targets']} reached {TARGETS}, "
         f"{frames['dropped']} dropped (reached each stage: {per_stage}; {frames['detected_with_disparity']} had "
         f"detections and disparity, {frames['lost_pairing_at_wls']} of them lost in the WLS node's stamp pairing)",
         f"- Rate: {fps_text(report['input_rate_fps'])} frames/s in (bag rate x {report['rate']:g}, "
@@ -377,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     report['hardware']['load_average_1min_at_end'] = load_average()
     print(f'pipeline-bench: graph done (status {status}); reading {output / "bag"}', flush=True)
     try:
-        report.update(measure(input_bag, BagReader(output / 'bag'), passes=args.loop))
+        report.update(measure(BagReader(output / 'bag'), played=input_bag.topics[LEFT].message_count * args.loop))
     except BagError as exc:
         print(f'pipeline-bench: error: {exc}', file=sys.stderr)
         return status or 1

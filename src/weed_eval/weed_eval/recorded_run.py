@@ -12,7 +12,6 @@ import statistics
 from typing import Any
 
 from weed_bag.errors import BagError
-from weed_bag.player import pass_length_ns
 from weed_bag.reader import BagReader
 from weed_bringup.pipeline import PLAYER, RECORDER
 from weed_common.cdr import header_stamp_ns
@@ -68,19 +67,6 @@ def first_receipt_by_stamp(recorded: BagReader, topic: str) -> dict[int, int]:
     for message in recorded.messages([topic]):
         found.setdefault(header_stamp_ns(message.data), message.log_time_ns)
     return found
-
-
-def played_stamps(input_bag: BagReader, passes: int = 1) -> list[int]:
-    """The left image stamps the player publishes: the bag's, or with `passes` > 1 those of a loop.
-
-    A looped bag with restamped passes (`bag play --loop --restamp --passes N`, the camera's topics): each
-    pass one pass length later than the one before.
-    """
-    stamps = sorted(header_stamp_ns(m.data) for m in input_bag.messages([LEFT]))
-    if passes == 1:
-        return stamps
-    pass_ns = pass_length_ns(sorted({m.log_time_ns for m in input_bag.messages(list(CAMERA_TOPICS))}))
-    return [stamp + k * pass_ns for k in range(passes) for stamp in stamps]
 
 
 def last_status_values(recorded: BagReader) -> dict[str, dict[str, str]]:
@@ -178,8 +164,16 @@ def segments(frames: list[int], left: dict[int, int], reached: dict[str, dict[in
     return result
 
 
-def measure(input_bag: BagReader, recorded: BagReader, passes: int = 1) -> dict[str, Any]:
-    return measure_frames(played_stamps(input_bag, passes), recorded)
+def measure(recorded: BagReader, played: int) -> dict[str, Any]:
+    """The figures of a run whose source played `played` frames stamped with the wall clock as they went out.
+
+    Which frames those were, the recorder says: it receives every capture (`record_captures`). Should it
+    have missed some, the figures cover those it got (`played`) and say how many went out.
+    """
+    captured = sorted(first_receipt_by_stamp(recorded, CAPTURED))
+    figures = measure_frames(captured, recorded)
+    figures['frames']['sent_by_the_player'] = played
+    return figures
 
 
 def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
@@ -214,7 +208,7 @@ def measure_frames(played: list[int], recorded: BagReader) -> dict[str, Any]:
         'output_rate_fps': frame_rate(completed),
         'completions_span_s': round((max(completed) - min(completed)) / 1e9, 3),
         'latency_trend': latency_trend(latencies_ms, critical),
-        # Capture times on the bag's clock, from its first frame: gaps are the dropped frames.
+        # Capture times from the first frame's: gaps are the dropped frames.
         'per_frame': [{'capture_s': round((s - played[0]) / 1e9, 3), 'latency_ms': round(v, 2)}
                       for s, v in zip(measured, latencies_ms)],
         'dropped_capture_s': [round((s - played[0]) / 1e9, 3) for s in played if s not in targets],
