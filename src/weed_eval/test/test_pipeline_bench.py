@@ -6,8 +6,8 @@ import json
 from weed_bag.reader import BagReader
 from weed_bag.recorder import HEADER_TYPE as HEADER
 from weed_bag.testing import BUNDLED_BAGS
-from weed_common.cdr import header_stamp_ns
 from weed_common.ament import find_executable
+from weed_common.cdr import header_stamp_ns
 from weed_common.testing import Process
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
@@ -47,6 +47,11 @@ def test_pipeline_bench_reports_stage_times_throughput_and_latency_over_a_looped
     assert abs(throughput['frames_per_s'] - (throughput['frames_completed'] - 1) / throughput['seconds']) < 0.02
     assert report['table10'][1]['measured_fps'] == throughput['frames_per_s']
     assert report['table10'][1]['fps'] == round(1000 / report['table10'][1]['total_ms'], 2)
+    # Who used the cores from the first frame out to the last: every stage worked, the graph within the machine.
+    cpu = report['cpu']
+    assert {'detector', 'disparity', 'wls_refiner', 'localizer', 'frame_gate'} <= set(cpu['nodes'])
+    assert all(cpu['nodes'][stage]['ms_per_frame_out'] > 0 for stage in ('detector', 'disparity', 'localizer'))
+    assert 0 < cpu['graph_cores_busy'] <= 1.1 * cpu['machine_cores_busy'] <= 1.1 * cpu['cores']
     trend = report['latency_trend']
     assert trend['first_third_median_ms'] > 0 and trend['last_third_median_ms'] > 0
 
@@ -63,5 +68,6 @@ def test_pipeline_bench_reports_stage_times_throughput_and_latency_over_a_looped
         f"| {with_wls['total_ms']:.2f} | {with_wls['fps']:.2f} | {throughput['frames_per_s']:.2f} |")
     for printed in (table, bench.output):
         assert 'Transport overhead' in printed and f"- Throughput: {throughput['frames_per_s']:.2f} frames/s" in printed
+        assert '- CPU from the first frame out to the last' in printed
         assert '- End-to-end latency' in printed and '- Latency over the run: median of the first third' in printed
     assert (tmp_path / 'latency.png').read_bytes().startswith(PNG_SIGNATURE)

@@ -21,6 +21,9 @@ reads the bag the graph recorded (DIR/bag):
   /weeds/targets ((completed - 1) / the time from the first to the last). With the frame gate
   pipelining (detector and disparity on the next frame while WLS and the localizer finish one)
   it exceeds 1 / latency.
+- CPU: each node's user + system time (from /proc, sampled while the graph runs) between the first
+  and the last /weeds/targets, as shares of one core and in ms per frame out, beside the whole
+  machine's busy cores: on a CPU with fewer cores than busy stages, what each stage costs the others.
 - Table 10 as the paper has it: Det., disparity, WLS, Calc., Total (their sum) and FPS =
   1000 / Total (the paper's definition, not a measured rate), beside the measured throughput.
   The "No WLS" row takes the same run's stage times without WLS (the graph ran with it).
@@ -78,9 +81,10 @@ from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
 from weed_bringup.pipeline import (BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER,
                                    RECORDER)
+from weed_eval.cpu_usage import CpuSampler, MACHINE, usage_between
 from weed_eval.machine import cpu_model, load_average
-from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, frame_rate, LEFT, LEFT_INFO, measure,
-                                    record_captures, TARGETS, WLS)
+from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, first_receipt_by_stamp, frame_rate, LEFT,
+                                    LEFT_INFO, measure, record_captures, TARGETS, WLS)
 from weed_graph.config import GraphConfig, GraphConfigError
 from weed_graph.supervisor import GraphRunner
 
@@ -299,6 +303,39 @@ def fps_text(value: float | None) -> str:
     return 'n/a' if value is None else f'{value:.2f}'
 
 
+def cpu_figures(samples: dict, recorded: BagReader, cores: int) -> dict[str, Any]:
+    """Each node's CPU from its first frame out to its last: share of one core, and ms per frame out."""
+    out = sorted(first_receipt_by_stamp(recorded, TARGETS).values())
+    if len(out) < 2:
+        return {}
+    span_s, intervals = (out[-1] - out[0]) / 1e9, len(out) - 1
+    used = usage_between(samples, out[0], out[-1])
+    machine = used.pop(MACHINE, 0.0)
+    graph = sum(used.values())
+    return {
+        'span_s': round(span_s, 3), 'cores': cores,
+        'graph_cores_busy': round(graph / span_s, 3), 'machine_cores_busy': round(machine / span_s, 3),
+        'graph_ms_per_frame_out': round(1000 * graph / intervals, 1),
+        'nodes': {node: {'share_of_a_core': round(cpu_s / span_s, 3),
+                         'ms_per_frame_out': round(1000 * cpu_s / intervals, 1)}
+                  for node, cpu_s in sorted(used.items(), key=lambda item: -item[1])},
+        'measured_as': "user + system CPU time of each node's process (/proc), between the recorder's receipts of "
+                       'the first and the last /weeds/targets',
+    }
+
+
+def cpu_lines(report: dict[str, Any]) -> list[str]:
+    cpu = report.get('cpu')
+    if not cpu:
+        return []
+    nodes = ', '.join(f"{node} {100 * v['share_of_a_core']:.0f} %" for node, v in cpu['nodes'].items()
+                      if v['share_of_a_core'] >= 0.005)
+    return [f"- CPU from the first frame out to the last ({cpu['span_s']:.1f} s): the graph's nodes kept "
+            f"{cpu['graph_cores_busy']:.2f} of {cpu['cores']} cores busy "
+            f"({cpu['graph_ms_per_frame_out']:.0f} ms of CPU per frame out), the whole machine "
+            f"{cpu['machine_cores_busy']:.2f}; per node, in shares of one core: {nodes}"]
+
+
 def markdown(report: dict[str, Any], ours: list[Row]) -> str:
     hardware = report['hardware']
     lines = [
@@ -321,6 +358,7 @@ def markdown(report: dict[str, Any], ours: list[Row]) -> str:
         *throughput_and_latency_lines(report),
         '',
         *overhead_lines(report),
+        *cpu_lines(report),
     ]
     return '\n'.join(lines) + '\n'
 
@@ -390,11 +428,15 @@ def main(argv: list[str] | None = None) -> int:
     print(f'pipeline-bench: {args.bag}, {input_bag.topics[LEFT].message_count} frames x {args.loop} pass(es) at rate '
           f'{args.rate:g}, '
           f'{args.backend}: running the graph (its nodes log below)', flush=True)
-    status = GraphRunner(graph).run()
+    runner = GraphRunner(graph)
+    sampler = CpuSampler(runner.pids).start()
+    status = runner.run()
+    sampler.stop()
     report['hardware']['load_average_1min_at_end'] = load_average()
     print(f'pipeline-bench: graph done (status {status}); reading {output / "bag"}', flush=True)
     try:
-        report.update(measure(BagReader(output / 'bag'), played=input_bag.topics[LEFT].message_count * args.loop))
+        recorded = BagReader(output / 'bag')
+        report.update(measure(recorded, played=input_bag.topics[LEFT].message_count * args.loop))
     except BagError as exc:
         print(f'pipeline-bench: error: {exc}', file=sys.stderr)
         return status or 1
@@ -403,6 +445,7 @@ def main(argv: list[str] | None = None) -> int:
         'seconds': report.pop('completions_span_s'),
         'measured_as': "(frames completed - 1) / time from the first to the last /weeds/targets, the recorder's "
                        'receipt times'}
+    report['cpu'] = cpu_figures(sampler.samples, recorded, report['hardware']['cores'])
     ours = our_rows(report, hardware_label(report))
     report['table10'] = [row.as_dict() for row in ours]
     table = write_outputs(report, ours, output)

@@ -143,6 +143,11 @@ class GraphRunner:
                 child.log_thread.join(timeout=2.0)
 
     # --- public -------------------------------------------------------------------------
+    def pids(self) -> dict[str, int]:
+        """The process id of each node running now (thread-safe enough for a sampler: a snapshot)."""
+        return {child.spec.name: child.process.pid for child in list(self._children)
+                if child.process is not None and child.process.returncode is None}
+
     def request_stop(self, *_: object) -> None:
         """Ask the runner to stop the graph (safe from a signal handler)."""
         self._stop.set()
