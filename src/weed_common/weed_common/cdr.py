@@ -50,9 +50,9 @@ def with_header_stamp_ns(data: bytes, stamp_ns: int) -> bytes:
 
     What a player needs to replay a bag's frames again as new ones, without deserialising them.
     """
-    copy = bytearray(data)
-    struct.pack_into(_byte_order(data) + 'iI', copy, 4, *divmod(stamp_ns, 1_000_000_000))
-    return bytes(copy)
+    stamp = struct.pack(_byte_order(data) + 'iI', *divmod(stamp_ns, 1_000_000_000))
+    view = memoryview(data)
+    return b''.join((view[:4], stamp, view[12:]))   # one copy of the payload
 
 
 def header_only(data: bytes | memoryview) -> bytes:
