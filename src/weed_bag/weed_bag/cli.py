@@ -19,6 +19,7 @@ from weed_bag.player import BagPlayer, PlayOptions
 from weed_bag.reader import BagReader
 from weed_bag.recorder import BagRecorder, RecordOptions
 from weed_bag.writer import COMPRESSIONS
+from weed_common.memory import keep_freed_memory
 from weed_common.node_main import split_ros_args
 
 EXIT_PLAYED_WITH_SKIPS = 3
@@ -147,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == 'info':
             print_info(BagReader(args.bag))
             return 0
+        keep_freed_memory()   # a player and a recorder move images: see weed_common.memory
         if args.command == 'record':
             rclpy.init(args=ros_args)
             node = BagRecorder(RecordOptions(

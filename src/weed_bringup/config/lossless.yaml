@@ -47,6 +47,9 @@
         publisher: {durability: transient_local, depth: 10}
       /weeds/markers:
         publisher: {durability: transient_local, depth: 10}
+weeds_report:
+  ros__parameters:
+    annotate_every: 1      # a replay draws every frame (the robot every 10th)
 frame_gate:
   ros__parameters:
     max_in_flight: 10

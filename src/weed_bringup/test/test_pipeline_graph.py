@@ -38,6 +38,21 @@ def test_a_bag_played_as_a_camera_runs_every_node_on_the_wall_clock(tmp_path):
     assert all(n.parameters['use_sim_time'] is False for n in graph.nodes)
 
 
+def test_a_robot_records_the_headers_of_its_images_unless_asked_for_them(tmp_path):
+    import re
+
+    recorder = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False, record_images=False)).node(
+        'bag_recorder').arguments
+    pattern = recorder[recorder.index('--headers-only') + 1]
+    headers_alone = {'/camera/left/image_rect', '/stereo/right/image_rect', '/stereo/disparity',
+                     '/stereo/disparity_refined', '/view/annotated'}
+    whole = {'/stereo/left/camera_info', '/camera/right/camera_info', '/weeds/targets', '/detections',
+             '/laser/state', '/diagnostics', '/tf_static'}
+    assert {t for t in headers_alone | whole if re.search(pattern, t)} == headers_alone
+    replay = pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path / 'my_bag')).node('bag_recorder')
+    assert '--headers-only' not in replay.arguments
+
+
 def test_live_runs_the_camera_in_the_players_place_on_the_wall_clock(tmp_path):
     graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
     assert 'bag_player' not in names(graph)

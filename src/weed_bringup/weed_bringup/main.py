@@ -82,6 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--view', action='store_true',
                         help='also the live view: view/annotated and a Foxglove bridge on ws://127.0.0.1:8765 '
                              '(open src/weed_bringup/config/foxglove_layout.json in Foxglove)')
+    parser.add_argument('--record-images', action='store_true',
+                        help='with --live: record the images and disparities whole (a pass to replay later), not '
+                             'their headers alone; compressing them takes CPU from the pipeline')
     parser.add_argument('--laser-port', default=None,
                         help='serial port of a real laser unit (default: the simulated unit); its driver starts '
                              'inactive: activate and arm it yourself (see the laser driver section of the README)')
@@ -100,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     output.mkdir(parents=True, exist_ok=True)
     options = PipelineOptions(output=output, bag=input_bag.path if input_bag else None, rate=args.rate,
                               backend=args.backend, detector_weights=args.detector_weights,
-                              lossless=not args.live, laser_port=args.laser_port, view=args.view)
+                              lossless=not args.live, laser_port=args.laser_port, view=args.view,
+                              record_images=not args.live or args.record_images)
     try:
         graph = pipeline_graph(options)
     except GraphConfigError as exc:

@@ -44,6 +44,10 @@ DEFAULT_BAG = 'bags/sim_static_300mm'
 # The gate counts every subscriber of an output before it opens, so with the view it must count these too:
 # otherwise the view's would stand in for a slow starter's and the first frames would miss that stage.
 VIEW_GATE_SUBSCRIBERS = {'left_image': 1, 'left_info': 1}
+# The topics that carry images (the camera's, the pipeline's, the live view's), camera_infos aside. A robot at
+# work records their headers alone (each frame's stamp and receipt time) unless asked for the images:
+# compressing 40 MB a second would take a core of its CPU, and its disk.
+IMAGE_TOPICS = r'^/(camera|stereo|view)/(?!.*camera_info$)'
 CAMERA_REMAPS = [(f'stereo/{topic}', f'/camera/{topic}')
                  for topic in ('left/image_rect', 'right/image_rect', 'left/camera_info', 'right/camera_info')]
 
@@ -99,6 +103,8 @@ class PipelineOptions:
     # it is played, every node on the wall clock (no /clock): what the nodes cost on the robot, for a
     # benchmark. The replay otherwise runs on the bag's stamps and its /clock.
     wall_clock: bool = False
+    # The recorder's images whole (a replay's, for looking at later) or their headers alone (IMAGE_TOPICS).
+    record_images: bool = True
 
     @property
     def live(self) -> bool:
@@ -126,6 +132,8 @@ def pipeline_graph(options: PipelineOptions) -> GraphConfig:
         player.arguments = without_option(player.arguments, '--clock') + ['--restamp-now', '--preload']
         for node in graph.nodes:
             node.parameters['use_sim_time'] = False
+    if not options.record_images:
+        graph.node(RECORDER).arguments += ['--headers-only', IMAGE_TOPICS]
     if options.laser_port:
         graph.nodes = [n for n in graph.nodes if n.name != LASER_SIMULATOR]
         driver = graph.node(LASER_DRIVER)

@@ -30,7 +30,9 @@ MIN_DRAWN_WIDTH = 960   # smaller images are enlarged first, so the labels stay 
 
 PARAMETERS = [
     Parameter('output_dir', '', 'Folder for the annotated images; empty = print only.', read_only=True),
-    Parameter('annotate_every', 1, 'Draw every N-th frame with targets.', minimum=1, maximum=100000, read_only=True),
+    # The robot's: a picture every few seconds (a PNG of every frame would take a tenth of a core and fill the
+    # disk; the live view shows every frame). A replay draws every frame (lossless.yaml).
+    Parameter('annotate_every', 10, 'Draw every N-th frame with targets.', minimum=1, maximum=100000, read_only=True),
 ]
 
 

@@ -24,8 +24,9 @@ def test_pipeline_bench_reports_stage_times_throughput_and_latency_over_a_looped
     assert frames['played'] == frames['sent_by_the_player'] == 12 and report['passes'] == 2   # the bag's 6 frames twice
     # Played as a camera: each frame stamped with the wall clock as it went out, the images recorded as headers.
     recorded = BagReader(tmp_path / 'bag')
-    assert {recorded.topics[t].type for t in ('/camera/left/image_rect', '/stereo/disparity')} == {HEADER}
-    for message in recorded.messages(['/camera/left/image_rect']):
+    assert {recorded.topics[t].type for t in ('/stereo/left/image_rect', '/stereo/disparity')} == {HEADER}
+    assert '/camera/left/image_rect' not in recorded.topics   # the captures' times from their camera_info
+    for message in recorded.messages(['/camera/left/camera_info']):
         assert 0 <= message.log_time_ns - header_stamp_ns(message.data) < 1e9
     capture_s = [frame['capture_s'] for frame in report['per_frame']]
     assert capture_s == sorted(set(capture_s)) and capture_s[-1] > 0.6   # frames of the second pass came through

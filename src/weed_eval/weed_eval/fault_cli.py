@@ -6,7 +6,7 @@
 Both run the replay graph (config/replay.graph.yaml) in robot mode: the frame gate admits one frame at a
 time and the image subscribers keep only the newest frame. The player loops BAG (default: the bundled
 sim_static_300mm) as one long recording (`bag play --loop --restamp`), playing only the camera's topics;
-the recorder also takes the camera's left image, so each capture's fate is in the bag.
+the recorder also takes the camera's left camera_info, so each capture's fate is in the bag.
 
 `faults` injects the plan of fault_injection.FAULTS one after the other into one graph, each once the
 graph is back from the one before (the frame gate lets a frame lost inside a killed stage go after 3 s

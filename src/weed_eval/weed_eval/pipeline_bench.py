@@ -8,12 +8,12 @@ the newest frame, so a stage that falls behind drops frames instead of queueing 
 reads the bag the graph recorded (DIR/bag):
 
 - End-to-end latency of each frame: the recorder's receipt time of the /weeds/targets message
-  minus its receipt time of the /camera/left/image_rect message with the same header stamp.
+  minus its receipt time of the /camera/left/camera_info message with the same header stamp.
   One observer takes both times on one clock, so no clocks have to agree: it spans the frame's
-  capture (the player publishing it, before the frame gate) to its targets being published,
-  give or take the difference of the two hops to the recorder. (The graph's own recorder leaves
-  the camera's topics out; the benchmark records the left image of every capture, admitted or
-  not, so that the latency starts at the source.)
+  capture (the player publishing it, before the frame gate: the camera_info goes out just after
+  the two images) to its targets being published, give or take the difference of the two hops to
+  the recorder. (The graph's own recorder leaves the camera's topics out; the benchmark records
+  the left camera_info of every capture, admitted or not, so that the latency starts at the source.)
 - Each stage's own compute time: the median over its last frames that the node reported in its
   last /diagnostics status (detector and disparity: the algorithm alone; WLS: the solve;
   localizer: representative depth, 3D point, hand-eye and tracking, the paper's "Calc.").
@@ -58,8 +58,8 @@ the camera's topics (a simulated bag's ground truth is more bytes than its image
 it), as a camera does: the bag read into memory before the first frame (no reading or decompressing
 while the graph works), each frame stamped with the wall clock as it goes out, every node on the
 wall clock (no /clock at 50 Hz waking every node, which a replay has and a robot does not). The
-recorder keeps only the headers of the images and disparities (their receipt times are all the
-figures need), so that it does not compress megabytes on the CPU it measures.
+recorder keeps only the headers of the images and disparities, as on the robot (`main --live`): their
+receipt times are all the figures need, and compressing megabytes would take the CPU it measures.
 
 Writes DIR/bench.json (every figure, the hardware and the run's settings), DIR/table10.md (our
 rows beside the paper's) and DIR/latency.png, and prints the table (`--json`: bench.json instead).
@@ -79,8 +79,7 @@ import yaml
 from stereo_depth.presets import speed_preset
 from weed_bag.errors import BagError
 from weed_bag.reader import BagReader
-from weed_bringup.pipeline import (BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER,
-                                   RECORDER)
+from weed_bringup.pipeline import BACKENDS, node_parameter, overrides_from, pipeline_graph, PipelineOptions, PLAYER
 from weed_eval.cpu_usage import CpuSampler, MACHINE, usage_between
 from weed_eval.machine import cpu_model, load_average
 from weed_eval.recorded_run import (CALC, CAMERA_TOPICS, DETECTOR, DISPARITY, first_receipt_by_stamp, frame_rate, LEFT,
@@ -157,11 +156,6 @@ def positive_int(text: str) -> int:
     return value
 
 
-# The images, camera infos and disparities the benchmark only times: recorded as their headers (the
-# receipt times), not their megabytes, which the recorder would otherwise compress on the CPU it measures.
-TIMED_ONLY = '^/(camera|stereo)/'
-
-
 # --- the run ------------------------------------------------------------------------------------
 def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
     overrides: dict[str, dict[str, Any]] = {'detector': {}, 'disparity': {}, 'frame_gate': {}}
@@ -173,13 +167,13 @@ def bench_graph(args: argparse.Namespace, output: Path) -> GraphConfig:
         overrides['detector']['threads'] = overrides['disparity']['threads'] = args.torch_threads
     overrides_from(args.param, overrides)
     graph = pipeline_graph(PipelineOptions(output=output, bag=Path(args.bag), rate=args.rate, backend=args.backend,
-                                           lossless=False, overrides=overrides, wall_clock=True))
+                                           lossless=False, overrides=overrides, wall_clock=True,
+                                           record_images=False))
     # The player's own --hold comes first in its arguments; argparse takes the last one given.
     graph.node(PLAYER).arguments += ['--hold', str(args.drain), '--topics', *CAMERA_TOPICS]
     if args.loop > 1:
         graph.node(PLAYER).arguments += ['--loop', '--passes', str(args.loop)]
     record_captures(graph)
-    graph.node(RECORDER).arguments += ['--headers-only', TIMED_ONLY]
     return graph
 
 

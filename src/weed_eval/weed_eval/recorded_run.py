@@ -18,9 +18,11 @@ from weed_common.cdr import header_stamp_ns
 from weed_graph.config import GraphConfig
 
 LEFT = '/stereo/left/image_rect'
-# The player publishes the bag's camera topics under /camera/ (the frame gate's inputs): its left
-# image's receipt is a capture's start, admitted or not.
-CAPTURED = '/camera/left/image_rect'
+# The player publishes the bag's camera topics under /camera/ (the frame gate's inputs): the receipt of
+# its left camera_info is a capture's start, admitted or not. The camera_info, not the image: the
+# recorder would otherwise take megabytes at the camera's rate from the CPU it measures, and a capture's
+# camera_info goes out with its images (just after them, from the player).
+CAPTURED = '/camera/left/camera_info'
 LEFT_INFO = '/stereo/left/camera_info'
 # What the camera publishes; a simulated bag's ground truth (more bytes than the images) is not played.
 CAMERA_TOPICS = (LEFT, '/stereo/right/image_rect', LEFT_INFO, '/stereo/right/camera_info')
@@ -29,9 +31,9 @@ DIAGNOSTICS = '/diagnostics'
 # Where a frame can be lost on its way to the targets, in pipeline order: the frame gate admits it to
 # /stereo/left/image_rect or drops it.
 STAGE_TOPICS = (LEFT, '/detections', '/stereo/disparity', '/stereo/disparity_refined', TARGETS)
-# Recorder arguments that keep, of the camera's topics, the left image only: the capture times, admitted
-# or not (argparse: the last --exclude given, after the graph file's).
-RECORD_CAPTURES = ['--exclude', '^/camera/(?!left/image_rect$)']
+# Recorder arguments that keep, of the camera's topics, the left camera_info only: the capture times,
+# admitted or not (argparse: the last --exclude given, after the graph file's).
+RECORD_CAPTURES = ['--exclude', f'^/camera/(?!{CAPTURED.removeprefix("/camera/")}$)']
 OBSERVER = ("capture to targets published: the recorder's receipt time of /weeds/targets minus that of "
             f'{CAPTURED} with the same stamp, one observer on one clock')
 
@@ -51,7 +53,7 @@ STAGES = (DETECTOR, DISPARITY, WLS, CALC)
 
 
 def record_captures(graph: GraphConfig) -> None:
-    """The recorder also takes the camera's left image (each capture's receipt, admitted or not).
+    """The recorder also takes the camera's left camera_info (each capture's receipt, admitted or not).
 
     The player then waits for three subscribers there: the frame gate, the topic monitor and the recorder.
     """
