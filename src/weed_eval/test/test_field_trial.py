@@ -54,6 +54,8 @@ def test_a_short_trial_on_a_moving_bed_kills_weeds_and_hits_no_crop(env, tmp_pat
     assert record['driver_counts'].get('shots swept', 0) == record['driver_counts']['shots fired']
     assert recorded.topics['/weeds/targets'].message_count >= 3
     assert '/stereo/left/image_rect' in recorded.topics and '/camera/left/image_rect' not in recorded.topics
+    # As on the robot: of the images, their headers (each admitted frame's stamp and receipt).
+    assert recorded.topics['/stereo/left/image_rect'].type == 'std_msgs/msg/Header'
     report = (tmp_path / 'report.md').read_text()
     assert 'Field trial: seed 5' in report and 'achieved' in report
     assert (tmp_path / 'map.png').read_bytes()[:4] == b'\x89PNG'

@@ -81,6 +81,8 @@ class TrialOptions:
     base_refiner: str = 'auto'   # the detector node's base_refiner
     hold_s: float = 3.0
     laser_position: tuple[float, float, float] = (0.06, 0.0, 0.0)
+    # As on the robot, the bag keeps the images' and disparities' headers alone (their times), unless asked.
+    record_images: bool = False
     overrides: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
@@ -131,7 +133,7 @@ def trial_graph(options: TrialOptions, output: Path) -> GraphConfig:
     for name, parameters in options.overrides.items():
         overrides.setdefault(name, {}).update(parameters)
     graph = pipeline_graph(PipelineOptions(output=output, camera=camera, backend=options.backend, lossless=False,
-                                           overrides=overrides))
+                                           overrides=overrides, record_images=options.record_images))
     graph.node(LASER_SIMULATOR).arguments += ['--beam-topic', BEAM_TOPIC]
     if options.detector == 'truth':
         detector = graph.node(DETECTOR)
@@ -358,6 +360,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument('--param', action='append', default=[], metavar='NODE.NAME=VALUE', type=node_parameter,
                    help="a node's parameter for this trial, VALUE read as YAML (e.g. laser_driver.crop_margin_m=0.03); "
                         'repeatable')
+    p.add_argument('--record-images', action='store_true',
+                   help="record the images and disparities whole (the robot's recording keeps their headers)")
     p.add_argument('--output', type=Path, required=True)
     p.add_argument('--json', action='store_true', help='print the summary as one JSON object on the last line')
     return p.parse_args(argv)
@@ -370,7 +374,8 @@ def main(argv: list[str] | None = None) -> int:
                            weeds_per_m2=args.weeds_per_m2, light=args.light, backend=args.backend,
                            height_m=args.height, scale=args.scale, camera_rate_hz=args.camera_rate,
                            switch_after_s=args.switch_after, predict=not args.no_predict, detector=args.detector,
-                           weights=args.weights, base_refiner=args.base_refiner, overrides=overrides)
+                           weights=args.weights, base_refiner=args.base_refiner, overrides=overrides,
+                           record_images=args.record_images)
     settings = field_judge.JudgeSettings(kill_radius_m=args.kill_radius)
     print(f'field-trial: seed {args.seed}, {args.speed * 1000:g} mm/s, {args.duration:g} s; the nodes log to '
           f'{args.output / "graph.log"}', flush=True)
