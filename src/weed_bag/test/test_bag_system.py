@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 import time
 
+import pytest
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message
@@ -266,3 +267,21 @@ def test_restamp_now_takes_no_bag_clock(env, tmp_path, bundled_bag):
     player = Process([bag_tool(), 'play', bundled_bag, '--restamp-now', '--clock', '50', '--no-progress'], env)
     assert player.wait(30) == 1
     assert 'takes neither --clock nor --restamp' in one_error_line(player)
+
+
+@pytest.mark.parametrize('preload, reads', [(True, 1), (False, 2)])
+def test_a_preloaded_bag_is_read_once_for_every_pass(ros_domain_id, bundled_bag, monkeypatch, preload, reads):
+    from weed_bag.player import BagPlayer, PlayOptions
+
+    rclpy.init()
+    try:
+        player = BagPlayer(PlayOptions(bag=str(bundled_bag), rate=50.0, loop=True, passes=2, restamp_now=True,
+                                       preload=preload, topics=['/stereo/left/camera_info'], progress=False))
+        calls = []
+        read = player._reader.messages
+        monkeypatch.setattr(player._reader, 'messages', lambda *a, **k: calls.append(a) or read(*a, **k))
+        assert player.play() == 2 * len(messages_by_topic(bundled_bag)['/stereo/left/camera_info'])
+        assert len(calls) == reads
+        player.destroy_node()
+    finally:
+        rclpy.shutdown()

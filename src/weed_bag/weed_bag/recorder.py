@@ -27,7 +27,7 @@ class RecordOptions:
     regex: str = ''
     all_topics: bool = False
     exclude: str = ''
-    # Topics recorded as their messages' std_msgs/Header alone (a benchmark's receipt times, not its images).
+    # Topics recorded as their messages' std_msgs/Header alone: their times, not their images (a robot at work).
     headers_only: str = ''
     compression: str = 'zstd'
     max_bag_size: int = 0

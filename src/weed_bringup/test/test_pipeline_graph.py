@@ -53,6 +53,21 @@ def test_a_robot_records_the_headers_of_its_images_unless_asked_for_them(tmp_pat
     assert '--headers-only' not in replay.arguments
 
 
+def test_a_replay_draws_every_frame_and_the_robot_every_tenth(tmp_path):
+    from weed_bringup.weeds_report import PARAMETERS
+
+    def annotate_every(graph) -> int:
+        report = graph.node('weeds_report')
+        value = next(p.default for p in PARAMETERS if p.name == 'annotate_every')
+        for path in report.parameter_files:   # as ROS applies them: the node's own section over '/**'
+            value = yaml.safe_load(path.read_text()).get('weeds_report', {}).get('ros__parameters', {}).get(
+                'annotate_every', value)
+        return report.parameters.get('annotate_every', value)
+
+    assert annotate_every(pipeline_graph(PipelineOptions(output=tmp_path, bag=tmp_path / 'my_bag'))) == 1
+    assert annotate_every(pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))) == 10
+
+
 def test_live_runs_the_camera_in_the_players_place_on_the_wall_clock(tmp_path):
     graph = pipeline_graph(PipelineOptions(output=tmp_path, bag=None, lossless=False))
     assert 'bag_player' not in names(graph)
