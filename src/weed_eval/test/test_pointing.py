@@ -71,3 +71,21 @@ def test_a_trial_whose_graph_failed_is_left_out_of_the_table_and_fails_the_comma
     assert 'static-8202: the graph stopped with status 1' in capsys.readouterr().err
     report = json.loads((tmp_path / 'trials.json').read_text())
     assert [w['seed'] for w in report['weeds']] == [8201] and len(report['failed_trials']) == 1
+
+
+def test_the_bed_density_reaches_every_trial_and_defaults_to_the_field_trials(tmp_path, monkeypatch):
+    from weed_eval import field_trial, pointing
+
+    densities = []
+
+    def run_trial(options, output):
+        densities.append((options.switch_after_s is not None, options.weeds_per_m2))
+        return verdict(weed(1, miss_mm=3.0, response_ms=500.0))
+
+    monkeypatch.setattr(field_trial, 'run_trial', run_trial)
+    assert pointing.main(['--trials', '1', '--conditions', 'static', 'switching', '--weeds-per-m2', '80',
+                          '--output', str(tmp_path / 'dense')]) == 0
+    assert densities == [(False, 80.0), (True, 80.0)]
+    densities.clear()
+    assert pointing.main(['--trials', '1', '--conditions', 'static', '--output', str(tmp_path / 'default')]) == 0
+    assert densities == [(False, field_trial.TrialOptions(seed=0).weeds_per_m2)]

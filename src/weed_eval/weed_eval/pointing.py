@@ -151,17 +151,19 @@ def plot_errors(results: list[WeedResult], path: Path) -> None:
 
 def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS, first_seed: int = 8201,
         policy: str = '', weights: str = '', base_refiner: str = 'auto',
-        duration_s: float | None = None) -> tuple[list[WeedResult], list[str]]:
+        duration_s: float | None = None, weeds_per_m2: float | None = None) -> tuple[list[WeedResult], list[str]]:
     """Run the plan's field trials into output/<condition>[-nopredict]-<seed>.
 
     Returns every weed's result and the trials whose graph failed (name: why; their weeds are left out).
     duration_s: every trial's bed time instead of the plan's (a switching weed is then placed halfway).
+    weeds_per_m2: every bed's weed density instead of the field trial's default.
     """
     from weed_eval.field_trial import run_trial, TrialFailed, TrialOptions
 
     results: list[WeedResult] = []
     failed: list[str] = []
     overrides = {'laser_driver': {'policy': policy}} if policy else {}
+    density = {} if weeds_per_m2 is None else {'weeds_per_m2': weeds_per_m2}
     for condition in (c for c in PLAN if c.name in conditions):
         if duration_s is not None:
             condition = replace(condition, duration_s=duration_s,
@@ -170,7 +172,7 @@ def run(trials: int, output: Path, *, scale: float = 0.5, conditions=CONDITIONS,
             name = f"{condition.name}{'' if condition.predict else '-nopredict'}-{seed}"
             options = TrialOptions(seed=seed, speed_m_s=condition.speed_m_s, duration_s=condition.duration_s,
                                    scale=scale, switch_after_s=condition.switch_after_s, predict=condition.predict,
-                                   weights=weights, base_refiner=base_refiner, overrides=overrides)
+                                   weights=weights, base_refiner=base_refiner, overrides=overrides, **density)
             print(f'laser-verify: {name}', flush=True)
             try:
                 results.extend(weed_results(condition, seed, run_trial(options, output / name)))
@@ -191,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--first-seed', type=int, default=8201, help='bed seed of the first trial of each condition')
     p.add_argument('--duration', type=float, default=None, metavar='S',
                    help="bed time of every trial (default: each condition's own; switching places its weed halfway)")
+    p.add_argument('--weeds-per-m2', type=float, default=None, metavar='D',
+                   help="every bed's weed density (default: the field trial's; a denser bed puts more weeds "
+                        'within reach of a static unit)')
     p.add_argument('--policy', choices=POLICIES, default='', help="the driver's target choice (default: its own)")
     p.add_argument('--weights', default='', help='detector checkpoint (default: the shipped one)')
     p.add_argument('--base-refiner', default='auto',
@@ -201,7 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.mkdir(parents=True, exist_ok=True)
     results, failed = run(args.trials, args.output, scale=args.scale, conditions=args.conditions,
                           first_seed=args.first_seed, policy=args.policy, weights=args.weights,
-                          base_refiner=args.base_refiner, duration_s=args.duration)
+                          base_refiner=args.base_refiner, duration_s=args.duration, weeds_per_m2=args.weeds_per_m2)
     rows = summary(results)
     print('\n' + format_table(rows))
     seeds = list(range(args.first_seed, args.first_seed + args.trials))
