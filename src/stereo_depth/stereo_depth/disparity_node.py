@@ -121,10 +121,13 @@ class DisparityNode(Node):
 
         weights = self.params['weights'] or shipped_weights()
         try:
-            return RAFTStereoEstimator(weights, iters=self.preset.iterations,
+            raft = RAFTStereoEstimator(weights, iters=self.preset.iterations,
                                        device=self.params['device'], threads=self.params['threads'])
         except (OSError, ValueError, RuntimeError) as exc:
             raise StartupError(f"cannot load RAFT-Stereo weights '{weights}': {exc}") from None
+        # Weights trained on one domain can fail on another (the shipped ones on real images): say which.
+        self.get_logger().info(f'RAFT-Stereo {weights}: {raft.trained_on}')
+        return raft
 
     def _sgbm(self, stereo: RectifiedStereo) -> SgbmEstimator:
         """The SGBM matcher for images of `stereo` (the matching size): its window spans min_depth_m to max_depth_m."""

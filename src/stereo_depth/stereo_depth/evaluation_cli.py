@@ -4,13 +4,18 @@
     stereo-eval --backend sgbm --data aloe --json
     stereo-eval --backend raft --weights raftstereo-realtime.pth --iters 7 --data /data/weeds_stereo --split val
     stereo-eval --backend sgbm --data cones --output runs/eval     (colourised disparity and error PNGs)
+    stereo-eval --backend sgbm raft --data real --iters 7 --output runs/real   (one table each, report.md)
 
-DATA is cones or aloe (shared data stereo-gt/), motorcycle (scikit-image), or a
-simulator stereo export folder. Prints per scene and the scene mean: EPE (px) and
-bad-1/2/3 px and D1 (%) over the pixels with a prediction, bad-2 with missing
+DATA is cones or aloe (shared data stereo-gt/), motorcycle (scikit-image), real (every
+folder of stereo-gt/ and Motorcycle), a scene folder in the Middlebury 2014 layout, or
+a simulator stereo export folder. Per backend (and per RAFT-Stereo weights: --weights
+takes several; none = the shipped ones) prints per scene and the scene mean: EPE (px)
+and bad-1/2/3 px and D1 (%) over the pixels with a prediction, bad-2 with missing
 predictions counted as bad, density (share of ground-truth pixels predicted), and the
 time per frame. Evaluated pixels: ground truth known and, where the set has one,
-inside its non-occluded mask.
+inside its non-occluded mask. --output writes metrics.json, report.md (bad-2 per scene
+of every estimator side by side, then each one's table) and the images under a folder
+per estimator.
 """
 from __future__ import annotations
 
@@ -108,25 +113,66 @@ def sgbm_factory(num_disparities: int) -> Callable[[StereoSample], DisparityEsti
     return estimator_for
 
 
-def raft_factory(args: argparse.Namespace) -> Callable[[StereoSample], DisparityEstimator]:
+def raft_factory(weights: Path, args: argparse.Namespace) -> Callable[[StereoSample], DisparityEstimator]:
     # Imported here so that SGBM evaluation never pays for (or needs) torch.
     from stereo_depth.raft import RAFTStereoEstimator
 
-    if not args.weights:
-        raise ValueError('--backend raft needs --weights')
-    estimator = RAFTStereoEstimator(args.weights, iters=args.iters, device=args.device, threads=args.threads)
+    estimator = RAFTStereoEstimator(weights, iters=args.iters, device=args.device, threads=args.threads)
     return lambda sample: estimator
+
+
+def estimators(args: argparse.Namespace) -> list[tuple[str, dict, Callable[[StereoSample], DisparityEstimator]]]:
+    """(label, settings, factory) for each backend and, for RAFT-Stereo, each weights file, in the order given."""
+    chosen = []
+    for backend in dict.fromkeys(args.backend):
+        if backend == 'sgbm':
+            chosen.append(('sgbm', {'backend': 'sgbm'}, sgbm_factory(args.num_disparities)))
+            continue
+        if args.weights:
+            weights = [Path(w) for w in args.weights]
+        else:
+            from stereo_depth.raft.checkpoint import shipped_weights
+            weights = [shipped_weights()]
+        for path in weights:
+            if not path.is_file():
+                raise ValueError(f'RAFT-Stereo weights {path} not found')
+            chosen.append((f'raft-{path.stem}-{args.iters}it',
+                           {'backend': 'raft', 'weights': str(path), 'iters': args.iters}, raft_factory(path, args)))
+    return chosen
+
+
+def markdown_report(data: str, tables: list[dict]) -> str:
+    """bad-2 of every scene by estimator side by side, then each estimator's full table."""
+    labels = [t['label'] for t in tables]
+    scenes = [row['name'] for row in tables[0]['scenes']]
+    lines = [f'# stereo-eval on {data}', '', 'bad-2 px (%) over the evaluated pixels with a prediction '
+             '(density % in brackets):', '', '| scene | ' + ' | '.join(labels) + ' |',
+             '| --- |' + ' ---: |' * len(labels)]
+    for index, name in enumerate([*scenes, 'mean']):
+        cells = [t['mean'] if name == 'mean' else t['scenes'][index] for t in tables]
+        lines.append(f'| {name} | ' + ' | '.join(f"{c['bad2'] * 100:.2f} ({c['density'] * 100:.1f})" for c in cells)
+                     + ' |')
+    for table in tables:
+        lines += ['', f"## {table['label']}", '', '| scene | ' + ' | '.join(t for t, *_ in COLUMNS) + ' |',
+                  '| --- |' + ' ---: |' * len(COLUMNS)]
+        for row in [*table['scenes'], {'name': 'mean', **table['mean']}]:
+            lines.append(f"| {row['name']} | " + ' | '.join(f'{row[key] * scale:{fmt}}' for _, key, scale, fmt in COLUMNS)
+                         + ' |')
+    return '\n'.join(lines) + '\n'
 
 
 def build_parser() -> argparse.ArgumentParser:
     summary, details = __doc__.split('\n\n', 1)
     parser = argparse.ArgumentParser(prog='stereo-eval', description=summary, epilog=details,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--backend', choices=['sgbm', 'raft'], required=True)
-    parser.add_argument('--data', required=True, help='cones, aloe, motorcycle, or a simulator export folder')
+    parser.add_argument('--backend', choices=['sgbm', 'raft'], nargs='+', required=True,
+                        help='one or both: a table each')
+    parser.add_argument('--data', required=True,
+                        help='cones, aloe, motorcycle, real, a Middlebury 2014 scene folder or a simulator export folder')
     parser.add_argument('--split', default='val', help='split of a simulator export (default %(default)s)')
     parser.add_argument('--limit', type=int, help='evaluate at most this many samples')
-    parser.add_argument('--weights', help='RAFT-Stereo checkpoint (ours or an official .pth)')
+    parser.add_argument('--weights', nargs='+', default=[],
+                        help='RAFT-Stereo checkpoints (ours or official .pth), a table each (default: the shipped one)')
     parser.add_argument('--iters', type=int, default=32, help='RAFT-Stereo update iterations (default %(default)s)')
     parser.add_argument('--device', default='cpu', help='torch device for RAFT-Stereo (default %(default)s)')
     parser.add_argument('--threads', type=int, default=2,
@@ -142,20 +188,30 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    shared_data = args.shared_data or default_shared_data()
+    if args.data == 'real' and not (shared_data / 'stereo-gt').is_dir():
+        print(f'stereo-eval: no stereo-gt/ under {shared_data}: Motorcycle alone', file=sys.stderr)
+    tables = []
     try:
-        samples = open_dataset(args.data, args.shared_data or default_shared_data(), args.split)
-        if args.limit is not None:
-            samples = islice(samples, args.limit)
-        factory = sgbm_factory(args.num_disparities) if args.backend == 'sgbm' else raft_factory(args)
-        rows = evaluate(samples, factory, args.output)
+        for label, settings, factory in estimators(args):
+            samples = open_dataset(args.data, shared_data, args.split)
+            if args.limit is not None:
+                samples = islice(samples, args.limit)
+            images = None if args.output is None else args.output / label
+            rows = evaluate(samples, factory, images)
+            tables.append({'label': label, **settings, 'scenes': rows,
+                           'mean': mean_metrics({k: v for k, v in row.items() if k != 'name'} for row in rows)})
     except ValueError as exc:
         print(f'stereo-eval: error: {exc}', file=sys.stderr)
         return 2
-    report = {'backend': args.backend, 'data': args.data, 'scenes': rows,
-              'mean': mean_metrics({k: v for k, v in row.items() if k != 'name'} for row in rows)}
+    report = {'data': args.data, 'tables': tables}
     if args.output is not None:
         (args.output / 'metrics.json').write_text(json.dumps(report, indent=2))
-    print(json.dumps(report, indent=2) if args.json else format_table(rows, report['mean']))
+        (args.output / 'report.md').write_text(markdown_report(args.data, tables))
+    if args.json:
+        print(json.dumps(report, indent=2))
+    else:
+        print('\n\n'.join(f"{t['label']}\n{format_table(t['scenes'], t['mean'])}" for t in tables))
     return 0
 
 

@@ -9,7 +9,11 @@ set publishes it). Sources:
   `{name}_disparity.npy` (float32 px, 0 = unknown), see weed_sim.export;
 - Middlebury 2003 Cones (quarter size) in shared data `stereo-gt/cones`;
 - Middlebury 2006 Aloe (full size) in shared data `stereo-gt/aloe`;
-- Middlebury 2014 Motorcycle (quarter size) bundled with scikit-image, when installed.
+- Middlebury 2014 Motorcycle (quarter size) bundled with scikit-image, when installed;
+- any scene folder in the Middlebury 2014 layout (`im0.png`, `im1.png`, `disp0GT.pfm`, optional
+  `mask0nocc.png` and `calib.txt`), on its own or under the shared data's `stereo-gt/`.
+
+`real` is every real scene at hand: each folder of `stereo-gt/` and Motorcycle.
 """
 from __future__ import annotations
 
@@ -20,7 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-NAMED_SETS = ('cones', 'aloe', 'motorcycle')
+NAMED_SETS = ('cones', 'aloe', 'motorcycle', 'real')
+MIDDLEBURY_2014_FILES = ('im0.png', 'im1.png', 'disp0GT.pfm')
 
 
 @dataclass(frozen=True)
@@ -93,8 +98,50 @@ def motorcycle() -> Iterator[StereoSample]:
                        _unknown_to_nan(truth, np.inf))
 
 
+def read_pfm(path: Path) -> np.ndarray:
+    """A one-channel PFM image (Middlebury's ground truth) as HxW float32, top row first."""
+    with open(path, 'rb') as stream:
+        if stream.readline().strip() != b'Pf':
+            raise ValueError(f'{path}: not a one-channel PFM file (header Pf)')
+        width, height = (int(v) for v in stream.readline().split())
+        scale = float(stream.readline())
+        data = np.frombuffer(stream.read(), '<f4' if scale < 0 else '>f4')
+    if data.size != width * height:
+        raise ValueError(f'{path}: {data.size} values for {width}x{height}')
+    return np.flipud(data.reshape(height, width)).astype(np.float32)  # PFM stores the bottom row first
+
+
+def middlebury_2014(folder: Path) -> Iterator[StereoSample]:
+    """One scene in the Middlebury 2014 layout; inf = unknown, `mask0nocc.png` 255 = non-occluded, `calib.txt` ndisp."""
+    folder = Path(folder)
+    missing = [name for name in MIDDLEBURY_2014_FILES if not (folder / name).is_file()]
+    if missing:
+        raise ValueError(f'{folder}: no {", ".join(missing)} (a Middlebury 2014 scene has {", ".join(MIDDLEBURY_2014_FILES)})')
+    mask_path = folder / 'mask0nocc.png'
+    mask = read_image(mask_path) == 255 if mask_path.is_file() else None
+    calib = {}
+    if (folder / 'calib.txt').is_file():
+        calib = dict(line.split('=', 1) for line in (folder / 'calib.txt').read_text().split() if '=' in line)
+    yield StereoSample(folder.name, read_image(folder / 'im0.png'), read_image(folder / 'im1.png'),
+                       _unknown_to_nan(read_pfm(folder / 'disp0GT.pfm'), np.inf), mask,
+                       max_disparity=float(calib['ndisp']) if 'ndisp' in calib else None)
+
+
+def real_scenes(shared_data: Path | None) -> Iterator[StereoSample]:
+    """Every real scene: the shared data's stereo-gt/ folders by name (cones, aloe, any Middlebury 2014 scene), then Motorcycle."""
+    folder = None if shared_data is None else Path(shared_data) / 'stereo-gt'
+    for scene in sorted(p for p in folder.iterdir() if p.is_dir()) if folder is not None and folder.is_dir() else []:
+        if scene.name == 'cones':
+            yield from cones(shared_data)
+        elif scene.name == 'aloe':
+            yield from aloe(shared_data)
+        else:
+            yield from middlebury_2014(scene)
+    yield from motorcycle()
+
+
 def open_dataset(spec: str, shared_data: Path | None = None, split: str = 'val') -> Iterator[StereoSample]:
-    """Samples of a named set (cones, aloe, motorcycle) or of a simulator export folder."""
+    """Samples of a named set (cones, aloe, motorcycle, real), a Middlebury 2014 scene folder or a simulator export."""
     if spec in ('cones', 'aloe'):
         if shared_data is None or not (Path(shared_data) / 'stereo-gt' / spec).is_dir():
             raise ValueError(f"'{spec}' lives in the shared data's stereo-gt/{spec}; "
@@ -102,6 +149,10 @@ def open_dataset(spec: str, shared_data: Path | None = None, split: str = 'val')
         return cones(shared_data) if spec == 'cones' else aloe(shared_data)
     if spec == 'motorcycle':
         return motorcycle()
+    if spec == 'real':
+        return real_scenes(shared_data)
     if not Path(spec).is_dir():
         raise ValueError(f"'{spec}' is neither one of {list(NAMED_SETS)} nor a folder")
+    if (Path(spec) / 'im0.png').is_file():
+        return middlebury_2014(Path(spec))
     return simulator(Path(spec), split)

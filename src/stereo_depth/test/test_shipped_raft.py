@@ -13,7 +13,7 @@ import pytest
 
 from stereo_depth.metrics import disparity_metrics
 from stereo_depth.raft import load, RAFTStereoEstimator
-from stereo_depth.raft.checkpoint import shipped_weights
+from stereo_depth.raft.checkpoint import shipped_weights, trained_on
 from stereo_depth.stereo_data import cones, motorcycle
 from weed_sim.bag_frames import read_frames
 
@@ -29,6 +29,15 @@ def test_the_file_is_small_and_says_what_it_was_trained_on():
     assert metadata['preset'] == 'realtime' and sum(p.numel() for p in model.parameters()) == 9_865_568
     assert metadata['data']['frames'] == 645 and metadata['steps'] == 2000
     assert metadata['validation']['epe'] < 0.2   # held-out simulated frames; MODEL_CARD.md has the figures
+
+
+def test_the_estimator_says_what_its_weights_were_trained_on(estimator):
+    # The disparity node logs this line at start.
+    assert estimator.trained_on.startswith('weedbot realtime weights: 2000 steps on 645 frames of ')
+    assert '(train split), held-out EPE 0.13' in estimator.trained_on
+    assert trained_on({'source': 'official', 'path': '/x/raftstereo-realtime.pth', 'preset': 'realtime'}) == (
+        'official RAFT-Stereo weights raftstereo-realtime.pth (realtime layout): trained by its authors (their README '
+        'names the data)')
 
 
 def test_motorcycle(estimator):

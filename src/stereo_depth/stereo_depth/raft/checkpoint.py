@@ -28,6 +28,21 @@ def shipped_weights() -> Path:
     return Path(get_package_share_directory('stereo_depth')) / 'weights' / SHIPPED_WEIGHTS
 
 
+def trained_on(metadata: dict) -> str:
+    """One line on what weights were trained on, from `load`'s metadata, for a node's start-up log."""
+    if metadata.get('source') == 'official':
+        return (f"official RAFT-Stereo weights {Path(metadata.get('path', '')).name} ({metadata.get('preset', '?')} "
+                "layout): trained by its authors (their README names the data)")
+    if metadata.get('source') != 'weedbot':
+        return 'weights passed in as a model: training not recorded'
+    data, validation = metadata.get('data', {}), metadata.get('validation', {})
+    text = (f"weedbot {metadata.get('preset', '?')} weights: {metadata.get('steps', '?')} steps on "
+            f"{data.get('frames', '?')} frames of {data.get('path', '?')} ({data.get('split', '?')} split)")
+    if 'epe' in validation:
+        text += f", held-out EPE {validation['epe']:.3f} px on {validation.get('frames', '?')} frames"
+    return text
+
+
 def _layout(state: dict[str, torch.Tensor]) -> dict[str, tuple[int, ...]]:
     return {k: tuple(v.shape) for k, v in state.items()}
 

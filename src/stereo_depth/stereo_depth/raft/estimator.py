@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .checkpoint import load
+from .checkpoint import load, trained_on
 from .config import RAFTStereoConfig
 from .model import fold_batch_norm, RAFTStereo
 from .packed import pack_convolutions
@@ -30,6 +30,8 @@ class RAFTStereoEstimator:
     iters: update iterations per pair (default the model config's: 32, realtime 7).
     device: torch device; threads: torch CPU threads (None leaves torch's setting).
     RAFT-Stereo gives a value everywhere, so the output has no NaN.
+    `metadata` is the weights file's (checkpoint.load; empty for a model passed in), `trained_on` what it
+    says of their training.
     """
 
     def __init__(self, model: RAFTStereo | str | Path, config: RAFTStereoConfig | str | None = None,
@@ -39,8 +41,10 @@ class RAFTStereoEstimator:
                 raise ValueError(f'threads must be at least 1, got {threads}')
             torch.set_num_threads(threads)
         self.device = torch.device(device)
+        self.metadata: dict = {}
         if not isinstance(model, RAFTStereo):
-            model, _ = load(model, config)
+            model, self.metadata = load(model, config)
+        self.trained_on = trained_on(self.metadata)
         # Folded BatchNorm, channels-last convolutions and weights kept in oneDNN's layout are faster on
         # CPU; results agree with the plain model to float32 round-off (test_raft_parity.py).
         self.model = fold_batch_norm(model).to(self.device, memory_format=torch.channels_last)
