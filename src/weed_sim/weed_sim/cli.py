@@ -5,13 +5,15 @@ Its commands:
     sim bags [--out bags] [--large [--seed S] [--frames N] [--only NAME ...]]
                                         the bundled test bags (or the full-size set)
     sim yolo --scenes N --out DIR [--first-scene K]   a YOLO detection dataset (split by scene)
-    sim stereo --scenes N --out DIR     a stereo training set (left, right, disparity)
+    sim stereo --scenes N --out DIR [--mix things:0.7,weeds:0.3]
+                                        a stereo training set (left, right, disparity)
     sim contact-sheet --out FILE.png    one plant per class under each lighting
     sim bench [--frames N]              stereo frames per second at 1280x800
 """
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 import shutil
 import sys
@@ -27,8 +29,9 @@ from weed_sim.imaging import Sensor
 from weed_sim.plants import CLASS_NAMES
 from weed_sim.render import StereoRenderer
 from weed_sim.scene import generate_scene, LIGHTING_NAMES
-from weed_sim.scene_seeds import dataset_scene, dataset_seeds, large_bag_seed
+from weed_sim.scene_seeds import dataset_scene, dataset_seeds, large_bag_seed, things_scene_seed
 from weed_sim.sequences import board_sequence, conveyor_sequence, render_sequence, SequenceSpec, static_sequence
+from weed_sim.things import render_things
 
 DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
 
@@ -79,11 +82,38 @@ def command_bags(args: argparse.Namespace) -> None:
         print(f'wrote {args.out / name} ({count} frames, {spec.camera.stereo.width}x{spec.camera.stereo.height})')
 
 
+def parse_mix(text: str) -> float:
+    """The things share of a `--mix` such as 'things:0.7,weeds:0.3' (shares summing to 1)."""
+    shares = {}
+    for part in text.split(','):
+        name, _, share = part.partition(':')
+        if name.strip() not in ('things', 'weeds'):
+            raise argparse.ArgumentTypeError(f"--mix: '{name}' is neither things nor weeds")
+        try:
+            shares[name.strip()] = float(share)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"--mix: '{part}' is not NAME:SHARE") from None
+    if any(v < 0 for v in shares.values()) or abs(sum(shares.values()) - 1.0) > 1e-6:
+        raise argparse.ArgumentTypeError(f'--mix: the shares {shares} must be >= 0 and sum to 1')
+    return shares.get('things', 0.0)
+
+
+def is_things_scene(index: int, things_share: float) -> bool:
+    """Scene `index` of a mixed stereo set is a things scene: spread evenly, the same scenes whatever the set's size."""
+    return math.floor((index + 1) * things_share) > math.floor(index * things_share)
+
+
 def command_dataset(args: argparse.Namespace) -> None:
     camera = StereoCamera().scaled(args.scale)
     renderer = StereoRenderer(camera)
     indices = range(args.first_scene, args.first_scene + args.scenes)
+    things_share = getattr(args, 'mix', 0.0)
     for index in tqdm(indices, desc=f'{args.command} set', unit='scene'):
+        if args.command == 'stereo' and is_things_scene(index, things_share):
+            frame = render_things(things_scene_seed(index), camera.stereo.width, camera.stereo.height)
+            export.write_stereo_pair(args.out / export.split_of(index), f'things{index:05d}_f00', frame.left,
+                                     frame.right, frame.disparity)
+            continue
         spec = dataset_scene(index, camera)
         for frame in render_sequence(spec, renderer=renderer):
             if args.command == 'yolo':
@@ -161,6 +191,10 @@ def main(argv: list[str] | None = None) -> int:
                       help='write only these sequences (e.g. sim_conveyor_50mm_s)')
     for name in ('yolo', 'stereo'):
         dataset = commands.add_parser(name, help=f'render a {name} dataset')
+        if name == 'stereo':
+            dataset.add_argument('--mix', type=parse_mix, default=0.0, metavar='things:A,weeds:B',
+                                 help='shares of random textured things (weed_sim.things, for learned stereo to '
+                                      'generalise) and weed scenes (default: weeds alone)')
         dataset.add_argument('--scenes', type=int, required=True)
         dataset.add_argument('--out', type=Path, required=True)
         dataset.add_argument('--scale', type=float, default=0.5, help='resolution factor (1 = 1280x800)')

@@ -166,13 +166,16 @@ def write_yolo_yaml(root: Path, description: str, scene_seeds: list[int]) -> Non
 
 def write_stereo_frame(root: Path, scene_index: int, frame: Frame) -> None:
     """left/right PNG and the left disparity (float32 .npy, pixels, 0 = unknown)."""
-    split = split_of(scene_index)
-    folder = root / split
+    write_stereo_pair(root / split_of(scene_index), f'scene{scene_index:05d}_f{frame.index:02d}',
+                      frame.left, frame.right, frame.truth.disparity)
+
+
+def write_stereo_pair(folder: Path, name: str, left: np.ndarray, right: np.ndarray, disparity: np.ndarray) -> None:
+    """`name`_left.png, _right.png (from RGB) and _disparity.npy in `folder`: the stereo export's layout."""
     folder.mkdir(parents=True, exist_ok=True)
-    name = f'scene{scene_index:05d}_f{frame.index:02d}'
-    cv2.imwrite(str(folder / f'{name}_left.png'), frame.left[..., ::-1])
-    cv2.imwrite(str(folder / f'{name}_right.png'), frame.right[..., ::-1])
-    np.save(folder / f'{name}_disparity.npy', frame.truth.disparity)
+    cv2.imwrite(str(folder / f'{name}_left.png'), left[..., ::-1])
+    cv2.imwrite(str(folder / f'{name}_right.png'), right[..., ::-1])
+    np.save(folder / f'{name}_disparity.npy', disparity)
 
 
 def annotate(frame: Frame) -> np.ndarray:

@@ -7,6 +7,7 @@
   (EVALUATION_TAG, S, k, h in mm). SeedSequence hashes every word of its entropy, so a
   four-word entropy gives another generator state than any one-word seed: whatever S, no
   evaluation scene is a training scene.
+- `sim stereo --mix` things scene k (weed_sim.things): the entropy words (THINGS_TAG, k).
 - `sim bags --large` sequence with scene seed b: b itself (the committed bags), or with `--seed S`
   the entropy words (LARGE_BAGS_TAG, S, b): other scenes for each S, none a training scene.
 """
@@ -21,6 +22,7 @@ from weed_sim.sequences import SequenceSpec, static_sequence
 DATASET_SEED_BASE = 10_000
 EVALUATION_TAG = 0x41494D   # 'AIM'
 LARGE_BAGS_TAG = 0x424147   # 'BAG'
+THINGS_TAG = 0x544847       # 'THG'
 
 
 def dataset_seeds(scenes: int, first_scene: int = 0) -> list[int]:
@@ -31,6 +33,11 @@ def dataset_seeds(scenes: int, first_scene: int = 0) -> list[int]:
 def large_bag_seed(base: int, seed: int | None) -> int | list[int]:
     """The scene seed of the `sim bags --large` sequence whose committed seed is `base`, drawn from `seed`."""
     return base if seed is None else [LARGE_BAGS_TAG, int(seed), base]
+
+
+def things_scene_seed(index: int) -> list[int]:
+    """The seed of things scene `index` of a stereo set (`sim stereo --mix`)."""
+    return [THINGS_TAG, int(index)]
 
 
 def dataset_scene(index: int, camera: StereoCamera) -> SequenceSpec:
