@@ -88,7 +88,8 @@ def test_mix_shares_are_parsed_and_spread_evenly():
 
 
 def test_sim_stereo_mix_writes_both_kinds_in_the_export_layout(tmp_path):
-    sim_main(['stereo', '--scenes', '4', '--out', str(tmp_path), '--scale', '0.15', '--mix', 'things:0.5,weeds:0.5'])
+    sim_main(['stereo', '--scenes', '4', '--out', str(tmp_path), '--scale', '0.15', '--mix', 'things:0.5,weeds:0.5',
+              '--workers', '2'])
     names = sorted(p.name for p in tmp_path.rglob('*_left.png'))
     assert names == ['scene00000_f00_left.png', 'scene00002_f00_left.png', 'things00001_f00_left.png',
                      'things00003_f00_left.png']
@@ -97,3 +98,8 @@ def test_sim_stereo_mix_writes_both_kinds_in_the_export_layout(tmp_path):
         right = cv2.imread(str(left).replace('_left.png', '_right.png'))
         assert cv2.imread(str(left)).shape == right.shape == (120, 192, 3) and disparity.shape == (120, 192)
         assert disparity.dtype == np.float32 and disparity.min() > 0     # 0 would be unknown: none here
+    # Rendered by two processes, the same pairs as by one.
+    for left in tmp_path.rglob('things*_left.png'):
+        index = int(left.name[len('things'):].split('_')[0])
+        frame = render_things(things_scene_seed(index), 192, 120)
+        assert np.array_equal(cv2.imread(str(left))[..., ::-1], frame.left)

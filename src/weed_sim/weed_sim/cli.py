@@ -13,7 +13,9 @@ Its commands:
 from __future__ import annotations
 
 import argparse
+from contextlib import nullcontext
 import math
+import multiprocessing
 from pathlib import Path
 import shutil
 import sys
@@ -31,7 +33,7 @@ from weed_sim.render import StereoRenderer
 from weed_sim.scene import generate_scene, LIGHTING_NAMES
 from weed_sim.scene_seeds import dataset_scene, dataset_seeds, large_bag_seed, things_scene_seed
 from weed_sim.sequences import board_sequence, conveyor_sequence, render_sequence, SequenceSpec, static_sequence
-from weed_sim.things import render_things
+from weed_sim.things import render_things, render_things_star
 
 DATASET_DESCRIPTION = 'weed_sim synthetic scenes (rendered, not photographed)'
 
@@ -103,17 +105,24 @@ def is_things_scene(index: int, things_share: float) -> bool:
     return math.floor((index + 1) * things_share) > math.floor(index * things_share)
 
 
+def write_things_scenes(out: Path, indices: list[int], width: int, height: int, workers: int) -> None:
+    """Things scenes `indices` into a stereo export, rendered by `workers` processes (numpy only: no GL context)."""
+    jobs = [(things_scene_seed(index), width, height) for index in indices]
+    with multiprocessing.get_context('spawn').Pool(workers) if workers > 1 else nullcontext() as pool:
+        frames = pool.imap(render_things_star, jobs) if pool else (render_things(*job) for job in jobs)
+        for index, frame in tqdm(zip(indices, frames), total=len(jobs), desc='things scenes', unit='scene'):
+            export.write_stereo_pair(out / export.split_of(index), f'things{index:05d}_f00', frame.left,
+                                     frame.right, frame.disparity)
+
+
 def command_dataset(args: argparse.Namespace) -> None:
     camera = StereoCamera().scaled(args.scale)
     renderer = StereoRenderer(camera)
     indices = range(args.first_scene, args.first_scene + args.scenes)
-    things_share = getattr(args, 'mix', 0.0)
-    for index in tqdm(indices, desc=f'{args.command} set', unit='scene'):
-        if args.command == 'stereo' and is_things_scene(index, things_share):
-            frame = render_things(things_scene_seed(index), camera.stereo.width, camera.stereo.height)
-            export.write_stereo_pair(args.out / export.split_of(index), f'things{index:05d}_f00', frame.left,
-                                     frame.right, frame.disparity)
-            continue
+    things = [k for k in indices if args.command == 'stereo' and is_things_scene(k, getattr(args, 'mix', 0.0))]
+    if things:
+        write_things_scenes(args.out, things, camera.stereo.width, camera.stereo.height, args.workers)
+    for index in tqdm([k for k in indices if k not in set(things)], desc=f'{args.command} set', unit='scene'):
         spec = dataset_scene(index, camera)
         for frame in render_sequence(spec, renderer=renderer):
             if args.command == 'yolo':
@@ -195,6 +204,8 @@ def main(argv: list[str] | None = None) -> int:
             dataset.add_argument('--mix', type=parse_mix, default=0.0, metavar='things:A,weeds:B',
                                  help='shares of random textured things (weed_sim.things, for learned stereo to '
                                       'generalise) and weed scenes (default: weeds alone)')
+            dataset.add_argument('--workers', type=int, default=1,
+                                 help='processes rendering the things scenes (the weed scenes render in one)')
         dataset.add_argument('--scenes', type=int, required=True)
         dataset.add_argument('--out', type=Path, required=True)
         dataset.add_argument('--scale', type=float, default=0.5, help='resolution factor (1 = 1280x800)')

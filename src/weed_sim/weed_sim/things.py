@@ -292,3 +292,8 @@ def render_things(seed: int | list[int], width: int = 640, height: int = 400, su
     depth, _ = cast(things, np.zeros(3), centres, light, ambient, shade=False)
     disparity = np.where(np.isfinite(depth), fx / depth, 0.0).astype(np.float32)
     return ThingsFrame(views[0], views[1], disparity)
+
+
+def render_things_star(job: tuple) -> ThingsFrame:
+    """render_things(*job), for a process pool's map."""
+    return render_things(*job)
