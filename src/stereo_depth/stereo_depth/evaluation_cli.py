@@ -156,8 +156,8 @@ def markdown_report(data: str, tables: list[dict]) -> str:
         lines += ['', f"## {table['label']}", '', '| scene | ' + ' | '.join(t for t, *_ in COLUMNS) + ' |',
                   '| --- |' + ' ---: |' * len(COLUMNS)]
         for row in [*table['scenes'], {'name': 'mean', **table['mean']}]:
-            lines.append(f"| {row['name']} | " + ' | '.join(f'{row[key] * scale:{fmt}}' for _, key, scale, fmt in COLUMNS)
-                         + ' |')
+            cells = [f'{row[key] * scale:{fmt}}' for _, key, scale, fmt in COLUMNS]
+            lines.append(f"| {row['name']} | " + ' | '.join(cells) + ' |')
     return '\n'.join(lines) + '\n'
 
 
@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--backend', choices=['sgbm', 'raft'], nargs='+', required=True,
                         help='one or both: a table each')
     parser.add_argument('--data', required=True,
-                        help='cones, aloe, motorcycle, real, a Middlebury 2014 scene folder or a simulator export folder')
+                        help='cones, aloe, motorcycle, real, a Middlebury 2014 scene folder or a simulator export')
     parser.add_argument('--split', default='val', help='split of a simulator export (default %(default)s)')
     parser.add_argument('--limit', type=int, help='evaluate at most this many samples')
     parser.add_argument('--weights', nargs='+', default=[],

@@ -116,7 +116,8 @@ def middlebury_2014(folder: Path) -> Iterator[StereoSample]:
     folder = Path(folder)
     missing = [name for name in MIDDLEBURY_2014_FILES if not (folder / name).is_file()]
     if missing:
-        raise ValueError(f'{folder}: no {", ".join(missing)} (a Middlebury 2014 scene has {", ".join(MIDDLEBURY_2014_FILES)})')
+        raise ValueError(f'{folder}: no {", ".join(missing)} '
+                         f'(a Middlebury 2014 scene has {", ".join(MIDDLEBURY_2014_FILES)})')
     mask_path = folder / 'mask0nocc.png'
     mask = read_image(mask_path) == 255 if mask_path.is_file() else None
     calib = {}
@@ -128,7 +129,7 @@ def middlebury_2014(folder: Path) -> Iterator[StereoSample]:
 
 
 def real_scenes(shared_data: Path | None) -> Iterator[StereoSample]:
-    """Every real scene: the shared data's stereo-gt/ folders by name (cones, aloe, any Middlebury 2014 scene), then Motorcycle."""
+    """Every real scene: each folder of the shared data's stereo-gt/ (cones, aloe, Middlebury 2014), then Motorcycle."""
     folder = None if shared_data is None else Path(shared_data) / 'stereo-gt'
     for scene in sorted(p for p in folder.iterdir() if p.is_dir()) if folder is not None and folder.is_dir() else []:
         if scene.name == 'cones':

@@ -32,7 +32,7 @@ def trained_on(metadata: dict) -> str:
     """One line on what weights were trained on, from `load`'s metadata, for a node's start-up log."""
     if metadata.get('source') == 'official':
         return (f"official RAFT-Stereo weights {Path(metadata.get('path', '')).name} ({metadata.get('preset', '?')} "
-                "layout): trained by its authors (their README names the data)")
+                'layout): trained by its authors (their README names the data)')
     if metadata.get('source') != 'weedbot':
         return 'weights passed in as a model: training not recorded'
     data, validation = metadata.get('data', {}), metadata.get('validation', {})
