@@ -65,17 +65,19 @@ def test_every_pixel_has_a_disparity_in_range_and_the_right_view_warps_onto_the_
     # Things' centres reach a quarter of the width; a surface nearer than its centre goes somewhat beyond.
     assert frame.disparity.max() < 2 * MAX_DISPARITY_WIDTHS * WIDTH
 
-    def matching(shift_px: float) -> float:
-        x = np.arange(WIDTH, dtype=np.float32)[None, :] - frame.disparity - shift_px
+    def matching(disparity: np.ndarray) -> float:
+        x = np.arange(WIDTH, dtype=np.float32)[None, :] - disparity
         y = np.repeat(np.arange(HEIGHT, dtype=np.float32)[:, None], WIDTH, 1)
         warped = cv2.remap(frame.right.astype(np.float32), x, y, cv2.INTER_LINEAR)
         error = np.abs(warped - frame.left.astype(np.float32)).mean(-1)
         return float((error[x >= 0] < 10).mean())
 
-    # Occluded pixels, shading and sensor noise aside, the truth lines the views up; 3 px off it does not.
-    # Measured on this scene: 0.82 of the pixels within 10 grey levels, 0.72 at 3 px off (scenes 3-10: 0.79-0.95
-    # and 0.43-0.72).
-    assert matching(0.0) > 0.75 and matching(0.0) - matching(3.0) > 0.05
+    # Occluded pixels, shading and sensor noise aside, the truth lines the views up, and it does so better
+    # than the truth 3 px off or 5 % too large or small. Measured on this scene: 0.82 of the pixels within
+    # 10 grey levels, 0.72 at 3 px off, 0.77 and 0.78 at 5 % too large and too small.
+    truth = matching(frame.disparity)
+    assert truth > 0.75 and truth - matching(frame.disparity + 3.0) > 0.05
+    assert truth - max(matching(frame.disparity * 1.05), matching(frame.disparity * 0.95)) > 0.025
 
 
 def test_mix_shares_are_parsed_and_spread_evenly():

@@ -122,7 +122,9 @@ def command_dataset(args: argparse.Namespace) -> None:
     things = [k for k in indices if args.command == 'stereo' and is_things_scene(k, getattr(args, 'mix', 0.0))]
     if things:
         write_things_scenes(args.out, things, camera.stereo.width, camera.stereo.height, args.workers)
-    for index in tqdm([k for k in indices if k not in set(things)], desc=f'{args.command} set', unit='scene'):
+    rendered = set(things)
+    weeds = [k for k in indices if k not in rendered]
+    for index in tqdm(weeds, desc=f'{args.command} set', unit='scene'):
         spec = dataset_scene(index, camera)
         for frame in render_sequence(spec, renderer=renderer):
             if args.command == 'yolo':
